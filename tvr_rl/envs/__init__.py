@@ -1,0 +1,71 @@
+"""The tasks as TorchRL envs, and a registry to build them by name.
+
+Examples:
+    >>> from tvr_rl.envs import make_env
+    >>> env = make_env("lap_joint", image_size=64)
+    >>> td = env.reset()
+    >>> td["pixels"].shape
+    torch.Size([64, 64, 3])
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from typing import Any
+
+from tvr_rl.envs.base import KeySpec, SimEnv, SimGymEnv, StepResult, TaskSim
+
+# task name -> (module, TorchRL env class, gymnasium id). Modules import lazily so that using the
+# lap joint never imports robosuite (and MuJoCo's GL setup) and vice versa.
+TASKS: dict[str, tuple[str, str, str]] = {
+    "lap_joint": ("tvr_rl.envs.lap_joint", "LapJointEnv", "tvr_rl/LapJoint-v0"),
+    "door": ("tvr_rl.envs.door", "DoorEnv", "tvr_rl/Door-v0"),
+}
+
+
+def env_class(task: str) -> type[SimEnv]:
+    """The TorchRL env class registered for ``task``."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; valid tasks: {sorted(TASKS)}")
+    module, cls, _ = TASKS[task]
+    return getattr(importlib.import_module(module), cls)
+
+
+def task_options(task: str) -> list[str]:
+    """The option names ``make_env(task, ...)`` accepts."""
+    params = inspect.signature(env_class(task).__init__).parameters
+    return [name for name in params if name != "self" and params[name].kind == inspect.Parameter.KEYWORD_ONLY]
+
+
+def make_env(task: str, **options: Any) -> SimEnv:
+    """Build the TorchRL env of ``task`` with ``options`` (see ``task_options(task)``).
+
+    Raises:
+        ValueError: for an unknown task or option, listing the valid ones.
+    """
+    cls = env_class(task)
+    valid = task_options(task)
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown option(s) {unknown} for task {task!r}; valid options: {valid}")
+    return cls(**options)
+
+
+def _make_gym(task: str, **options: Any) -> SimGymEnv:
+    env = make_env(task, **options)
+    return SimGymEnv(env.sim)
+
+
+def register_gym_envs() -> None:
+    """Register every task with gymnasium (``gymnasium.make("tvr_rl/LapJoint-v0")``)."""
+    import gymnasium as gym
+
+    for task, (_, _, gym_id) in TASKS.items():
+        if gym_id not in gym.registry:
+            gym.register(id=gym_id, entry_point=_make_gym, kwargs={"task": task}, disable_env_checker=True)
+
+
+register_gym_envs()
+
+__all__ = ["TASKS", "KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim", "env_class", "make_env", "task_options"]
