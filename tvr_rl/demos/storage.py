@@ -1,0 +1,146 @@
+"""Recording demonstrations and their on-disk format.
+
+A demo is a TensorDict ``[T]`` exactly as ``env.rollout`` returns it: the observation keys at step t
+(``sim_state`` among them, the state *before* action t), ``action``, and ``("next", ...)`` with the
+observation, reward and done flags after the action. On disk a demo is a directory::
+
+    demo_0003/
+        meta.json   # {"format_version": 1, "task", "env_options", "seed", "policy", "success", "length", ...}
+        td/         # the TensorDict as a TensorDict memmap
+
+A directory of demos holds ``demo_*/`` subdirectories and, when written by ``tvr-rl demo``, a
+``summary.json``. Writes are atomic: a demo is written under a temporary name and renamed into place
+only once complete, so a killed run never leaves anything that loads as a valid demo.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from tensordict import TensorDict, TensorDictBase
+
+FORMAT_VERSION = 1
+META_FIELDS = ("format_version", "task", "env_options", "seed", "policy", "success", "length")
+
+
+def record_demo(env, policy: Callable[[TensorDictBase], TensorDictBase], *, max_steps: int | None = None) -> TensorDict:
+    """Run ``policy`` in ``env`` from a fresh reset until the episode ends; return the rollout ``[T]``.
+
+    Args:
+        env: a tvr_rl env (``SimEnv``), seeded by the caller with ``env.set_seed``.
+        policy: a TorchRL-style policy writing ``"action"`` into the tensordict it gets; if it has a
+            ``reset()`` method (scripted experts do) it is called before the episode.
+        max_steps: upper bound on the episode length (default: the env's horizon).
+    """
+    if hasattr(policy, "reset"):
+        policy.reset()
+    steps = max_steps if max_steps is not None else env.sim.options["horizon"]
+    return env.rollout(steps, policy, break_when_any_done=True).clone()
+
+
+def demo_success(demo: TensorDictBase) -> bool:
+    """Whether the task was achieved at any step of the demo (ground truth)."""
+    return bool(demo.get(("next", "success")).any())
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """Write ``payload`` to ``path`` so that a reader sees the old file or the new one, never half."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(payload, f, indent=2, sort_keys=True)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def save_demo(demo: TensorDictBase, path: str | os.PathLike, *, metadata: dict[str, Any]) -> Path:
+    """Write ``demo`` to directory ``path`` atomically, with ``metadata`` (task, env_options, seed, policy).
+
+    ``success`` and ``length`` are filled in from the demo itself. Raises ``FileExistsError`` if
+    ``path`` exists.
+    """
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"demo directory {path} already exists; remove it or write elsewhere")
+    missing = [k for k in ("task", "env_options", "seed", "policy") if k not in metadata]
+    if missing:
+        raise ValueError(f"save_demo metadata is missing {missing}; got keys {sorted(metadata)}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    try:
+        demo.memmap(tmp / "td")
+        meta = {**metadata, "format_version": FORMAT_VERSION, "success": demo_success(demo), "length": demo.shape[0]}
+        write_json_atomic(tmp / "meta.json", meta)
+        os.rename(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def load_demo_meta(path: str | os.PathLike) -> dict[str, Any]:
+    """The metadata of the demo directory ``path``, checked for every field and the format version."""
+    path = Path(path)
+    meta_file = path / "meta.json"
+    if not meta_file.is_file():
+        raise FileNotFoundError(f"{path} is not a demo: {meta_file} is missing (was the recording killed?)")
+    try:
+        meta = json.loads(meta_file.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{meta_file} is corrupted: not valid JSON ({err})") from err
+    missing = [k for k in META_FIELDS if k not in meta]
+    if missing:
+        raise ValueError(f"{meta_file} is corrupted: missing fields {missing}")
+    if meta["format_version"] != FORMAT_VERSION:
+        raise ValueError(
+            f"{meta_file} has format_version {meta['format_version']}, this tvr_rl reads {FORMAT_VERSION}"
+        )
+    return meta
+
+
+def load_demo(path: str | os.PathLike) -> TensorDict:
+    """Load one demo directory as a memory-mapped TensorDict ``[T]`` (metadata: :func:`load_demo_meta`)."""
+    path = Path(path)
+    meta = load_demo_meta(path)
+    td_dir = path / "td"
+    if not td_dir.is_dir():
+        raise FileNotFoundError(f"{path} is not a complete demo: {td_dir} is missing")
+    try:
+        td = TensorDict.load_memmap(td_dir)
+    except Exception as err:  # noqa: BLE001 - report any decoding failure with the path
+        raise ValueError(f"{td_dir} is corrupted: could not load the TensorDict memmap ({err})") from err
+    if td.shape[0] != meta["length"] or "action" not in td.keys():
+        raise ValueError(
+            f"{td_dir} is corrupted: expected a TensorDict [{meta['length']}] with 'action', got shape {tuple(td.shape)}"
+        )
+    return td
+
+
+def demo_dirs(directory: str | os.PathLike) -> list[Path]:
+    """The demo subdirectories of ``directory`` in name order (or ``[directory]`` if it is one demo)."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise FileNotFoundError(f"demo directory {directory} does not exist")
+    if (directory / "meta.json").exists():
+        return [directory]
+    dirs = sorted(p for p in directory.iterdir() if p.is_dir() and p.name.startswith("demo_"))
+    if not dirs:
+        raise FileNotFoundError(f"{directory} holds no demos (no demo_*/ subdirectories); record some with `tvr-rl demo`")
+    return dirs
+
+
+def load_demos(directory: str | os.PathLike) -> list[TensorDict]:
+    """Every demo under ``directory`` as a list of TensorDicts ``[T]``."""
+    return [load_demo(p) for p in demo_dirs(directory)]
+
+
+def load_demos_with_meta(directory: str | os.PathLike) -> list[tuple[TensorDict, dict[str, Any]]]:
+    """Every demo under ``directory`` with its metadata."""
+    return [(load_demo(p), load_demo_meta(p)) for p in demo_dirs(directory)]
+
