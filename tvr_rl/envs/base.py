@@ -85,6 +85,9 @@ def _spec_for(key_spec: KeySpec, device):
     return Unbounded(shape=key_spec.shape, dtype=dtype, device=device)
 
 
+_STEP_KEYS = ("reward", "terminated", "truncated", "done")
+
+
 class SimEnv(EnvBase):
     """A TorchRL env over a :class:`TaskSim`.
 
@@ -125,9 +128,10 @@ class SimEnv(EnvBase):
     def options(self) -> dict[str, Any]:
         return dict(self.sim.options)
 
-    def _obs_td(self, obs: dict[str, np.ndarray]) -> TensorDict:
+    def _obs_td(self, obs: dict[str, np.ndarray], with_flags: bool = False) -> TensorDict:
+        keys = [*self._key_specs, *_STEP_KEYS] if with_flags else self._key_specs
         return TensorDict(
-            {key: torch.from_numpy(np.ascontiguousarray(obs[key])) for key in self._key_specs},
+            {key: torch.from_numpy(np.ascontiguousarray(obs[key])) for key in keys},
             batch_size=[],
             device=self.device,
         )
@@ -151,17 +155,13 @@ class SimEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().numpy().astype(np.float64)
         result = self.sim.step(action)
-        out = self._obs_td(result.obs)
-        dev = self.device
-        out.update(
-            {
-                "reward": torch.tensor([result.reward], dtype=torch.float32, device=dev),
-                "terminated": torch.tensor([result.terminated], device=dev),
-                "truncated": torch.tensor([result.truncated], device=dev),
-                "done": torch.tensor([result.terminated or result.truncated], device=dev),
-            }
-        )
-        return out
+        obs = dict(result.obs)
+        # numpy then from_numpy: one torch.tensor call per flag costs more than the rest of the step.
+        obs["reward"] = np.array([result.reward], dtype=np.float32)
+        obs["terminated"] = np.array([result.terminated])
+        obs["truncated"] = np.array([result.truncated])
+        obs["done"] = np.array([result.terminated or result.truncated])
+        return self._obs_td(obs, with_flags=True)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)

@@ -92,6 +92,7 @@ class LapJointSim(TaskSim):
         clearance: float = 0.002,
         horizon: int = 200,
         terminate_on_success: bool = False,
+        sim_state: bool = True,
     ):
         if camera and not 16 <= image_size <= 512:
             raise ValueError(f"image_size must be in [16, 512] pixels, got {image_size}")
@@ -105,7 +106,9 @@ class LapJointSim(TaskSim):
             "clearance": float(clearance),
             "horizon": int(horizon),
             "terminate_on_success": bool(terminate_on_success),
+            "sim_state": bool(sim_state),
         }
+        self.with_sim_state = bool(sim_state)
         self.image_size = int(image_size)
         self.camera = bool(camera)
         self.horizon = int(horizon)
@@ -188,8 +191,9 @@ class LapJointSim(TaskSim):
             goal_position=KeySpec((3,), np.dtype(np.float32)),
             progress_gt=KeySpec((1,), np.dtype(np.float32), 0.0, 1.0),
             success=KeySpec((1,), np.dtype(np.bool_)),
-            sim_state=KeySpec((STATE_SIZE,), np.dtype(np.uint8), 0, 255),
         )
+        if self.with_sim_state:
+            specs["sim_state"] = KeySpec((STATE_SIZE,), np.dtype(np.uint8), 0, 255)
         return specs
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -202,14 +206,18 @@ class LapJointSim(TaskSim):
         pos, quat = self.pose()
         return pos - SEAT, _quat_to_rotvec(quat)
 
-    def _progress_distance(self) -> float:
-        dp, rv = self.pose_error()
-        return float(np.linalg.norm(dp) + PROGRESS_ROT_WEIGHT * np.linalg.norm(rv))
+    @staticmethod
+    def _progress_distance(dp: np.ndarray, rv: np.ndarray) -> float:
+        return float(np.sqrt(dp @ dp) + PROGRESS_ROT_WEIGHT * np.sqrt(rv @ rv))
+
+    @staticmethod
+    def _seated(dp: np.ndarray, quat: np.ndarray) -> bool:
+        return bool(abs(dp[2]) < SUCCESS_DZ and np.hypot(dp[0], dp[1]) < SUCCESS_LATERAL and abs(yaw_of(quat)) < SUCCESS_YAW)
 
     def is_success(self) -> bool:
-        dp, _ = self.pose_error()
-        _, quat = self.pose()
-        return bool(abs(dp[2]) < SUCCESS_DZ and np.linalg.norm(dp[:2]) < SUCCESS_LATERAL and abs(yaw_of(quat)) < SUCCESS_YAW)
+        """Seated: |dz| < 2 mm, lateral < 3 mm, |yaw| < 2 degrees."""
+        pos, quat = self.pose()
+        return self._seated(pos - SEAT, quat)
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         """RGB ``[H, W, 3]`` uint8 and metric depth ``[H, W, 1]`` float32 from the fixed camera."""
@@ -224,23 +232,23 @@ class LapJointSim(TaskSim):
         return np.ascontiguousarray(rgb), metric.astype(np.float32)
 
     def _observe(self, sim_state: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        pos, _ = self.pose()
-        dp, rv = self.pose_error()
+        pos, quat = self.pose()
+        dp, rv = pos - SEAT, _quat_to_rotvec(quat)
         lin, ang = p.getBaseVelocity(self.beam_b, physicsClientId=self.client)
-        vel = np.concatenate([lin, ang])
+        vel = np.array([*lin, *ang])
         ft_mean = self._ft[-SUBSTEPS:].mean(axis=0)
+        progress = 1.0 - self._progress_distance(dp, rv) / self._initial_error
         obs = {
             "force_torque": self._ft.astype(np.float32),
             "velocity": vel.astype(np.float32),
             "observation": np.concatenate([dp, rv, vel, OBS_FT_SCALE * ft_mean]).astype(np.float32),
             "position": pos.astype(np.float32),
             "goal_position": SEAT.astype(np.float32),
-            "progress_gt": np.array(
-                [np.clip(1.0 - self._progress_distance() / self._initial_error, 0.0, 1.0)], dtype=np.float32
-            ),
-            "success": np.array([self.is_success()]),
-            "sim_state": self.get_state() if sim_state is None else sim_state.copy(),
+            "progress_gt": np.array([min(max(progress, 0.0), 1.0)], dtype=np.float32),
+            "success": np.array([self._seated(dp, quat)]),
         }
+        if self.with_sim_state:
+            obs["sim_state"] = self.get_state() if sim_state is None else sim_state.copy()
         if self.camera:
             obs["pixels"], obs["depth"] = self.render()
         return obs
@@ -273,7 +281,7 @@ class LapJointSim(TaskSim):
         self._ft = np.zeros((FT_WINDOW, 6))
         self._substeps(FT_WINDOW)  # settle in the grip and fill the F/T window with real readings
         self._step = 0
-        self._initial_error = max(self._progress_distance(), 1e-6)
+        self._initial_error = max(self._progress_distance(*self.pose_error()), 1e-6)
         return self._observe()
 
     def step(self, action: np.ndarray) -> StepResult:
@@ -352,6 +360,8 @@ class LapJointEnv(SimEnv):
         clearance: total gap of each notch in metres (2 mm default).
         horizon: control steps before the episode is ``truncated``.
         terminate_on_success: end the episode (``terminated``) at the first seated step.
+        sim_state: emit ``sim_state`` (needed to record demos and branch from them; RL can turn it
+            off to save the ~0.15 ms a step of serialising PyBullet's world).
         seed: seed of the reset distribution (also settable with ``env.set_seed``).
         device: where the tensordicts live.
 
@@ -371,11 +381,12 @@ class LapJointEnv(SimEnv):
         clearance: float = 0.002,
         horizon: int = 200,
         terminate_on_success: bool = False,
+        sim_state: bool = True,
         seed: int | None = None,
         device=None,
     ):
         sim = LapJointSim(
             image_size=image_size, camera=camera, clearance=clearance, horizon=horizon,
-            terminate_on_success=terminate_on_success,
+            terminate_on_success=terminate_on_success, sim_state=sim_state,
         )
         super().__init__(sim, seed=seed, device=device)

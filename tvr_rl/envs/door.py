@@ -1,0 +1,384 @@
+"""robosuite's Door task (Panda, OSC_POSE) as a :class:`~tvr_rl.envs.base.TaskSim` and a TorchRL env.
+
+The robot must grasp the door's lever handle, turn it to unlatch (~1.2-1.5 rad) and pull the door open;
+success is ``hinge_qpos > 0.3`` rad. The env steps robosuite's own ``Door.step`` (its controller, physics
+and shaped reward) but reads observations straight from MuJoCo: robosuite's observables are switched off
+(they cost time and hold sampling timers that would have to be restored) and replaced by a per-substep hook
+that records the wrist force/torque at physics rate. See ``docs/tasks/door.md``.
+
+Examples:
+    >>> from tvr_rl.envs.door import DoorEnv
+    >>> env = DoorEnv(image_size=64, seed=0)
+    >>> td = env.rollout(3)
+    >>> td["pixels"].shape, td["force_torque"].shape
+    (torch.Size([3, 64, 64, 3]), torch.Size([3, 32, 6]))
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from typing import Any  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import robosuite  # noqa: E402
+from robosuite.controllers import load_composite_controller_config  # noqa: E402
+from robosuite.utils.camera_utils import get_real_depth_map  # noqa: E402
+
+from tvr_rl.envs.base import KeySpec, SimEnv, StepResult, TaskSim  # noqa: E402
+from tvr_rl.envs.door_state import INPUT_SPEC, PRE_SPEC, WINDOW, DoorState, DoorStateLayout  # noqa: E402
+
+CAMERA = "sideview"
+SUCCESS_HINGE = 0.3  # rad, robosuite's Door._check_success
+CONTROL_FREQ = 20
+# The low-dimensional ``observation`` vector, in order: (name, size).
+OBSERVATION_LAYOUT: tuple[tuple[str, int], ...] = (
+    ("joint_pos", 7), ("joint_vel", 7), ("eef_pos", 3), ("eef_quat_xyzw", 4), ("gripper_qpos", 2),
+    ("gripper_qvel", 2), ("handle_pos", 3), ("handle_to_eef", 3), ("door_pos", 3), ("hinge_qpos", 1),
+    ("handle_qpos", 1),
+)
+OBSERVATION_DIM = sum(n for _, n in OBSERVATION_LAYOUT)
+
+
+def make_robosuite_door(*, camera: bool, horizon: int, seed: int = 0):
+    """The robosuite ``Door`` env with the settings this task uses (also what the benchmark compares to)."""
+    return robosuite.make(
+        "Door",
+        robots="Panda",
+        controller_configs=load_composite_controller_config(controller="BASIC", robot="Panda"),
+        has_renderer=False,
+        has_offscreen_renderer=camera,
+        use_camera_obs=False,
+        use_object_obs=True,
+        reward_shaping=True,
+        control_freq=CONTROL_FREQ,
+        hard_reset=False,
+        ignore_done=True,
+        horizon=horizon,
+        seed=seed,
+    )
+
+
+class DoorSim(TaskSim):
+    """The Door simulation core (numpy in, numpy out).
+
+    Args:
+        image_size: side of the square ``pixels``/``depth`` images of the ``sideview`` camera.
+        camera: render ``pixels`` and ``depth`` (off: ~10x faster on a CPU, no GL needed).
+        horizon: steps before an episode is ``truncated``.
+        terminate_on_success: end the episode as ``terminated`` when the door opens.
+        reflections: keep the floor's reflection (off: ``mat_reflectance = 0``, cheaper software rendering).
+    """
+
+    task = "door"
+    action_dim = 7
+
+    def __init__(
+        self,
+        *,
+        image_size: int = 128,
+        camera: bool = True,
+        horizon: int = 300,
+        terminate_on_success: bool = False,
+        reflections: bool = True,
+    ):
+        if int(image_size) < 8:
+            raise ValueError(f"image_size must be >= 8 pixels, got {image_size}")
+        if int(horizon) < 1:
+            raise ValueError(f"horizon must be >= 1 step, got {horizon}")
+        self.image_size = int(image_size)
+        self.camera = bool(camera)
+        self.horizon = int(horizon)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.reflections = bool(reflections)
+        self.options: dict[str, Any] = {
+            "image_size": self.image_size, "camera": self.camera, "horizon": self.horizon,
+            "terminate_on_success": self.terminate_on_success, "reflections": self.reflections,
+        }
+        self.env = make_robosuite_door(camera=self.camera, horizon=self.horizon)
+        # Observations come from MuJoCo directly; the per-substep hook records the F/T window instead.
+        self.env._update_observables = self._on_substep
+        self.env._get_observations = lambda force_update=False: {}
+        self._setup_references()
+        self._ft = np.zeros((WINDOW, 6))
+        self._pre = np.zeros(self.layout.n_pre)
+        self._inputs = np.zeros(self.layout.n_inputs)
+        self._mode = 0
+        self._episode_step = 0
+        self._substep = 0
+        self.reset(np.random.default_rng(0))
+
+    # -- setup -------------------------------------------------------------------------------------------
+    def _setup_references(self) -> None:
+        env = self.env
+        self.model: mujoco.MjModel = env.sim.model._model
+        self.data: mujoco.MjData = env.sim.data._data
+        m = self.model
+        if not self.reflections:
+            m.mat_reflectance[:] = 0.0
+        self.robot = env.robots[0]
+        self.gripper = self.robot.gripper["right"]
+        self.n_substeps = int(env.control_timestep / env.model_timestep)
+        sensors = self.gripper.important_sensors
+        f_id, t_id = m.sensor(sensors["force_ee"]).id, m.sensor(sensors["torque_ee"]).id
+        self._f_adr, self._t_adr = int(m.sensor_adr[f_id]), int(m.sensor_adr[t_id])
+        self._ft_site = int(m.sensor_objid[f_id])
+        self._ft_body = int(m.site_bodyid[self._ft_site])
+        self._hand_weight = m.body_subtreemass[self._ft_body] * m.opt.gravity  # world-frame force of gravity
+        self._eef_site = int(self.robot.eef_site_id["right"])
+        self._handle_site = int(env.door_handle_site_id)
+        self._door_root = int(m.body(env.door.root_body).id)
+        self._door_body = int(env.object_body_ids["door"])
+        self._hinge_adr = int(env.hinge_qpos_addr)
+        self._handle_adr = int(env.handle_qpos_addr)
+        self._arm_qpos = np.asarray(self.robot._ref_joint_pos_indexes)
+        self._arm_qvel = np.asarray(self.robot._ref_joint_vel_indexes)
+        self._grip_qpos = np.asarray(self.robot._ref_gripper_joint_pos_indexes["right"])
+        self._grip_qvel = np.asarray(self.robot._ref_gripper_joint_vel_indexes["right"])
+        # The Panda gripper's integrator starts as [0] and broadcasts to one value per finger on the first step.
+        self._n_grip = len(self._grip_qpos)
+        self.arm_controller = self.robot.part_controllers["right"]
+        self.layout = DoorStateLayout.for_model(m, self._n_grip, len(self._arm_qpos))
+        self._vel = np.zeros(6)
+
+    # -- TaskSim -----------------------------------------------------------------------------------------
+    def key_specs(self) -> dict[str, KeySpec]:
+        s = self.image_size
+        f32 = np.dtype(np.float32)
+        specs = {
+            "force_torque": KeySpec((WINDOW, 6), f32),
+            "velocity": KeySpec((6,), f32),
+            "observation": KeySpec((OBSERVATION_DIM,), f32),
+            "position": KeySpec((3,), f32),
+            "goal_position": KeySpec((3,), f32),
+            "handle_angle": KeySpec((1,), f32),
+            "progress_gt": KeySpec((1,), f32, 0.0, 1.0),
+            "success": KeySpec((1,), np.dtype(np.bool_)),
+            "sim_state": KeySpec((self.layout.n_bytes,), np.dtype(np.uint8), 0, 255),
+        }
+        if self.camera:
+            specs["pixels"] = KeySpec((s, s, 3), np.dtype(np.uint8), 0, 255)
+            specs["depth"] = KeySpec((s, s, 1), f32)
+        return specs
+
+    def reset(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        # robosuite draws the door placement and the joint noise from env.rng (its sampler keeps a reference).
+        self.env.rng = rng
+        self.env.placement_initializer.rng = rng
+        self.env.reset()
+        mujoco.mj_forward(self.model, self.data)
+        return self._start_episode()
+
+    def set_horizon(self, horizon: int) -> None:
+        """Change the episode length (``options["horizon"]`` follows), e.g. to replay a demo of that length."""
+        if int(horizon) < 1:
+            raise ValueError(f"horizon must be >= 1 step, got {horizon}")
+        self.horizon = int(horizon)
+        self.options["horizon"] = self.horizon
+        self.env.horizon = self.horizon
+
+    def reset_to(self, door_pos: np.ndarray, door_quat: np.ndarray, flat_state: np.ndarray) -> dict[str, np.ndarray]:
+        """Start an episode from a robosuite flat state ``[time, qpos, qvel]`` with the door at the given pose.
+
+        This is how robosuite replays its own demos (``sim.reset()``, ``set_state_from_flattened``, ``forward``).
+        """
+        flat_state = np.asarray(flat_state, dtype=np.float64).reshape(-1)
+        expected = 1 + self.model.nq + self.model.nv
+        if flat_state.size != expected:
+            raise ValueError(f"a Door flat state has {expected} numbers (time, qpos, qvel), got {flat_state.size}")
+        self.env.reset()
+        mujoco.mj_resetData(self.model, self.data)
+        self.model.body_pos[self._door_root] = door_pos
+        self.model.body_quat[self._door_root] = door_quat
+        self.env.sim.set_state_from_flattened(flat_state)
+        mujoco.mj_forward(self.model, self.data)
+        # robosuite's DataCollectionWrapper records after a deterministic reset: the controller's nullspace
+        # target is then the noiseless initial pose, not the recorded first pose.
+        self.arm_controller.initial_joint = np.array(self.robot.init_qpos, dtype=np.float64)
+        return self._start_episode()
+
+    def _start_episode(self) -> dict[str, np.ndarray]:
+        self.gripper.current_action = np.zeros_like(self.gripper.current_action)
+        self._ft[:] = self._ft_reading()
+        mujoco.mj_getState(self.model, self.data, self._pre, PRE_SPEC)
+        mujoco.mj_getState(self.model, self.data, self._inputs, INPUT_SPEC)
+        self._mode = 0
+        self._episode_step = 0
+        return self._observe()
+
+    def step(self, action: np.ndarray) -> StepResult:
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (self.action_dim,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"Door action must be 7 finite numbers in [-1, 1], got {action}")
+        action = np.clip(action, -1.0, 1.0)
+        self._substep = 0
+        if self.n_substeps == 1:
+            mujoco.mj_getState(self.model, self.data, self._pre, PRE_SPEC)
+        _, reward, _, _ = self.env.step(action)
+        mujoco.mj_getState(self.model, self.data, self._inputs, INPUT_SPEC)
+        self._mode = 1
+        self._episode_step += 1
+        obs = self._observe()
+        terminated = self.terminate_on_success and bool(obs["success"][0])
+        truncated = self._episode_step >= self.horizon and not terminated
+        return StepResult(obs=obs, reward=float(reward), terminated=terminated, truncated=truncated)
+
+    def set_state(self, sim_state: np.ndarray) -> dict[str, np.ndarray]:
+        st = self.layout.unpack(sim_state)
+        m, d, env = self.model, self.data, self.env
+        m.body_pos[self._door_root] = st.door_pos
+        m.body_quat[self._door_root] = st.door_quat
+        self.gripper.current_action = st.grip.copy()
+        self.arm_controller.initial_joint = st.nullspace.copy()
+        env.timestep, env.cur_time, env.done = st.rs_timestep, st.rs_cur_time, st.rs_done
+        self._episode_step, self._mode = st.episode_step, st.mode
+        self._ft[:] = st.ft
+        self._pre[:], self._inputs[:] = st.pre, st.inputs
+        mujoco.mj_setState(m, d, st.pre, PRE_SPEC)
+        mujoco.mj_setState(m, d, st.inputs, INPUT_SPEC)
+        if st.mode == 0:
+            mujoco.mj_forward(m, d)
+        else:  # replay the step's last substep: rebuilds derived data and the post-step state exactly
+            mujoco.mj_step1(m, d)
+            mujoco.mj_step2(m, d)
+        return self._observe()
+
+    def close(self) -> None:
+        self.env.close()
+
+    # -- per-substep hook and observations ---------------------------------------------------------------
+    def _on_substep(self, force: bool = False) -> None:
+        """Called by robosuite after every physics substep (replaces ``_update_observables``)."""
+        self._substep += 1
+        if self._substep == self.n_substeps - 1:
+            mujoco.mj_getState(self.model, self.data, self._pre, PRE_SPEC)
+        self._ft[:-1] = self._ft[1:]
+        self._ft[-1] = self._ft_reading()
+
+    def _ft_reading(self) -> np.ndarray:
+        """Wrist force and torque in the sensor frame, minus the weight of the hand and fingers below it."""
+        d = self.data
+        rot = d.site_xmat[self._ft_site].reshape(3, 3)
+        lever = d.subtree_com[self._ft_body] - d.site_xpos[self._ft_site]
+        out = np.empty(6)
+        out[:3] = d.sensordata[self._f_adr:self._f_adr + 3] + rot.T @ self._hand_weight
+        out[3:] = d.sensordata[self._t_adr:self._t_adr + 3] + rot.T @ np.cross(lever, self._hand_weight)
+        return out
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        m, d = self.model, self.data
+        eef = d.site_xpos[self._eef_site]
+        handle = d.site_xpos[self._handle_site]
+        quat_wxyz = np.empty(4)
+        mujoco.mju_mat2Quat(quat_wxyz, d.site_xmat[self._eef_site])
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._eef_site, self._vel, 0)
+        hinge = d.qpos[self._hinge_adr]
+        handle_q = d.qpos[self._handle_adr]
+        obs_vec = np.concatenate([
+            d.qpos[self._arm_qpos], d.qvel[self._arm_qvel], eef, quat_wxyz[[1, 2, 3, 0]], d.qpos[self._grip_qpos],
+            d.qvel[self._grip_qvel], handle, handle - eef, d.xpos[self._door_body], [hinge], [handle_q],
+        ])
+        state = DoorState(
+            mode=self._mode, episode_step=self._episode_step, rs_timestep=self.env.timestep,
+            rs_cur_time=self.env.cur_time, rs_done=self.env.done, door_pos=m.body_pos[self._door_root],
+            door_quat=m.body_quat[self._door_root], grip=np.broadcast_to(np.asarray(self.gripper.current_action, dtype=np.float64), (self._n_grip,)),
+            nullspace=np.asarray(self.arm_controller.initial_joint, dtype=np.float64), ft=self._ft, pre=self._pre, inputs=self._inputs,
+        )
+        f32 = np.float32
+        obs = {
+            "force_torque": self._ft.astype(f32),
+            "velocity": np.concatenate([self._vel[3:], self._vel[:3]]).astype(f32),
+            "observation": obs_vec.astype(f32),
+            "position": eef.astype(f32),
+            "goal_position": handle.astype(f32),
+            "handle_angle": np.array([handle_q], dtype=f32),
+            "progress_gt": np.array([np.clip(hinge / SUCCESS_HINGE, 0.0, 1.0)], dtype=f32),
+            "success": np.array([hinge > SUCCESS_HINGE]),
+            "sim_state": self.layout.pack(state),
+        }
+        if self.camera:
+            obs["pixels"], obs["depth"] = self.render()
+        return obs
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ``sideview`` camera as (``[H, W, 3]`` uint8 upright RGB, ``[H, W, 1]`` float32 metric depth)."""
+        if not self.camera:
+            raise RuntimeError("this DoorSim was built with camera=False; build it with camera=True to render")
+        s = self.image_size
+        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=CAMERA, depth=True)
+        depth = get_real_depth_map(self.env.sim, depth)
+        # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
+        return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth[::-1, :, None], dtype=np.float32)
+
+    # -- privileged state for scripted policies ------------------------------------------------------------
+    @property
+    def handle_pos(self) -> np.ndarray:
+        """World position of the handle site (a copy)."""
+        return self.data.site_xpos[self._handle_site].copy()
+
+    @property
+    def eef_pos(self) -> np.ndarray:
+        """World position of the grip site (a copy)."""
+        return self.data.site_xpos[self._eef_site].copy()
+
+    @property
+    def eef_rot(self) -> np.ndarray:
+        """World orientation of the grip site as a 3x3 matrix (a copy)."""
+        return self.data.site_xmat[self._eef_site].reshape(3, 3).copy()
+
+    @property
+    def hinge_angle(self) -> float:
+        return float(self.data.qpos[self._hinge_adr])
+
+    @property
+    def handle_angle(self) -> float:
+        return float(self.data.qpos[self._handle_adr])
+
+    @property
+    def door_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position and 3x3 orientation of the door's root body (its random placement)."""
+        return self.data.xpos[self._door_root].copy(), self.data.xmat[self._door_root].reshape(3, 3).copy()
+
+    def joint_frame(self, which: str) -> tuple[np.ndarray, np.ndarray]:
+        """World anchor and axis of the ``"hinge"`` or ``"latch"`` joint."""
+        names = {"hinge": self.env.door.joints[0], "latch": self.env.door.joints[1]}
+        if which not in names:
+            raise ValueError(f"joint must be 'hinge' or 'latch', got {which!r}")
+        j = self.model.joint(names[which]).id
+        return self.data.xanchor[j].copy(), self.data.xaxis[j].copy()
+
+
+class DoorEnv(SimEnv):
+    """robosuite Door (Panda, OSC_POSE, 20 Hz) as a TorchRL env with the tvr_rl key contract.
+
+    Keys: ``pixels``/``depth`` (``sideview`` camera, absent with ``camera=False``), ``force_torque`` [32, 6],
+    ``velocity`` [6], ``observation`` [36] (:data:`OBSERVATION_LAYOUT`), ``position`` (gripper),
+    ``goal_position`` (handle), ``handle_angle``, ``progress_gt``, ``success``, ``sim_state``.
+    The reward is robosuite's shaped Door reward.
+
+    Examples:
+        >>> env = DoorEnv(camera=False, seed=0)
+        >>> td = env.reset()
+        >>> td["observation"].shape
+        torch.Size([36])
+    """
+
+    def __init__(
+        self,
+        *,
+        image_size: int = 128,
+        camera: bool = True,
+        horizon: int = 300,
+        terminate_on_success: bool = False,
+        seed: int | None = None,
+        reflections: bool = True,
+        device=None,
+    ):
+        sim = DoorSim(
+            image_size=image_size, camera=camera, horizon=horizon, terminate_on_success=terminate_on_success,
+            reflections=reflections,
+        )
+        super().__init__(sim, seed=seed, device=device)
