@@ -1,1 +1,7 @@
-"""objectives"""
+"""Objectives of Section III-B: the hybrid temporal-enforcement / reconstruction loss."""
+
+from __future__ import annotations
+
+from tvr_rl.objectives.temporal import TemporalVariantLoss
+
+__all__ = ["TemporalVariantLoss"]

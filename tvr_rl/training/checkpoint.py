@@ -1,0 +1,148 @@
+"""Checkpoint layout, atomic writes, anchors :math:`h(s_0), h(s_g)`, and loading a trained model back.
+
+Layout of ``checkpoint.pt`` (a ``torch.save`` dict; ``FORMAT_VERSION`` = 1)::
+
+    {
+        "format_version": 1,
+        "step": int,                     # optimizer steps done
+        "config": dict,                  # the resolved training config (see tvr_rl.training.trainer.PRESETS)
+        "model_config": dict,            # TemporalVariantModel(**model_config) rebuilds the architecture
+        "model": state_dict,             # TemporalVariantModel weights
+        "optimizer": state_dict,         # Adam
+        "rng": {"torch": ByteTensor, "numpy": tuple, "python": tuple, "cuda": list[ByteTensor] | None},
+        "anchors": {"h_0": Tensor[latent_dim], "h_g": Tensor[latent_dim],       # mean over demos (Eq. (1))
+                    "h_0_per_demo": Tensor[D, latent_dim], "h_g_per_demo": Tensor[D, latent_dim]},
+        "metrics": {"loss": float, "loss_recon": float, "loss_temporal": float, "eval_spearman": float | None},
+        "elapsed_s": float,              # training wall time summed over resumed runs
+    }
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from tvr_rl.models.assembly import TemporalVariantModel
+
+FORMAT_VERSION = 1
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
+    """Write ``payload`` with ``torch.save`` atomically: a temporary file in the same folder, then ``os.replace``.
+
+    A kill during the write leaves the previous checkpoint intact.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        torch.save(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`; accepts the file or the training ``out_dir``."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}; pass the checkpoint.pt written by tvr_rl.training.train")
+    # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
+    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    version = ckpt.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ValueError(f"{path} has checkpoint format_version {version!r}; this code reads {FORMAT_VERSION}")
+    return ckpt
+
+
+def load_model(
+    path: str | os.PathLike, device: str | torch.device = "cpu"
+) -> tuple[TemporalVariantModel, dict[str, torch.Tensor]]:
+    """Rebuild the trained model (in eval mode) and its anchors from a checkpoint.
+
+    Args:
+        path: ``checkpoint.pt`` or the training ``out_dir``.
+        device: where to put the model and the anchors.
+
+    Returns:
+        ``(model, anchors)``; ``anchors["h_0"]`` and ``anchors["h_g"]`` are ``[latent_dim]`` (mean over demos),
+        ``anchors["h_0_per_demo"]`` / ``["h_g_per_demo"]`` are ``[D, latent_dim]``.
+
+    Examples:
+        >>> model, anchors = load_model("models/lap_joint")  # doctest: +SKIP
+        >>> h = make_embedding_module(model)(td)["embedding"]  # doctest: +SKIP
+        >>> p = 1 - (h - anchors["h_g"]).norm(dim=-1) / (anchors["h_0"] - anchors["h_g"]).norm()  # doctest: +SKIP
+    """
+    ckpt = load_checkpoint(path, map_location=device)
+    model = TemporalVariantModel(**ckpt["model_config"]).to(device)
+    model.load_state_dict(ckpt["model"])
+    model.eval()
+    anchors = {key: value.to(device) for key, value in ckpt["anchors"].items()}
+    return model, anchors
+
+
+def rng_state() -> dict[str, Any]:
+    """Every RNG the process uses (torch CPU and CUDA, numpy's global, python's ``random``)."""
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+    }
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore what :func:`rng_state` captured."""
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if state.get("cuda") is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def demo_endpoints(
+    demo: TensorDictBase, keys: Sequence[str]
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """First and last observation of one demo ``[T]``: ``s_0 = demo[0]``, ``s_g`` = ``demo[-1]["next"]`` if the demo
+    stores next observations (the state after the last action), else ``demo[-1]``."""
+    if demo.ndim != 1 or demo.shape[0] < 1:
+        raise ValueError(f"a demo must be a TensorDict of batch size [T] with T >= 1, got {tuple(demo.shape)}")
+    missing = [key for key in keys if key not in demo.keys()]
+    if missing:
+        raise KeyError(f"demo lacks {missing} (has {sorted(map(str, demo.keys()))}); the model reads {list(keys)}")
+    first = {key: demo[key][0] for key in keys}
+    last_step = demo[-1]
+    has_next = "next" in demo.keys() and all(key in last_step["next"].keys() for key in keys)
+    last = {key: (last_step["next"][key] if has_next else last_step[key]) for key in keys}
+    return first, last
+
+
+@torch.no_grad()
+def compute_anchors(model: TemporalVariantModel, demos: Sequence[TensorDictBase]) -> dict[str, torch.Tensor]:
+    """Anchor embeddings :math:`h(s_0)`, :math:`h(s_g)` of Eq. (1): per demo, and their mean over demos.
+
+    Returns:
+        ``{"h_0": [L], "h_g": [L], "h_0_per_demo": [D, L], "h_g_per_demo": [D, L]}`` on the CPU.
+    """
+    if len(demos) == 0:
+        raise ValueError("compute_anchors needs at least one demo; got an empty list")
+    device = next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    h0, hg = [], []
+    for demo in demos:
+        first, last = demo_endpoints(demo, model.static_keys)
+        h0.append(model.embed(**{k: v.to(device) for k, v in first.items()}))
+        hg.append(model.embed(**{k: v.to(device) for k, v in last.items()}))
+    model.train(was_training)
+    h0_all, hg_all = torch.stack(h0).cpu(), torch.stack(hg).cpu()
+    return {"h_0": h0_all.mean(0), "h_g": hg_all.mean(0), "h_0_per_demo": h0_all, "h_g_per_demo": hg_all}

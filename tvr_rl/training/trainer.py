@@ -1,0 +1,355 @@
+"""Representation training loop: TVFS pairs on disk -> ``checkpoint.pt`` (weights, anchors, resume state).
+
+Reads ``data_dir/pairs/`` (a TensorDict memmap ``[N]`` with ``pixels, depth, force_torque, velocity`` and the same
+under ``"next"``) and ``data_dir/meta.json``; writes ``out_dir/train.csv``, ``out_dir/config.json`` and
+``out_dir/checkpoint.pt`` (layout in :mod:`tvr_rl.training.checkpoint`). See ``docs/representation.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tqdm.auto import tqdm
+
+from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
+from tvr_rl.objectives.temporal import TemporalVariantLoss
+from tvr_rl.training.checkpoint import (
+    FORMAT_VERSION,
+    compute_anchors,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Under a minute on one CPU thread (64 px, batch 16, ~7 it/s); for tests and quick end-to-end checks.
+    "smoke": {"iterations": 200, "batch_size": 16, "image_size": 64, "eval_every": 100, "checkpoint_every": 100},
+    # ~7-8 min on one CPU thread (64 px, batch 32, ~3.5 it/s); images of any size are resized to 64 inside the model.
+    "default": {"iterations": 1500, "batch_size": 32, "image_size": 64, "eval_every": 250, "checkpoint_every": 250},
+    # Section IV: 256x256 RGB-D, ~5,000 iterations (a GPU is advised).
+    "paper": {"iterations": 5000, "batch_size": 64, "image_size": 256, "eval_every": 500, "checkpoint_every": 500},
+}
+"""Named defaults for :func:`train`; an explicit argument always wins over the preset."""
+
+_COMMON_DEFAULTS: dict[str, Any] = {
+    "lr": 1e-3,
+    "lambda_temporal": 10.0,  # the paper's lambda (Section III-B)
+    "latent_dim": 64,  # the paper's embedding size
+    "modalities": "rgbd",
+    "depth_scale": 2.0,
+    "log_every": 10,
+}
+
+# Changing one of these mid-run would silently train a different model; anything else may change on resume.
+_RESUME_FIXED = ("modalities", "latent_dim", "image_size", "depth_scale", "batch_size", "lr", "lambda_temporal", "seed")
+
+CSV_COLUMNS = ("step", "loss", "loss_recon", "loss_temporal", "lr", "it_per_s", "elapsed_s", "eval_spearman")
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns."""
+
+    checkpoint: Path  # out_dir / "checkpoint.pt"
+    step: int  # optimizer steps done in total
+    metrics: dict[str, float | None]  # last loss, loss_recon, loss_temporal, eval_spearman
+
+
+def resolve_config(preset: str = "default", **overrides: Any) -> dict[str, Any]:
+    """The full training config: common defaults, then the ``preset``, then every override that is not ``None``.
+
+    Raises:
+        ValueError: on an unknown preset or option, listing the valid ones.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    config: dict[str, Any] = {**_COMMON_DEFAULTS, "preset": preset, "seed": 0, "device": "auto", **PRESETS[preset]}
+    unknown = sorted(set(overrides) - set(config))
+    if unknown:
+        raise ValueError(f"unknown training option(s) {unknown}; valid ones are {sorted(config)}")
+    config.update({key: value for key, value in overrides.items() if value is not None})
+    for key in ("iterations", "batch_size", "eval_every", "checkpoint_every", "log_every"):
+        if int(config[key]) < 1:
+            raise ValueError(f"{key} must be >= 1, got {config[key]}")
+    if config["lr"] <= 0:
+        raise ValueError(f"lr must be > 0, got {config['lr']}")
+    return config
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``"auto"`` -> CUDA when present, else CPU; anything else as ``torch.device`` reads it."""
+    if str(device) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def batch_indices(seed: int, step: int, n: int, batch_size: int) -> torch.Tensor:
+    """Indices of the batch at ``step``: a function of ``(seed, step)`` only, so a resumed run draws the same ones.
+
+    Without replacement inside a batch (with replacement only when ``batch_size > n``); sorted, so reads from
+    the memmap go forward through the file.
+    """
+    rng = np.random.default_rng([int(seed), int(step)])
+    idx = rng.choice(n, size=batch_size, replace=batch_size > n)
+    return torch.from_numpy(np.sort(idx))
+
+
+def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
+    """Open ``data_dir/pairs`` as a memmap (nothing is read yet) and ``data_dir/meta.json`` (``{}`` if absent)."""
+    data_dir = Path(data_dir)
+    pairs_dir = data_dir / "pairs"
+    if not pairs_dir.is_dir():
+        raise FileNotFoundError(
+            f"no pair dataset at {pairs_dir}; create one with `tvr-rl sample --out {data_dir}` "
+            "(a TensorDict memmap [N] with s_t keys and ('next', key))"
+        )
+    pairs = TensorDict.load_memmap(pairs_dir)
+    if pairs.ndim != 1 or pairs.shape[0] < 1:
+        raise ValueError(f"{pairs_dir} must hold a TensorDict of batch size [N] with N >= 1, got {tuple(pairs.shape)}")
+    have = set(pairs.keys(True, True))
+    need = [*keys, *(("next", key) for key in keys if key not in DYNAMIC_KEYS)]
+    missing = [key for key in need if key not in have]
+    if missing:
+        raise KeyError(f"{pairs_dir} lacks {missing} (has {sorted(map(str, have))}); pick modalities the data holds")
+    meta_path = data_dir / "meta.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    return pairs.select(*need), meta
+
+
+def _load_demos(demos: str | os.PathLike | Sequence[TensorDictBase]) -> list[TensorDictBase]:
+    if isinstance(demos, (str, os.PathLike)):
+        from tvr_rl.demos import load_demos  # lazy: the demos package pulls in the simulators
+
+        demos = load_demos(demos)
+    demos = list(demos)
+    if not demos:
+        raise ValueError("train needs at least one demo for the anchors h(s_0), h(s_g) of Eq. (1); got none")
+    return demos
+
+
+@torch.no_grad()
+def progress_spearman(
+    model: TemporalVariantModel, demos: Sequence[TensorDictBase], anchors: dict[str, torch.Tensor]
+) -> float:
+    """Mean over demos of Spearman's rank correlation between the progress of Eq. (1) and time along the demo.
+
+    1.0 means the learned progress rises monotonically along every demo; NaN if it is constant.
+    """
+    from scipy.stats import spearmanr
+
+    device = next(model.parameters()).device
+    h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
+    scale = (h_0 - h_g).norm().clamp_min(1e-8)
+    was_training = model.training
+    model.eval()
+    scores = []
+    for demo in demos:
+        frames = demo.select(*model.static_keys)
+        h = torch.cat([model.embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(64)])
+        p = 1 - (h - h_g).norm(dim=-1) / scale  # Eq. (1)
+        if len(p) > 1 and p.std() > 0:
+            scores.append(float(spearmanr(np.arange(len(p)), p.cpu().numpy()).statistic))
+    model.train(was_training)
+    return float(np.mean(scores)) if scores else math.nan
+
+
+def _truncate_csv(path: Path, step: int) -> None:
+    """Drop rows logged after ``step`` (a run killed after its last checkpoint logged steps it will redo)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
+        writer.writeheader()
+        writer.writerows(row for row in rows if int(row["step"]) <= step)
+
+
+def train(
+    data_dir: str | os.PathLike,
+    demos: str | os.PathLike | Sequence[TensorDictBase],
+    out_dir: str | os.PathLike,
+    *,
+    preset: str = "default",
+    iterations: int | None = None,
+    batch_size: int | None = None,
+    lr: float | None = None,
+    lambda_temporal: float | None = None,
+    latent_dim: int | None = None,
+    modalities: str | None = None,
+    image_size: int | None = None,
+    depth_scale: float | None = None,
+    device: str | torch.device | None = None,
+    seed: int | None = None,
+    eval_every: int | None = None,
+    checkpoint_every: int | None = None,
+    log_every: int | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+) -> TrainResult:
+    """Train :math:`\\mathbf{E^s}, \\mathbf{\\bar E^d}, \\mathbf{D^s}` with the hybrid loss (Section III-B, Eq. (8)).
+
+    Args:
+        data_dir: folder with ``pairs/`` (TensorDict memmap ``[N]``) and ``meta.json``.
+        demos: a demo folder (read with :func:`tvr_rl.demos.load_demos`) or a list of TensorDicts ``[T]``; their
+            first and last observations give the anchors :math:`h(s_0), h(s_g)` (Eq. (1)).
+        out_dir: receives ``train.csv``, ``config.json`` and ``checkpoint.pt``.
+        preset: ``"smoke"``, ``"default"`` or ``"paper"`` (see :data:`PRESETS`); the arguments below override it
+            when not ``None``.
+        iterations: total optimizer steps (a resumed run continues up to it).
+        batch_size: pairs per step.
+        lr: Adam learning rate.
+        lambda_temporal: :math:`\\lambda` of Eq. (8) (10 in the paper).
+        latent_dim: embedding size (64 in the paper).
+        modalities: ``"rgb"``, ``"depth"`` or ``"rgbd"``.
+        image_size: working resolution 64, 128 or 256 (images of another size are resized inside the model).
+        depth_scale: metres mapped to 1.0 in the depth normalisation.
+        device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``, ...
+        seed: seeds the weights and the batch order (batch ``k`` is a function of ``(seed, k)``).
+        eval_every: steps between evaluations (progress-vs-time Spearman on the demos, column ``eval_spearman``).
+        checkpoint_every: steps between checkpoints (one is always written at the end).
+        log_every: steps between CSV rows.
+        resume: continue from ``out_dir/checkpoint.pt`` if present (bit-exact on CPU); ``False`` starts over and
+            overwrites ``out_dir``'s log and checkpoint.
+        progress: show a tqdm bar (loss, it/s).
+        on_step: called as ``on_step(step, losses)`` after every step (for tests and custom monitoring).
+
+    Returns:
+        :class:`TrainResult` with the checkpoint path, the step reached and the last metrics.
+    """
+    config = resolve_config(
+        preset,
+        iterations=iterations,
+        batch_size=batch_size,
+        lr=lr,
+        lambda_temporal=lambda_temporal,
+        latent_dim=latent_dim,
+        modalities=modalities,
+        image_size=image_size,
+        depth_scale=depth_scale,
+        device=None if device is None else str(device),
+        seed=seed,
+        eval_every=eval_every,
+        checkpoint_every=checkpoint_every,
+        log_every=log_every,
+    )
+    dev = resolve_device(config["device"])
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt_path, csv_path = out_dir / "checkpoint.pt", out_dir / "train.csv"
+
+    torch.manual_seed(config["seed"])  # the only randomness: the initial weights
+    model = TemporalVariantModel(
+        modalities=config["modalities"],
+        latent_dim=config["latent_dim"],
+        image_size=config["image_size"],
+        depth_scale=config["depth_scale"],
+    ).to(dev)
+    loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
+    pairs, meta = load_pairs(data_dir, model.in_keys)
+    demo_list = _load_demos(demos)
+    config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
+
+    step, elapsed = 0, 0.0
+    metrics: dict[str, float | None] = {}
+    if resume and ckpt_path.is_file():
+        ckpt = load_checkpoint(ckpt_path, map_location=dev)
+        changed = {k: (ckpt["config"][k], config[k]) for k in _RESUME_FIXED if ckpt["config"].get(k) != config[k]}
+        if changed:
+            raise ValueError(
+                f"{ckpt_path} was trained with other settings {{option: (checkpoint, now)}} = {changed}; "
+                "pass the checkpoint's values, another out_dir, or resume=False to start over"
+            )
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        set_rng_state(ckpt["rng"])
+        step, elapsed, metrics = ckpt["step"], ckpt.get("elapsed_s", 0.0), ckpt.get("metrics", {})
+        if csv_path.is_file():
+            _truncate_csv(csv_path, step)
+    else:  # a fresh start: stale files would be mistaken for this run's
+        csv_path.unlink(missing_ok=True)
+        ckpt_path.unlink(missing_ok=True)
+    (out_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "format_version": FORMAT_VERSION,
+                "step": step,
+                "config": config,
+                "model_config": model.config,
+                "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "rng": rng_state(),
+                "anchors": compute_anchors(model, demo_list),
+                "metrics": metrics,
+                "elapsed_s": elapsed,
+            },
+        )
+
+    new_file = not csv_path.is_file()
+    csv_file = open(csv_path, "a", newline="")
+    writer = csv.DictWriter(csv_file, fieldnames=CSV_COLUMNS)
+    if new_file:
+        writer.writeheader()
+        csv_file.flush()
+    bar = tqdm(total=config["iterations"], initial=step, disable=not progress, desc="train", dynamic_ncols=True)
+    model.train()
+    n, total = int(pairs.shape[0]), int(config["iterations"])
+    t_row, step_row = time.perf_counter(), step
+    try:
+        while step < total:
+            t0 = time.perf_counter()
+            batch = pairs[batch_indices(config["seed"], step, n, config["batch_size"])].to(dev)
+            losses = loss_fn(batch)
+            optimizer.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            optimizer.step()
+            step += 1
+            elapsed += time.perf_counter() - t0
+            bar.update(1)
+
+            log_now = step % config["log_every"] == 0 or step == total
+            eval_now = step % config["eval_every"] == 0 or step == total
+            if log_now or eval_now or on_step is not None:
+                metrics = {key: float(value.detach()) for key, value in losses.items()}
+                metrics["eval_spearman"] = None
+            if eval_now:
+                metrics["eval_spearman"] = progress_spearman(model, demo_list, compute_anchors(model, demo_list))
+            if log_now or eval_now:
+                now = time.perf_counter()
+                row = {
+                    "step": step,
+                    **{key: f"{metrics[key]:.6g}" for key in ("loss", "loss_recon", "loss_temporal")},
+                    "lr": config["lr"],
+                    "it_per_s": f"{(step - step_row) / max(now - t_row, 1e-9):.4g}",
+                    "elapsed_s": f"{elapsed:.2f}",
+                    "eval_spearman": "" if metrics["eval_spearman"] is None else f"{metrics['eval_spearman']:.4f}",
+                }
+                writer.writerow(row)
+                csv_file.flush()
+                t_row, step_row = now, step
+                bar.set_postfix(loss=row["loss"], temporal=row["loss_temporal"], refresh=False)
+            if step % config["checkpoint_every"] == 0 or step == total:
+                checkpoint()
+            if on_step is not None:
+                on_step(step, metrics)
+    finally:
+        bar.close()
+        csv_file.close()
+    if not ckpt_path.is_file():  # resumed with nothing left to do, from a run whose checkpoint is gone
+        checkpoint()
+    return TrainResult(checkpoint=ckpt_path, step=step, metrics=metrics)
