@@ -22,3 +22,19 @@ def lap_joint_demos(tmp_path_factory):
         record_demos("lap_joint", policy, root / policy, episodes=1, seed=3, env_options={"image_size": 64}, progress=False)
         out[policy] = root / policy
     return out
+
+
+@pytest.fixture(scope="session")
+def smoke_checkpoint(tmp_path_factory, lap_joint_demos):
+    """A reward model trained for a few iterations (64 px, rgbd), anchored on a real expert demo.
+
+    Its pair dataset is the trainer's synthetic moving square until a test needs TVFS data: the
+    reward tests check plumbing (keys, specs, batching), not reward quality.
+    """
+    from tvr_rl.training import train
+    from tvr_rl.training.synthetic import write_square_pairs
+
+    root = tmp_path_factory.mktemp("smoke_model")
+    data = write_square_pairs(root / "data", episodes=2, length=6, image_size=64)
+    result = train(data, lap_joint_demos["expert"], root / "model", preset="smoke", iterations=3, batch_size=4, progress=False)
+    return result.checkpoint

@@ -1,1 +1,24 @@
-"""rewards"""
+"""Rewards: the learned ProgressRewardTransform (Eq. (1)), the distance and sparse baselines, metrics."""
+
+from tvr_rl.rewards.progress import latent_distance, progress
+from tvr_rl.rewards.transforms import (
+    DISTANCE_GAMMA,
+    ENV_REWARD_KEY,
+    REWARDS,
+    DistanceRewardTransform,
+    ProgressRewardTransform,
+    SparseRewardTransform,
+    make_reward_transform,
+)
+
+__all__ = [
+    "DISTANCE_GAMMA",
+    "ENV_REWARD_KEY",
+    "REWARDS",
+    "DistanceRewardTransform",
+    "ProgressRewardTransform",
+    "SparseRewardTransform",
+    "latent_distance",
+    "make_reward_transform",
+    "progress",
+]

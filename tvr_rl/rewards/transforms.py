@@ -1,0 +1,275 @@
+"""The three rewards of the paper's comparison as TorchRL transforms: dense (learned), distance, sparse.
+
+Each reads observations of ``("next", ...)`` and writes the reward under ``out_key`` (default
+``"reward"``); when it overwrites ``"reward"`` it keeps the env's own reward as ``"env_reward"``, and
+``progress_gt`` / ``success`` pass through untouched, so runs always compare on the same yardstick.
+``forward(td)`` relabels stored transitions (``td`` with root and ``"next"`` observations) with the
+values the transform gives online.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+
+from tvr_rl.rewards.progress import DISTANCES, latent_distance, progress
+
+ENV_REWARD_KEY = "env_reward"
+# gamma of the distance baseline per task, so that the reward starts near -1 (recipes pass it).
+DISTANCE_GAMMA = {"lap_joint": 10.0, "door": 2.0}
+
+
+def _base_task(env) -> str | None:
+    """The tvr_rl task under ``env`` when it can be known without starting workers (else None)."""
+    from torchrl.envs import TransformedEnv
+
+    from tvr_rl.envs.base import SimEnv
+
+    while isinstance(env, TransformedEnv):
+        env = env.base_env
+    return env.task if isinstance(env, SimEnv) else None
+
+
+class _ObservationReward(Transform):
+    """Base: a reward computed from observations, written at step time (and by ``forward``)."""
+
+    def __init__(self, in_keys: Sequence[str], out_key: str = "reward"):
+        super().__init__(in_keys=list(in_keys), out_keys=[out_key])
+        self.out_key = out_key
+
+    # -- what a subclass defines
+    def _reward(self, tensordict: TensorDictBase | None, next_tensordict: TensorDictBase) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _extra_reset(self, tensordict_reset: TensorDictBase) -> None:
+        """Keys a subclass writes at reset (so that they are in every observation)."""
+
+    def _extra_specs(self, observation_spec: Composite) -> None:
+        """Specs of what ``_extra_reset`` and ``_reward`` write besides the reward."""
+
+    # -- TorchRL plumbing
+    def _write(self, tensordict, next_tensordict) -> TensorDictBase:
+        for key in self.in_keys:
+            if key not in next_tensordict.keys():
+                raise KeyError(f"{type(self).__name__} reads {key!r}, which is missing; keys present: {sorted(next_tensordict.keys())}")
+        reward = self._reward(tensordict, next_tensordict)
+        if self.out_key == "reward" and "reward" in next_tensordict.keys():
+            next_tensordict.set(ENV_REWARD_KEY, next_tensordict.get("reward"))
+        next_tensordict.set(self.out_key, reward.to(torch.float32))
+        return next_tensordict
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._write(tensordict, next_tensordict)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if self.out_key == "reward":
+            tensordict_reset.set(ENV_REWARD_KEY, torch.zeros((*tensordict_reset.batch_size, 1), device=tensordict_reset.device))
+        self._extra_reset(tensordict_reset)
+        return tensordict_reset
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Relabel stored transitions: ``tensordict`` holds s_t at the root and s_{t+1} under ``"next"``."""
+        self._write(tensordict, tensordict.get("next"))
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        missing = [key for key in self.in_keys if key not in observation_spec.keys(True, True)]
+        if missing:
+            raise ValueError(
+                f"{type(self).__name__} reads {missing}, which the env does not emit; "
+                f"its observation keys are {sorted(observation_spec.keys(True, True))}"
+            )
+        batch, device = observation_spec.shape, observation_spec.device
+        if self.out_key == "reward":
+            observation_spec[ENV_REWARD_KEY] = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=device)
+        self._extra_specs(observation_spec)
+        return observation_spec
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        batch = reward_spec.shape
+        reward_spec[self.out_key] = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=reward_spec.device)
+        return reward_spec
+
+
+class ProgressRewardTransform(_ObservationReward):
+    """The learned dense reward: p = 1 - d(h(s), h(s_g)) / d(h(s_0), h(s_g))  (Eq. (1)).
+
+    Args:
+        embedding: a ``TensorDictModule`` reading the static modalities (its ``in_keys``) and writing
+            ``"embedding"`` ``[..., Z]`` (``tvr_rl.models.make_embedding_module``).
+        h_0, h_g: the start and goal anchors ``[Z]`` (saved in the checkpoint).
+        out_key: where the reward goes (``"reward"``: the env's own moves to ``"env_reward"``).
+        distance: ``"l2"`` or ``"cosine"``.
+        mode: ``"progress"`` (reward p_{t+1}) or ``"delta"`` (p_{t+1} - p_t, potential-based shaping).
+        clip: optional ``(low, high)`` applied to the reward before ``scale``.
+        scale: multiplies the reward.
+        task: the task the model was trained on; attaching to an env of another task raises.
+
+    Every observation also carries ``"progress"`` ``[1]``, p of that state. The encoder runs in eval
+    mode under ``no_grad``; outside a ``ParallelEnv`` it encodes the whole batch in one forward pass.
+
+    Examples:
+        >>> from tvr_rl.envs import make_env
+        >>> from torchrl.envs import TransformedEnv
+        >>> reward = ProgressRewardTransform.from_checkpoint("models/lap_joint")  # doctest: +SKIP
+        >>> env = TransformedEnv(make_env("lap_joint", image_size=64), reward)  # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        embedding: torch.nn.Module,
+        h_0: torch.Tensor,
+        h_g: torch.Tensor,
+        *,
+        out_key: str = "reward",
+        distance: str = "l2",
+        mode: str = "progress",
+        clip: tuple[float, float] | None = None,
+        scale: float = 1.0,
+        task: str | None = None,
+        progress_key: str = "progress",
+    ):
+        if distance not in DISTANCES:
+            raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
+        if mode not in ("progress", "delta"):
+            raise ValueError(f"mode must be 'progress' or 'delta', got {mode!r}")
+        if clip is not None and not clip[0] < clip[1]:
+            raise ValueError(f"clip must be (low, high) with low < high, got {clip}")
+        h_0, h_g = torch.as_tensor(h_0, dtype=torch.float32), torch.as_tensor(h_g, dtype=torch.float32)
+        span = float(latent_distance(h_0, h_g, distance))
+        if not span > 1e-6:
+            raise ValueError(
+                f"the anchors coincide: d(h(s_0), h(s_g)) = {span:.3g} under {distance!r}, so Eq. (1) is undefined; "
+                "retrain the model (or use demos whose first and last observations differ)"
+            )
+        in_keys = [k if isinstance(k, str) else k[0] for k in embedding.in_keys]
+        super().__init__(in_keys, out_key)
+        self.embedding = embedding.eval()
+        self.embedding.requires_grad_(False)
+        self.register_buffer("h_0", h_0)
+        self.register_buffer("h_g", h_g)
+        self.distance, self.mode, self.clip, self.scale = distance, mode, clip, float(scale)
+        self.task = task
+        self.progress_key = progress_key
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, device=None, **options) -> ProgressRewardTransform:
+        """Build the transform from a ``tvr-rl train`` checkpoint (file or directory)."""
+        from tvr_rl.models import make_embedding_module
+        from tvr_rl.training import load_checkpoint, load_model
+
+        model, anchors = load_model(path, device=device or "cpu")
+        config = load_checkpoint(path)["config"]
+        task = options.pop("task", None) or (config.get("data_meta") or {}).get("task")
+        transform = cls(make_embedding_module(model), anchors["h_0"], anchors["h_g"], task=task, **options)
+        return transform if device is None else transform.to(device)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.embedding.eval()  # a reward model never trains inside an env
+        return self
+
+    def set_container(self, container) -> None:
+        super().set_container(container)
+        env_task = _base_task(self.parent) if self.parent is not None else None
+        if self.task is not None and env_task is not None and env_task != self.task:
+            raise ValueError(f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}")
+
+    @torch.no_grad()
+    def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``."""
+        h = self.embedding(tensordict.select(*self.in_keys).to(self.h_0.device))["embedding"]
+        return progress(h, self.h_0, self.h_g, self.distance).unsqueeze(-1).to(tensordict.device)
+
+    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
+        p_next = self.progress_of(next_tensordict)
+        next_tensordict.set(self.progress_key, p_next)
+        if self.mode == "progress":
+            reward = p_next
+        else:
+            p_now = tensordict.get(self.progress_key, None) if tensordict is not None else None
+            if p_now is None:
+                p_now = self.progress_of(tensordict)
+            reward = p_next - p_now
+        if self.clip is not None:
+            reward = reward.clamp(*self.clip)
+        return reward * self.scale
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.mode == "delta":
+            tensordict.set(self.progress_key, self.progress_of(tensordict))
+        return super().forward(tensordict)
+
+    def _extra_reset(self, tensordict_reset: TensorDictBase) -> None:
+        tensordict_reset.set(self.progress_key, self.progress_of(tensordict_reset))
+
+    def _extra_specs(self, observation_spec: Composite) -> None:
+        batch = observation_spec.shape
+        observation_spec[self.progress_key] = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device)
+
+
+class DistanceRewardTransform(_ObservationReward):
+    """The hand-crafted baseline: -gamma * ||x_t - x_g||_2 (paper, Sec. IV-B).
+
+    Args:
+        position_key, goal_key: the two ``[3]`` keys (our tasks emit ``position`` and ``goal_position``).
+        gamma: the scale (per-task values in ``DISTANCE_GAMMA``: 10 for the lap joint, whose start
+            is ~0.1 m from the seat, 2 for the door).
+        out_key: where the reward goes.
+    """
+
+    def __init__(self, position_key: str = "position", goal_key: str = "goal_position", *, gamma: float = 10.0, out_key: str = "reward"):
+        if not gamma > 0:
+            raise ValueError(f"gamma must be > 0, got {gamma}")
+        super().__init__([position_key, goal_key], out_key)
+        self.position_key, self.goal_key = position_key, goal_key
+        self.gamma = float(gamma)
+
+    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
+        gamma = self.gamma
+        x, goal = next_tensordict.get(self.position_key), next_tensordict.get(self.goal_key)
+        return -gamma * (x - goal).norm(dim=-1, keepdim=True)
+
+
+class SparseRewardTransform(_ObservationReward):
+    """The sparse baseline: ``scale`` on success, else 0 — the only reward that reads ``success``."""
+
+    def __init__(self, success_key: str = "success", *, scale: float = 1.0, out_key: str = "reward"):
+        super().__init__([success_key], out_key)
+        self.success_key, self.scale = success_key, float(scale)
+
+    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
+        return next_tensordict.get(self.success_key).to(torch.float32) * self.scale
+
+
+REWARDS = ("dense", "distance", "sparse")
+
+
+def make_reward_transform(
+    kind: str, *, task: str | None = None, reward_model: str | os.PathLike | None = None, device=None, **options
+) -> Transform:
+    """The reward transform of the comparison by name: ``dense`` (needs ``reward_model``), ``distance``, ``sparse``.
+
+    ``task`` picks the distance baseline's ``gamma`` (``DISTANCE_GAMMA``) and is checked against the
+    reward model's task for ``dense``.
+    """
+    if kind == "dense":
+        if reward_model is None:
+            raise ValueError("reward 'dense' needs reward_model=<checkpoint of tvr-rl train>")
+        if not os.path.exists(reward_model):
+            raise FileNotFoundError(f"reward model {reward_model} does not exist; train one with `tvr-rl train`")
+        transform = ProgressRewardTransform.from_checkpoint(reward_model, device=device, **options)
+        if task is not None and transform.task is not None and transform.task != task:
+            raise ValueError(f"reward model {reward_model} was trained on task {transform.task!r}, not {task!r}")
+        return transform
+    if kind == "distance":
+        options.setdefault("gamma", DISTANCE_GAMMA.get(task, 10.0))
+        return DistanceRewardTransform(**options)
+    if kind == "sparse":
+        return SparseRewardTransform(**options)
+    raise ValueError(f"unknown reward {kind!r}; valid rewards: {list(REWARDS)}")
