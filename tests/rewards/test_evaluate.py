@@ -1,0 +1,113 @@
+"""``evaluate`` end to end on real lap-joint demos (64 px) with a briefly trained model."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+import torch
+
+from tvr_rl.demos.storage import load_demos
+from tvr_rl.models import TemporalVariantModel
+from tvr_rl.rewards.evaluate import FIGURES, check_demo_matches_model, evaluate
+from tvr_rl.training import train
+from tvr_rl.training.checkpoint import FORMAT_VERSION, compute_anchors, save_checkpoint
+from tvr_rl.training.synthetic import write_square_pairs
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+KEYS = {
+    "voc",
+    "voc_per_demo",
+    "corr_progress_gt",
+    "auroc",
+    "monotonicity",
+    "final_p_success",
+    "final_p_failure",
+    "n_demos",
+    "n_failures",
+    "model",
+    "step",
+}
+
+
+@pytest.fixture(scope="module")
+def trained(lap_joint_demos, tmp_path_factory):
+    """A model trained for a few steps (synthetic pairs; anchors from the real expert demo)."""
+    root = tmp_path_factory.mktemp("evaluate_model")
+    data = write_square_pairs(root / "pairs", episodes=2, length=8, image_size=64)
+    result = train(data, lap_joint_demos["expert"], root / "model", preset="smoke", iterations=4, batch_size=8,
+                   latent_dim=16, progress=False)  # fmt: skip
+    return result
+
+
+def test_evaluate_writes_metrics_figures_and_csv(trained, lap_joint_demos, tmp_path):
+    out = tmp_path / "report"
+    metrics = evaluate(trained.checkpoint.parent, lap_joint_demos["expert"], out, failures=lap_joint_demos["failing"])
+
+    on_disk = json.loads((out / "metrics.json").read_text())
+    assert on_disk == metrics
+    assert KEYS <= set(on_disk)
+    assert on_disk["n_demos"] == 1 and on_disk["n_failures"] == 1
+    assert on_disk["step"] == 4 and on_disk["model"] == str(trained.checkpoint)
+    assert -1.0 <= on_disk["voc"] <= 1.0 and len(on_disk["voc_per_demo"]) == 1
+    assert -1.0 <= on_disk["corr_progress_gt"] <= 1.0
+    assert 0.0 <= on_disk["monotonicity"] <= 1.0
+    assert 0.0 <= on_disk["auroc"] <= 1.0
+    assert len(on_disk["final_p_success"]) == 1 and len(on_disk["final_p_failure"]) == 1
+    # the anchors come from this very expert demo, so p runs from 0 to 1 along it (Eq. (1))
+    assert on_disk["final_p_success"][0] == pytest.approx(1.0, abs=1e-4)
+    assert all(math.isfinite(v) for v in on_disk["final_p_failure"])
+
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 1000
+
+    with open(out / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    lengths = {t["name"]: t["length"] for t in on_disk["trajectories"]}
+    assert {r["trajectory"] for r in rows} == set(lengths)
+    for name, length in lengths.items():  # T + 1 rows: the demo's observations and the final next one
+        assert sum(r["trajectory"] == name for r in rows) == length
+    assert rows[0]["t"] == "0" and rows[0]["env_reward"] == "" and rows[1]["env_reward"] != ""
+    assert not any(p.name.startswith(".") for p in out.iterdir())  # no temporaries left behind
+
+
+def test_auroc_is_null_with_a_reason_without_failures(trained, lap_joint_demos, tmp_path):
+    metrics = evaluate(trained.checkpoint, lap_joint_demos["expert"], tmp_path / "r")
+    assert metrics["auroc"] is None and "failures=" in metrics["auroc_reason"]
+    assert metrics["n_failures"] == 0 and metrics["final_p_failure"] == []
+    assert all((tmp_path / "r" / name).is_file() for name in FIGURES)
+
+
+def test_missing_model_says_how_to_make_one(lap_joint_demos, tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"nowhere.*tvr-rl train"):
+        evaluate(tmp_path / "nowhere", lap_joint_demos["expert"], tmp_path / "r")
+
+
+def test_bad_distance(trained, lap_joint_demos, tmp_path):
+    with pytest.raises(ValueError, match="distance must be one of"):
+        evaluate(trained.checkpoint, lap_joint_demos["expert"], tmp_path / "r", distance="manhattan")
+
+
+def test_model_of_another_image_size_is_refused(lap_joint_demos, tmp_path):
+    demos = load_demos(lap_joint_demos["expert"])
+    model = TemporalVariantModel("rgbd", latent_dim=8, image_size=128)
+    save_checkpoint(
+        tmp_path / "checkpoint.pt",
+        {"format_version": FORMAT_VERSION, "step": 0, "config": {}, "model_config": model.config,
+         "model": model.state_dict(), "anchors": compute_anchors(model, demos)},
+    )  # fmt: skip
+    with pytest.raises(ValueError, match=r"128x128.*64x64"):
+        evaluate(tmp_path, lap_joint_demos["expert"], tmp_path / "r")
+    metrics = evaluate(tmp_path, lap_joint_demos["expert"], tmp_path / "r", allow_resize=True)
+    assert metrics["n_demos"] == 1
+
+
+def test_model_of_other_modalities_is_refused(lap_joint_demos):
+    demo = load_demos(lap_joint_demos["expert"])[0].exclude("depth")
+    with pytest.raises(ValueError, match=r"'rgbd'.*only \['pixels'\]"):
+        check_demo_matches_model(TemporalVariantModel("rgbd", latent_dim=8, image_size=64), demo, "d0", False)
+    torch.manual_seed(0)
+    check_demo_matches_model(TemporalVariantModel("rgb", latent_dim=8, image_size=64), demo, "d0", False)

@@ -1,0 +1,369 @@
+"""``tvr-rl evaluate``: the quality of a learned dense reward on demos, as numbers and as the paper's figures.
+
+Runs a trained model over recorded demos (and, optionally, failed trajectories), computes the progress p of
+Eq. (1) for every observation and writes to ``out_dir``::
+
+    metrics.json                      # see evaluate() for the keys
+    progress.csv                      # one row per observation: trajectory, t, p, progress_gt, rewards
+    progress_success_vs_failure.png   # p along a successful and a failed trajectory (paper Fig. 4, lap joint)
+    progress_vs_handcrafted.png       # p against hand-crafted rewards along one demo (paper Fig. 5, door)
+
+Examples:
+    >>> metrics = evaluate("models/lap_joint", "demos/lap_joint", "reports/lap_joint",
+    ...                    failures="demos/lap_joint_failing")  # doctest: +SKIP
+    >>> metrics["voc"], metrics["auroc"]  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from tvr_rl.rewards.metrics import (
+    auroc,
+    correlation_with_ground_truth,
+    demo_observations,
+    monotonicity_rate,
+    progress_along_demo,
+    value_order_correlation,
+)
+from tvr_rl.rewards.progress import DISTANCES
+
+FIGURES = ("progress_success_vs_failure.png", "progress_vs_handcrafted.png")
+CSV_COLUMNS = ("trajectory", "source", "policy", "success", "t", "p", "progress_gt", "env_reward", "distance_reward")
+
+
+@dataclass
+class Trajectory:
+    """One evaluated demo: the learned progress and the env's yardsticks on its ``T + 1`` observations."""
+
+    name: str  # "<folder>/<demo_dir>"
+    source: str  # "demos" or "failures"
+    policy: str  # meta["policy"]: expert / inexpert / failing / ...
+    success: bool  # meta["success"] (ground truth)
+    p: np.ndarray  # [T + 1] learned progress, Eq. (1)
+    progress_gt: np.ndarray | None = None  # [T + 1] the env's ground-truth progress
+    env_reward: np.ndarray | None = None  # [T + 1], NaN at t = 0: the env's reward for arriving at obs t
+    distance_reward: np.ndarray | None = None  # [T + 1] 1 - ||x_t - x_g|| / ||x_0 - x_g||
+    scores: dict[str, float] = field(default_factory=dict)
+
+
+# ---- files ---------------------------------------------------------------------------------------------------------
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never half."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a report is meant to be read
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN / inf -> ``None`` (JSON has no NaN), numpy scalars -> python, recursively."""
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def resolve_checkpoint(model: str | os.PathLike) -> Path:
+    """``checkpoint.pt`` itself or a training ``out_dir`` holding one; a clear error when there is none."""
+    path = Path(model)
+    ckpt = path / "checkpoint.pt" if path.is_dir() else path
+    if not ckpt.is_file():
+        raise FileNotFoundError(
+            f"no trained model at {ckpt}; `tvr-rl train --out DIR` makes one (pass DIR or DIR/checkpoint.pt)"
+        )
+    return ckpt
+
+
+def _load_trajectories(directory: str | os.PathLike) -> list[tuple[str, TensorDictBase, dict]]:
+    from tvr_rl.demos.storage import demo_dirs, load_demo, load_demo_meta  # lazy: pulls in the simulators
+
+    directory = Path(directory)
+    return [(f"{directory.name}/{d.name}", load_demo(d), load_demo_meta(d)) for d in demo_dirs(directory)]
+
+
+def check_demo_matches_model(model: torch.nn.Module, demo: TensorDictBase, name: str, allow_resize: bool) -> None:
+    """Raise ``ValueError`` if ``demo`` lacks the model's modalities or (unless ``allow_resize``) has another size."""
+    config = model.config
+    have = [key for key in ("pixels", "depth") if key in demo.keys()]
+    missing = [key for key in model.static_keys if key not in demo.keys()]
+    if missing:
+        raise ValueError(
+            f"the model was trained on modalities {config['modalities']!r} (keys {list(model.static_keys)}) but demo "
+            f"{name} has only {have}; record demos with the camera on, or evaluate a model trained on {have}"
+        )
+    size = int(config["image_size"])
+    for key in model.static_keys:
+        h, w = demo.get(key).shape[1:3]
+        if (h, w) != (size, size) and not allow_resize:
+            raise ValueError(
+                f"the model was trained on {size}x{size} images but demo {name} has {key} of {h}x{w}; record demos "
+                f"with `--image-size {size}`, evaluate a model trained at image_size={h}, or pass allow_resize=True"
+            )
+
+
+def _trajectory(
+    model: torch.nn.Module,
+    anchors: dict[str, torch.Tensor],
+    name: str,
+    demo: TensorDictBase,
+    meta: dict[str, Any],
+    source: str,
+    distance: str,
+) -> Trajectory:
+    """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
+    p = progress_along_demo(model, anchors, demo, distance=distance).double().numpy()
+    n = len(p)
+    keys = set(demo.keys())
+    traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
+    if "progress_gt" in keys:
+        traj.progress_gt = demo_observations(demo, ["progress_gt"])["progress_gt"].double().reshape(-1).numpy()[:n]
+    if ("next", "reward") in demo.keys(True):
+        reward = demo.get(("next", "reward")).double().reshape(-1).numpy()
+        traj.env_reward = np.concatenate([[np.nan], reward])[:n]
+    if {"position", "goal_position"} <= keys:
+        obs = demo_observations(demo, ["position", "goal_position"])
+        dist = (obs["position"] - obs["goal_position"]).double().norm(dim=-1).numpy()[:n]
+        traj.distance_reward = 1.0 - dist / max(float(dist[0]), 1e-8)  # -||x - x_g||, 0 at start, 1 at the goal
+    traj.scores["voc"] = value_order_correlation(p)
+    traj.scores["monotonicity"] = monotonicity_rate(p)
+    traj.scores["final_p"] = float(p[-1])
+    if traj.progress_gt is not None:
+        corr = correlation_with_ground_truth(p, traj.progress_gt)
+        traj.scores["corr_progress_gt"] = corr["spearman"]
+        traj.scores["corr_progress_gt_pearson"] = corr["pearson"]
+    return traj
+
+
+# ---- figures -------------------------------------------------------------------------------------------------------
+def _figure(width: float):
+    from matplotlib.figure import Figure  # no pyplot: the Agg canvas renders PNGs without touching global state
+
+    return Figure(figsize=(width, 3.2), dpi=110, layout="constrained")
+
+
+def _save_png(fig, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    _write_atomic(path, buf.getvalue())
+
+
+def _plot_progress(ax, traj: Trajectory, title: str) -> None:
+    t = np.arange(len(traj.p))
+    ax.axhline(0.0, color="0.7", lw=0.8, ls=":")
+    ax.axhline(1.0, color="0.7", lw=0.8, ls=":")
+    if traj.progress_gt is not None:
+        ax.plot(t, traj.progress_gt, color="0.5", alpha=0.4, lw=1.5, label="ground-truth progress")
+    ax.plot(t, traj.p, color="tab:blue", lw=1.5, label="learned progress p (Eq. 1)")
+    ax.set_title(f"{title}\n{traj.name} ({traj.policy})", fontsize=9)
+    ax.set_xlabel("step t")
+
+
+def plot_success_vs_failure(success: Trajectory | None, failure: Trajectory | None, path: Path) -> None:
+    """Fig. 4 of the paper: p along a successful (left) and a failed (right) trajectory."""
+    panels = [(traj, title) for traj, title in ((success, "successful"), (failure, "failed")) if traj is not None]
+    fig = _figure(4.0 * max(len(panels), 1))
+    axes = fig.subplots(1, max(len(panels), 1), sharey=True, squeeze=False)[0]
+    for ax, (traj, title) in zip(axes, panels, strict=False):
+        _plot_progress(ax, traj, f"{title} trajectory")
+    if len(panels) < 2:
+        missing = "failed" if success is not None else "successful"
+        axes[-1].text(0.5, 0.05, f"no {missing} trajectory given", transform=axes[-1].transAxes, ha="center")
+    axes[0].set_ylabel("progress")
+    axes[0].legend(fontsize=7, loc="best")
+    _save_png(fig, path)
+
+
+def plot_vs_handcrafted(traj: Trajectory, path: Path) -> None:
+    """Fig. 5 of the paper: learned p against the env's hand-crafted rewards along one demo."""
+    fig = _figure(6.0)
+    ax = fig.subplots()
+    t = np.arange(len(traj.p))
+    ax.plot(t, traj.p, color="tab:blue", lw=1.5, label="learned progress p (Eq. 1)")
+    if traj.env_reward is not None:
+        ax.plot(t, traj.env_reward, color="tab:orange", lw=1.2, label="env reward")
+    if traj.distance_reward is not None:
+        ax.plot(t, traj.distance_reward, color="tab:green", lw=1.2, ls="--", label="1 - ||x - x_g|| / ||x_0 - x_g||")
+    if traj.progress_gt is not None:
+        ax.plot(t, traj.progress_gt, color="0.5", alpha=0.4, lw=1.5, label="ground-truth progress")
+    ax.set_title(f"learned vs hand-crafted reward: {traj.name} ({traj.policy})", fontsize=9)
+    ax.set_xlabel("step t")
+    ax.set_ylabel("reward")
+    ax.legend(fontsize=7, loc="best")
+    _save_png(fig, path)
+
+
+def _write_csv(trajectories: list[Trajectory], path: Path) -> None:
+    def cell(arr: np.ndarray | None, t: int) -> str:
+        return "" if arr is None or not math.isfinite(arr[t]) else f"{arr[t]:.6g}"
+
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(CSV_COLUMNS)
+    for traj in trajectories:
+        for t in range(len(traj.p)):
+            writer.writerow(
+                [
+                    traj.name,
+                    traj.source,
+                    traj.policy,
+                    int(traj.success),
+                    t,
+                    cell(traj.p, t),
+                    cell(traj.progress_gt, t),
+                    cell(traj.env_reward, t),
+                    cell(traj.distance_reward, t),
+                ]
+            )
+    _write_atomic(path, buf.getvalue().encode())
+
+
+# ---- the command ---------------------------------------------------------------------------------------------------
+def evaluate(
+    model: str | os.PathLike,
+    demos: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    failures: str | os.PathLike | None = None,
+    device: str | torch.device = "cpu",
+    distance: str = "l2",
+    tolerance: float = 0.0,
+    allow_resize: bool = False,
+) -> dict[str, Any]:
+    """Evaluate a learned dense reward (Section IV-A) and write ``metrics.json``, ``progress.csv`` and two figures.
+
+    Trajectories are labelled successful or failed by their recorded ``meta["success"]``, whichever folder they
+    come from; p is Eq. (1) with the checkpoint's mean anchors ``h_0``, ``h_g``, on the ``T + 1`` observations of
+    each demo (``[0..T-1]`` and the final next observation).
+
+    Args:
+        model: a ``checkpoint.pt`` or the ``tvr-rl train`` output folder holding one.
+        demos: a demo folder (``demo_*/``, see :mod:`tvr_rl.demos.storage`) or one demo.
+        out_dir: where the report goes (created).
+        failures: an optional folder of failed trajectories (e.g. ``tvr-rl demo --policy failing``).
+        device: where the model runs.
+        distance: ``d`` of Eq. (1), ``"l2"`` or ``"cosine"``.
+        tolerance: a drop of p by at most this much still counts as monotone (``monotonicity``).
+        allow_resize: evaluate on demos whose images differ in size from the model's (it resizes them).
+
+    Returns:
+        the dict written to ``metrics.json`` (NaN written as ``null``):
+        ``voc`` (mean VOC over the successful demos of ``demos``), ``voc_per_demo`` (one per demo of ``demos``,
+        order of ``demo_names``), ``demo_names``, ``corr_progress_gt`` / ``corr_progress_gt_pearson`` (mean over
+        all trajectories), ``auroc`` (final p, successful vs failed; ``null`` with ``auroc_reason`` when one class is
+        missing), ``monotonicity`` (mean over the successful demos of ``demos``), ``final_p_success``,
+        ``final_p_failure``, ``n_demos``, ``n_failures`` (trajectories in the two folders), ``n_success``,
+        ``n_failed`` (by label), ``trajectories`` (per-trajectory scores), ``model``, ``step``, ``model_config``,
+        ``distance``, ``tolerance``, ``demos``, ``failures``, ``figures``, ``csv``.
+
+    Raises:
+        FileNotFoundError: no checkpoint at ``model`` or no demos in a folder.
+        ValueError: a bad ``distance``, or demos without the model's modalities / at another image size.
+    """
+    from tvr_rl.training.checkpoint import load_checkpoint, load_model
+
+    if distance not in DISTANCES:
+        raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
+    ckpt_path = resolve_checkpoint(model)
+    step = int(load_checkpoint(ckpt_path, map_location="cpu").get("step", 0))
+    net, anchors = load_model(ckpt_path, device=device)
+
+    loaded = [(*item, "demos") for item in _load_trajectories(demos)]
+    if failures is not None:
+        loaded += [(*item, "failures") for item in _load_trajectories(failures)]
+    for name, demo, _, _ in loaded:
+        check_demo_matches_model(net, demo, name, allow_resize)
+    trajectories = [_trajectory(net, anchors, name, demo, meta, src, distance) for name, demo, meta, src in loaded]
+
+    ours = [traj for traj in trajectories if traj.source == "demos"]
+    good = [traj for traj in ours if traj.success]
+    final_success = [traj.scores["final_p"] for traj in trajectories if traj.success]
+    final_failure = [traj.scores["final_p"] for traj in trajectories if not traj.success]
+    metrics: dict[str, Any] = {
+        "voc": value_order_correlation([traj.p for traj in good]) if good else None,
+        "voc_per_demo": [traj.scores["voc"] for traj in ours],
+        "demo_names": [traj.name for traj in ours],
+        "monotonicity": float(np.mean([monotonicity_rate(traj.p, tolerance) for traj in good])) if good else None,
+        "corr_progress_gt": _mean_score(trajectories, "corr_progress_gt"),
+        "corr_progress_gt_pearson": _mean_score(trajectories, "corr_progress_gt_pearson"),
+        "auroc": None,
+        "final_p_success": final_success,
+        "final_p_failure": final_failure,
+        "n_demos": len(ours),
+        "n_failures": len(trajectories) - len(ours),
+        "n_success": len(final_success),
+        "n_failed": len(final_failure),
+    }
+    if not good:
+        metrics["voc_reason"] = f"no successful demo in {demos}; VOC and monotonicity are over successful demos"
+    if final_success and final_failure:
+        metrics["auroc"] = auroc(final_success, final_failure)
+    else:
+        missing = "failed" if final_success else "successful"
+        metrics["auroc_reason"] = f"no {missing} trajectory to compare against" + (
+            "; pass failures=<folder of failed demos> (tvr-rl demo --policy failing)" if failures is None else ""
+        )
+    metrics["trajectories"] = [
+        {"name": t.name, "source": t.source, "policy": t.policy, "success": t.success, "length": len(t.p), **t.scores}
+        for t in trajectories
+    ]
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    first_success = next((t for t in trajectories if t.success), None)
+    first_failure = next((t for t in trajectories if not t.success and t.source == "failures"), None)
+    first_failure = first_failure or next((t for t in trajectories if not t.success), None)
+    plot_success_vs_failure(first_success, first_failure, out_dir / FIGURES[0])
+    inexpert = next((t for t in ours if t.policy == "inexpert"), ours[0])
+    plot_vs_handcrafted(inexpert, out_dir / FIGURES[1])
+    _write_csv(trajectories, out_dir / "progress.csv")
+
+    metrics.update(
+        {
+            "model": str(ckpt_path),
+            "step": step,
+            "model_config": net.config,
+            "distance": distance,
+            "tolerance": tolerance,
+            "demos": str(demos),
+            "failures": None if failures is None else str(failures),
+            "figures": {
+                "success_vs_failure": FIGURES[0],
+                "vs_handcrafted": FIGURES[1],
+                "vs_handcrafted_demo": inexpert.name,
+            },
+            "csv": "progress.csv",
+        }
+    )
+    metrics = _json_safe(metrics)
+    _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
+    return metrics
+
+
+def _mean_score(trajectories: list[Trajectory], key: str) -> float | None:
+    values = [t.scores[key] for t in trajectories if key in t.scores and math.isfinite(t.scores[key])]
+    return float(np.mean(values)) if values else None
