@@ -38,7 +38,61 @@ def _add_demo(sub) -> None:
     p.set_defaults(func=_demo)
 
 
-COMMANDS: list[Callable] = [_add_demo]
+def _train(args: argparse.Namespace) -> int:
+    from tvr_rl.training import train
+
+    options = {
+        key: getattr(args, key)
+        for key in ("iterations", "batch_size", "lr", "lambda_temporal", "latent_dim", "modalities", "image_size", "device", "seed", "eval_every")
+    }
+    result = train(args.data, args.demos, args.out, preset=args.preset, resume=not args.restart, progress=not args.quiet, **options)
+    print(json.dumps({"checkpoint": str(result.checkpoint), "step": result.step, "metrics": result.metrics}, indent=2, default=str))
+    return 0
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train the representation (reward model) on a TVFS dataset", description="Train E_s, E_d, D_s with the hybrid loss recon + lambda * temporal. Rerunning the same command resumes from out/checkpoint.pt.")
+    p.add_argument("--data", required=True, help="a TVFS pair dataset (tvr-rl sample --out)")
+    p.add_argument("--demos", required=True, help="the demos whose first/last observations anchor Eq. (1)")
+    p.add_argument("--out", required=True, help="model directory (checkpoint.pt, train.csv, config.json)")
+    p.add_argument("--preset", default="default", choices=["smoke", "default", "paper"])
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--lambda-temporal", type=float, help="weight of the temporal loss (paper: 10)")
+    p.add_argument("--latent-dim", type=int, help="embedding size (paper: 64)")
+    p.add_argument("--modalities", choices=["rgb", "depth", "rgbd"])
+    p.add_argument("--image-size", type=int, choices=[64, 128, 256], help="model input size (images are resized)")
+    p.add_argument("--device", help="auto (CUDA when present), cpu, cuda, cuda:1, ...")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--eval-every", type=int)
+    p.add_argument("--restart", action="store_true", help="discard an existing run in --out instead of resuming it")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_train)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from tvr_rl.rewards.evaluate import evaluate
+
+    metrics = evaluate(args.model, args.demos, args.out, failures=args.failures, device=args.device, distance=args.distance, allow_resize=args.allow_resize)
+    keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures")
+    print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
+    return 0
+
+
+def _add_evaluate(sub) -> None:
+    p = sub.add_parser("evaluate", help="measure reward quality (VOC, AUROC) and draw the paper's progress figures")
+    p.add_argument("--model", required=True, help="a tvr-rl train output (directory or checkpoint.pt)")
+    p.add_argument("--demos", required=True, help="demos to score (held-out experts, inexpert)")
+    p.add_argument("--failures", help="failed trajectories (e.g. tvr-rl demo --policy failing)")
+    p.add_argument("--out", required=True, help="report directory (metrics.json, progress.csv, PNGs)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--distance", default="l2", choices=["l2", "cosine"])
+    p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
+    p.set_defaults(func=_evaluate)
+
+
+COMMANDS: list[Callable] = [_add_demo, _add_train, _add_evaluate]
 
 
 def build_parser() -> argparse.ArgumentParser:
