@@ -160,3 +160,20 @@ def test_bad_sim_state_is_rejected():
         env.reset(TensorDict({"sim_state": torch.zeros(10, dtype=torch.uint8)}, []), set_state=True)
     with pytest.raises(ValueError, match="needs td\\['sim_state'\\]"):
         env.reset(TensorDict({}, []), set_state=True)
+
+
+def test_every_step_of_a_demo_replays_exactly_from_its_own_state():
+    # Seed 0 saturates the drive at step 5 (a fast descent asks for more than 100 N): PyBullet's solver
+    # caches, which no saved state holds, once made a restored step differ there.
+    from tvr_rl.demos import record_demo
+    from tvr_rl.demos.policies import make_policy
+
+    env = make_env("lap_joint", camera=False, terminate_on_success=True)
+    env.set_seed(0)
+    demo = record_demo(env, make_policy("lap_joint", "expert", env, 0))
+    fresh = make_env("lap_joint", camera=False, terminate_on_success=True)
+    for t in range(demo.shape[0]):
+        fresh.reset(TensorDict({"sim_state": demo["sim_state"][t]}, []), set_state=True)
+        nxt = fresh.step(TensorDict({"action": demo["action"][t]}, []))["next"]
+        for key in ("force_torque", "observation", "velocity", "sim_state"):
+            assert torch.equal(nxt[key], demo["next", key][t]), f"{key} differs after restoring step {t}"

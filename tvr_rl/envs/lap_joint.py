@@ -232,6 +232,9 @@ class LapJointSim(TaskSim):
         return np.ascontiguousarray(rgb), metric.astype(np.float32)
 
     def _observe(self, sim_state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The observation of the current step (``sim_state``: the bytes it was restored from)."""
+        if self.with_sim_state and sim_state is None:
+            sim_state = self._checkpoint()
         pos, quat = self.pose()
         dp, rv = pos - SEAT, _quat_to_rotvec(quat)
         lin, ang = p.getBaseVelocity(self.beam_b, physicsClientId=self.client)
@@ -248,7 +251,7 @@ class LapJointSim(TaskSim):
             "success": np.array([self._seated(dp, quat)]),
         }
         if self.with_sim_state:
-            obs["sim_state"] = self.get_state() if sim_state is None else sim_state.copy()
+            obs["sim_state"] = sim_state.copy()
         if self.camera:
             obs["pixels"], obs["depth"] = self.render()
         return obs
@@ -315,13 +318,7 @@ class LapJointSim(TaskSim):
         out[_HEADER.size + STATE_CAPACITY :] = np.frombuffer(extras.astype("<f8").tobytes(), dtype=np.uint8)
         return out
 
-    def set_state(self, sim_state: np.ndarray) -> dict[str, np.ndarray]:
-        state = np.ascontiguousarray(sim_state, dtype=np.uint8).reshape(-1)
-        if state.shape[0] != STATE_SIZE:
-            raise ValueError(
-                f"lap_joint sim_state must hold {STATE_SIZE} bytes, got {state.shape[0]}: "
-                "was it recorded by another task or another tvr_rl version?"
-            )
+    def _restore(self, state: np.ndarray) -> None:
         n, step = _HEADER.unpack_from(state, 0)
         # PyBullet caches a restored file by its name: each restore reads a file of a new name.
         self._restores += 1
@@ -338,6 +335,27 @@ class LapJointSim(TaskSim):
         self._ft = extras[8:].reshape(FT_WINDOW, 6).copy()
         self._step = int(step)
         self._drive()
+
+    def _checkpoint(self) -> np.ndarray:
+        """Serialize the state and continue from its restored copy.
+
+        PyBullet keeps solver caches that no saved state holds (the first step after a restore can
+        differ from the same step of a continuing simulation when a constraint saturates). With
+        ``sim_state`` on, every step therefore continues from the restored state it just recorded:
+        the recording and any replay from any of its states run the same computation, bitwise.
+        """
+        state = self.get_state()
+        self._restore(state)
+        return state
+
+    def set_state(self, sim_state: np.ndarray) -> dict[str, np.ndarray]:
+        state = np.ascontiguousarray(sim_state, dtype=np.uint8).reshape(-1)
+        if state.shape[0] != STATE_SIZE:
+            raise ValueError(
+                f"lap_joint sim_state must hold {STATE_SIZE} bytes, got {state.shape[0]}: "
+                "was it recorded by another task or another tvr_rl version?"
+            )
+        self._restore(state)
         # Right after a restore PyBullet serializes a few solver bookkeeping fields (island tags,
         # the time accumulator) differently until the next step; the physical state is the recorded
         # one, so the recorded bytes are returned.
