@@ -1,1 +1,46 @@
-"""sampling"""
+"""Temporal variant forward sampling (TVFS, Sec. III-A): variance kernels, cone perturbation, collector.
+
+Examples:
+    >>> from tvr_rl.sampling import TemporalVariance, cone_perturb, sample, load_pairs  # doctest: +SKIP
+    >>> summary = sample("demos/lap_joint", "data/lap_joint", interval=50, branches=5, steps_per_branch=10)  # doctest: +SKIP
+    >>> pairs = load_pairs("data/lap_joint")  # TensorDict [num_pairs], memory-mapped  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from tvr_rl.sampling.cone import ConePolicy, cone_perturb, normalize_groups, sample_cap_cosine
+from tvr_rl.sampling.dataset import PAIRS_FORMAT_VERSION, load_pairs, load_pairs_meta, pair_loader, pairs_checksum
+from tvr_rl.sampling.tvfs import (
+    ACTION_GROUPS,
+    BranchRunner,
+    DemoActionPolicy,
+    branch_generator,
+    default_action_groups,
+    num_pairs,
+    sample,
+    seed_starts,
+)
+from tvr_rl.sampling.variance import KERNELS, TemporalVariance, check_theta_range
+
+__all__ = [
+    "ACTION_GROUPS",
+    "KERNELS",
+    "PAIRS_FORMAT_VERSION",
+    "BranchRunner",
+    "ConePolicy",
+    "DemoActionPolicy",
+    "TemporalVariance",
+    "branch_generator",
+    "check_theta_range",
+    "cone_perturb",
+    "default_action_groups",
+    "load_pairs",
+    "load_pairs_meta",
+    "normalize_groups",
+    "num_pairs",
+    "pair_loader",
+    "pairs_checksum",
+    "sample",
+    "sample_cap_cosine",
+    "seed_starts",
+]

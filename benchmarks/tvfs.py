@@ -1,0 +1,129 @@
+"""TVFS collection speed, as ratios against baselines measured in the same run.
+
+1. TVFS (``tvr_rl.sampling.sample``, one worker, everything included: chunk writes, consolidation,
+   checksum) against the plain ``env.reset(set_state=True)`` + ``env.step`` loop that produces the
+   same branch observations with the same actions, keeping them (stacked per branch) as any
+   dataset writer must; the loop that throws them away is printed too. Target: >= 0.9x.
+2. Two workers against one, end to end, with the default ``"processes"`` backend and with TorchRL's
+   ``ParallelEnv`` (lock-step). The start-up of the worker processes is also taken out by a
+   differential measurement (big run minus small run). Target: >= 1.7x on 2 cores.
+
+Only branch pairs are counted (the demo's own transitions cost TVFS nothing but a copy).
+
+Usage::
+
+    python benchmarks/tvfs.py                       # 64 px camera, 2 demos of T = 200, I = 5, N = 5, K = 10
+    python benchmarks/tvfs.py --no-camera --interval 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import step_mdp
+
+from tvr_rl.demos import load_demos, record_demo, save_demo
+from tvr_rl.demos.lap_joint_policies import POLICIES
+from tvr_rl.envs import make_env
+from tvr_rl.sampling import load_pairs, sample, seed_starts
+
+
+def plain_loop(env, demos, pairs, interval: int, branches: int, steps: int, keep: bool) -> float:
+    """Seconds for the bare env.step loop over the same branches (same start states, same actions)."""
+    t0 = time.perf_counter()
+    for demo_id, demo in enumerate(demos):
+        mine = pairs[(pairs["demo_id"].squeeze(-1) == demo_id) & ~pairs["is_demo"].squeeze(-1)]
+        actions = mine["action"].reshape(-1, branches, steps, mine["action"].shape[-1])
+        for i, start in enumerate(seed_starts(demo.shape[0], interval, steps)):
+            for b in range(branches):
+                td = env.reset(TensorDict({"sim_state": demo["sim_state"][start]}, []), set_state=True)
+                kept = []
+                for k in range(steps):
+                    td["action"] = actions[i, b, k]
+                    out = env.step(td)
+                    if keep:
+                        kept.append(out.exclude("sim_state", ("next", "sim_state")))
+                    td = step_mdp(out)
+                if keep:
+                    torch.stack(kept)
+    return time.perf_counter() - t0
+
+
+def timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--image-size", type=int, default=64)
+    parser.add_argument("--no-camera", action="store_true")
+    parser.add_argument("--horizon", type=int, default=200, help="demo length T")
+    parser.add_argument("--demos", type=int, default=2)
+    parser.add_argument("--interval", type=int, default=5)
+    parser.add_argument("--branches", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=10)
+    args = parser.parse_args()
+    torch.set_num_threads(1)  # what sample() uses; the same for every measurement here
+    options = {"image_size": args.image_size, "camera": not args.no_camera, "horizon": args.horizon}
+    opts = {"interval": args.interval, "branches": args.branches, "steps_per_branch": args.steps, "progress": False}
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        env = make_env("lap_joint", **options)
+        for i in range(args.demos):
+            env.set_seed(i)
+            demo = record_demo(env, POLICIES["expert"](env, i))
+            meta = {"task": "lap_joint", "env_options": env.options, "seed": i, "policy": "expert"}
+            save_demo(demo, tmp / "demos" / f"demo_{i:04d}", metadata=meta)
+        save_demo(demo, tmp / "small" / "demo_0000", metadata=meta)
+        demos = load_demos(tmp / "demos")
+        n_branch = (
+            sum(len(seed_starts(d.shape[0], args.interval, args.steps)) for d in demos) * args.branches * args.steps
+        )
+        print(
+            f"lap_joint {options}, {args.demos} demos of T={args.horizon}, I={args.interval}, N={args.branches}, "
+            f"K={args.steps}: {n_branch} branch pairs; cpus={os.cpu_count()}, load average {os.getloadavg()[0]:.2f}"
+        )
+
+        # 1. one worker, end to end, against the plain loop (alternated, best of 2 each).
+        tvfs_s, plain_s, bare_s = [], [], []
+        for r in range(2):
+            tvfs_s.append(timed(lambda r=r: sample(tmp / "demos", tmp / f"w1_{r}", **opts, workers=1)))
+            pairs = load_pairs(tmp / "w1_0")
+            plain_s.append(plain_loop(env, demos, pairs, args.interval, args.branches, args.steps, keep=True))
+            bare_s.append(plain_loop(env, demos, pairs, args.interval, args.branches, args.steps, keep=False))
+        tvfs, plain, bare = min(tvfs_s), min(plain_s), min(bare_s)
+        env.close()
+        print(f"plain env.step loop, discarding  : {n_branch / bare:7.1f} pairs/s")
+        print(f"plain env.step loop, keeping     : {n_branch / plain:7.1f} pairs/s")
+        print(
+            f"TVFS, 1 worker (end to end)      : {n_branch / tvfs:7.1f} pairs/s -> {plain / tvfs:.2f}x the keeping loop "
+            f"(target >= 0.90x), {bare / tvfs:.2f}x the discarding one"
+        )
+
+        # 2. two workers against one.
+        small = {**opts, "interval": max(args.horizon, 1)}  # one seed: mostly start-up
+        for backend in ("processes", "parallel_env"):
+            big = timed(lambda b=backend: sample(tmp / "demos", tmp / f"w2_{b}", **opts, workers=2, backend=b))
+            little = timed(lambda b=backend: sample(tmp / "small", tmp / f"s2_{b}", **small, workers=2, backend=b))
+            little1 = timed(lambda b=backend: sample(tmp / "small", tmp / f"s1_{b}", **small, workers=1))
+            steady = (tvfs - little1) / max(big - little, 1e-9)
+            print(
+                f"TVFS, 2 workers, {backend:12s}: {n_branch / big:7.1f} pairs/s -> {tvfs / big:.2f}x end to end, "
+                f"{steady:.2f}x without the worker start-up (target >= 1.70x)"
+            )
+            same = bool((load_pairs(tmp / f"w2_{backend}")["action"] == load_pairs(tmp / "w1_0")["action"]).all())
+            print(f"   identical to the 1-worker dataset: {same}")
+        print(f"load average now {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()

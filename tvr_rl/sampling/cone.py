@@ -1,0 +1,364 @@
+"""Cone perturbation of demo actions, and the TorchRL policy that applies it (Sec. III-A).
+
+TVFS keeps every sampled action within a cosine-similarity bound of the demo action:
+``cos(a_sampled, a_demo) >= cos(theta)``. :func:`cone_perturb` draws ``a_sampled`` uniformly (in
+solid angle) from the spherical cap of half-angle ``theta`` around ``a_demo``, per group of action
+dimensions, and :class:`ConePolicy` wraps it as a TorchRL policy for ``env.rollout``.
+
+Examples:
+    >>> import math, torch
+    >>> from tvr_rl.sampling import cone_perturb
+    >>> g = torch.Generator().manual_seed(0)
+    >>> a = torch.tensor([0.5, 0.0, 0.0, 0.0, 0.2, 0.0])
+    >>> b, cos = cone_perturb(a, math.pi / 6, g, dims=[[0, 1, 2], [3, 4, 5]])
+    >>> bool(cos >= math.cos(math.pi / 6) - 1e-6), torch.allclose(b[:3].norm(), a[:3].norm())
+    (True, True)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from tvr_rl.sampling.variance import TemporalVariance
+
+_EPS = 1e-9  # a group whose demo norm is below this is "zero": it stays zero (see cone_perturb)
+_COS_TOL = 1e-9  # float64 slack when verifying the bound after clipping
+_MAX_TRIES = 64
+
+NormLike = str | tuple[float, float]
+
+
+def normalize_groups(dims: Sequence[Sequence[int]] | Sequence[int] | None, action_dim: int) -> list[list[int]]:
+    """Resolve ``dims`` into a list of disjoint index groups within ``[0, action_dim)``.
+
+    ``None`` is one group of every dimension; a flat list of ints is one group; a list of lists (or
+    ``slice``/``range`` objects) is one group each. Dimensions in no group are copied from the demo.
+    """
+    if dims is None:
+        return [list(range(action_dim))]
+    if isinstance(dims, slice | range) or (len(dims) > 0 and all(isinstance(d, int) for d in dims)):
+        dims = [dims]
+    groups = []
+    for group in dims:
+        if isinstance(group, slice):
+            group = range(action_dim)[group]
+        group = [int(i) for i in group]
+        if not group:
+            raise ValueError(f"empty action-dimension group in dims={dims!r}; drop it or list its indices")
+        groups.append(group)
+    flat = [i for g in groups for i in g]
+    bad = [i for i in flat if not 0 <= i < action_dim]
+    if bad:
+        raise ValueError(f"dims {bad} are outside the action's {action_dim} dimensions (valid 0..{action_dim - 1})")
+    if len(set(flat)) != len(flat):
+        raise ValueError(f"dims groups must be disjoint, got {groups}; list each action dimension at most once")
+    return groups
+
+
+def _rand(shape, generator, dtype=torch.float64) -> torch.Tensor:
+    return torch.rand(shape, generator=generator, dtype=dtype)
+
+
+def sample_cap_cosine(n: int, theta: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """Cosines of directions drawn uniformly (in solid angle) from a cap of half-angle ``theta`` on S^(n-1).
+
+    The polar angle ``phi`` of a uniform point on ``S^(n-1)`` has density ``∝ sin(phi)^(n-2)``, so
+    drawing ``phi`` uniformly would crowd samples near the axis for ``n > 2``. We draw ``phi`` by
+    rejection against that density (exact; for ``n = 3`` the cosine is uniform, used directly).
+
+    Args:
+        n: dimension of the group (the sphere is ``S^(n-1)``), ``n >= 1``.
+        theta: cap half-angles ``[*B]`` in ``[0, pi]`` (float64).
+        generator: source of randomness.
+
+    Returns:
+        ``cos(phi)`` of shape ``[*B]`` (float64).
+    """
+    theta = theta.to(torch.float64)
+    if n == 1:
+        # S^0 = {-1, +1}: only the demo's own sign lies within theta < pi; at theta = pi, a fair coin.
+        flip = (theta >= math.pi) & (_rand(theta.shape, generator) < 0.5)
+        return torch.where(flip, -1.0, 1.0).to(torch.float64)
+    if n == 3:
+        u = _rand(theta.shape, generator)
+        return 1.0 - u * (1.0 - torch.cos(theta))
+    phi = torch.zeros_like(theta)
+    todo = torch.ones_like(theta, dtype=torch.bool)
+    bound = torch.sin(theta.clamp(max=math.pi / 2)).clamp(min=1e-300)
+    while bool(todo.any()):
+        cand = _rand(theta.shape, generator) * theta
+        accept = (_rand(theta.shape, generator) <= (torch.sin(cand) / bound) ** (n - 2)) | (theta <= 1e-12)
+        take = todo & accept
+        phi = torch.where(take, cand, phi)
+        todo = todo & ~accept
+    return torch.cos(phi)
+
+
+def _unit_orthogonal(u: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """A uniformly random unit vector orthogonal to each unit row of ``u`` ``[*B, n]`` (``n >= 2``)."""
+    while True:
+        g = torch.randn(u.shape, generator=generator, dtype=torch.float64)
+        v = g - (g * u).sum(-1, keepdim=True) * u
+        norm = v.norm(dim=-1, keepdim=True)
+        if bool((norm > 1e-12).all()):
+            return v / norm
+
+
+def _fit_in_box(a_new: torch.Tensor, a_demo: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """Bring ``a_new`` inside ``[low, high]`` without leaving the cone around ``a_demo``.
+
+    If the box holds the origin (the usual ``[-1, 1]``), the group is scaled toward the origin: its
+    direction, hence its cosine to the demo action, is unchanged and only its norm shrinks. Otherwise
+    it moves along the segment toward ``a_demo`` (which is inside the box): every point of that
+    segment is at an angle to ``a_demo`` no larger than ``a_new``'s, so the bound still holds.
+    """
+    over = torch.where(a_new > high, (high / a_new), torch.ones_like(a_new))
+    under = torch.where(a_new < low, (low / a_new), torch.ones_like(a_new))
+    origin_inside = bool((low <= 0).all() and (high >= 0).all())
+    if origin_inside:
+        scale = torch.minimum(over, under).amin(-1, keepdim=True).clamp(0.0, 1.0)
+        return a_new * scale
+    delta = a_new - a_demo
+    safe = delta.abs() > 1e-15
+    lam_hi = torch.where(safe & (a_new > high), (high - a_demo) / delta.where(safe, 1.0), 1.0)
+    lam_lo = torch.where(safe & (a_new < low), (low - a_demo) / delta.where(safe, 1.0), 1.0)
+    lam = torch.minimum(lam_hi, lam_lo).amin(-1, keepdim=True).clamp(0.0, 1.0)
+    return a_demo + lam * delta
+
+
+def _cosine(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    na, nb = a.norm(dim=-1), b.norm(dim=-1)
+    cos = (a * b).sum(-1) / (na * nb).clamp(min=1e-300)
+    # A zero demo group stays zero: report it as perfectly aligned.
+    return torch.where((na < _EPS) | (nb < _EPS), torch.ones_like(cos), cos.clamp(-1.0, 1.0))
+
+
+def _as_bound(value: float | Sequence[float] | torch.Tensor, action_dim: int) -> torch.Tensor:
+    return torch.as_tensor(value, dtype=torch.float64).expand(action_dim).clone()
+
+
+def cone_perturb(
+    action: torch.Tensor,
+    theta: float | torch.Tensor,
+    generator: torch.Generator | None = None,
+    *,
+    dims: Sequence[Sequence[int]] | Sequence[int] | None = None,
+    norm: NormLike = "preserve",
+    low: float | Sequence[float] | torch.Tensor = -1.0,
+    high: float | Sequence[float] | torch.Tensor = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sample actions within the cone of half-angle ``theta`` around ``action`` (Sec. III-A).
+
+    For each group of dimensions ``g`` in ``dims`` the sampled ``a'[g]`` satisfies
+    ``cos(a'[g], action[g]) >= cos(theta)``, its direction uniform over that spherical cap (uniform in
+    solid angle, not in angle). Dimensions in no group (e.g. the door's gripper) are copied.
+
+    Behaviour at the edges:
+
+    * the demo action is first clipped to ``[low, high]``;
+    * a group whose demo part is zero (norm < 1e-9) stays zero and counts as ``cos = 1``: there is
+      no direction to perturb around;
+    * a one-dimensional group keeps its sign (the only direction within ``theta < pi``);
+    * if the sample leaves ``[low, high]``, the group is scaled toward the origin (direction kept, so
+      the bound holds exactly; only the norm shrinks), or — if the box excludes the origin — moved
+      toward the demo action. The bound is then verified and any violating sample redrawn.
+
+    Args:
+        action: demo actions ``[*B, A]``.
+        theta: half-angles in radians, a float or a tensor broadcastable to ``[*B]`` (a trailing
+            singleton dimension ``[*B, 1]`` is accepted), each in ``[0, pi]``.
+        generator: ``torch.Generator`` for reproducibility (``None``: the global RNG).
+        dims: action-dimension groups perturbed independently, e.g. ``[[0, 1, 2], [3, 4, 5]]`` for
+            translation and rotation; ``None``: one group of all dimensions.
+        norm: ``"preserve"`` keeps each group's norm; ``(lo, hi)`` scales it by a factor drawn
+            uniformly from ``[lo, hi]`` (``0 <= lo <= hi``), before the bound clipping.
+        low, high: action bounds (scalars or ``[A]``).
+
+    Returns:
+        ``(sampled, cos_sim)``: ``sampled [*B, A]`` in ``action``'s dtype, and ``cos_sim [*B]`` the
+        smallest realised cosine over the groups (``1`` for zero groups or no groups).
+    """
+    if action.ndim == 0:
+        raise ValueError("action must have a trailing action dimension [*B, A], got a scalar")
+    batch, action_dim = action.shape[:-1], action.shape[-1]
+    groups = normalize_groups(dims, action_dim)
+    theta_t = torch.as_tensor(theta, dtype=torch.float64)
+    if theta_t.ndim == len(batch) + 1 and theta_t.shape[-1] == 1:
+        theta_t = theta_t.squeeze(-1)
+    theta_t = theta_t.expand(batch).clone()
+    if theta_t.numel() and (bool(theta_t.min() < 0) or bool(theta_t.max() > math.pi)):
+        raise ValueError(
+            f"theta must lie in [0, pi] radians, got values in [{float(theta_t.min())}, {float(theta_t.max())}]"
+        )
+    if norm != "preserve":
+        try:
+            lo, hi = (float(x) for x in norm)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"norm must be 'preserve' or a (lo, hi) range of scale factors, got {norm!r}") from err
+        if not 0.0 <= lo <= hi:
+            raise ValueError(f"norm range must satisfy 0 <= lo <= hi, got {norm!r}; e.g. (0.8, 1.2)")
+    low_t, high_t = _as_bound(low, action_dim), _as_bound(high, action_dim)
+    if bool((low_t > high_t).any()):
+        raise ValueError(f"low must be <= high in every dimension, got low={low}, high={high}")
+
+    demo = action.detach().to(torch.float64).clamp(low_t, high_t)
+    out = demo.clone()
+    cos_min = torch.ones(batch, dtype=torch.float64)
+    cos_bound = torch.cos(theta_t) - _COS_TOL
+    for group in groups:
+        a = demo[..., group]
+        g_low, g_high = low_t[group], high_t[group]
+        r = a.norm(dim=-1, keepdim=True)
+        zero = r.squeeze(-1) < _EPS
+        u = a / r.clamp(min=_EPS)
+        result = a.clone()
+        todo = ~zero
+        for _ in range(_MAX_TRIES):
+            if not bool(todo.any()):
+                break
+            c = sample_cap_cosine(len(group), theta_t, generator).unsqueeze(-1)
+            if len(group) == 1:
+                direction = c * u
+            else:
+                v = _unit_orthogonal(
+                    torch.where(zero.unsqueeze(-1), torch.ones_like(u) / len(group) ** 0.5, u), generator
+                )
+                direction = c * u + torch.sqrt((1.0 - c * c).clamp(min=0.0)) * v
+            radius = r if norm == "preserve" else r * (lo + (hi - lo) * _rand(r.shape, generator))
+            cand = _fit_in_box(radius * direction, a, g_low, g_high).clamp(g_low, g_high)
+            ok = _cosine(cand, a) >= cos_bound
+            take = todo & ok
+            result = torch.where(take.unsqueeze(-1), cand, result)
+            todo = todo & ~ok
+        # Whatever could not be drawn within the bound in _MAX_TRIES (never seen in practice) keeps
+        # the demo action, which trivially satisfies it.
+        result = torch.where(todo.unsqueeze(-1), a, result)
+        out[..., group] = result
+        cos_min = torch.minimum(cos_min, _cosine(result, a))
+    return out.to(action.dtype), cos_min.to(action.dtype if action.is_floating_point() else torch.float32)
+
+
+class ConePolicy(TensorDictModuleBase):
+    """TVFS as a TorchRL policy: perturb the demo action of the current step within ``theta(tau)``.
+
+    Two ways to feed it the demo:
+
+    * **keys** (default): it reads ``demo_action [*B, A]`` and ``tau [*B, 1]`` from the tensordict;
+    * **schedule**: :meth:`set_schedule` gives it the demo actions and taus of a whole branch
+      (``[*B, K, A]``, ``[*B, K]``) and one generator per batch element; call ``k`` reads step ``k``
+      of the schedule (``reset()`` rewinds). This is what ``env.rollout`` uses in TVFS.
+
+    Either way it writes ``action [*B, A]``, ``demo_action``, ``tau``, ``theta [*B, 1]`` (radians)
+    and ``cos_sim [*B, 1]`` (the realised cosine similarity, Sec. III-A step 2).
+
+    Args:
+        variance: the :class:`TemporalVariance` mapping ``tau`` to ``theta`` (default: the paper's).
+        dims, norm, low, high: see :func:`cone_perturb`.
+        generator: generator used in keys mode (schedule mode uses one generator per batch element).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tvr_rl.sampling import ConePolicy
+        >>> policy = ConePolicy(generator=torch.Generator().manual_seed(0))
+        >>> td = policy(TensorDict({"demo_action": torch.tensor([0.3, 0.0, -0.2]), "tau": torch.tensor([0.5])}, []))
+        >>> sorted(k for k in td.keys() if k in ("action", "theta", "cos_sim"))
+        ['action', 'cos_sim', 'theta']
+    """
+
+    in_keys = ["demo_action", "tau"]
+    out_keys = ["action", "demo_action", "tau", "theta", "cos_sim"]
+
+    def __init__(
+        self,
+        variance: TemporalVariance | None = None,
+        *,
+        dims: Sequence[Sequence[int]] | Sequence[int] | None = None,
+        norm: NormLike = "preserve",
+        low: float | Sequence[float] | torch.Tensor = -1.0,
+        high: float | Sequence[float] | torch.Tensor = 1.0,
+        generator: torch.Generator | None = None,
+    ):
+        super().__init__()
+        self.variance = variance if variance is not None else TemporalVariance()
+        self.dims = dims
+        self.norm = norm
+        self.low = low
+        self.high = high
+        self.generator = generator
+        self._schedule: tuple[torch.Tensor, ...] | None = None
+        self._step = 0
+
+    def set_schedule(
+        self,
+        demo_actions: torch.Tensor,
+        taus: torch.Tensor,
+        generators: Sequence[torch.Generator] | torch.Generator,
+    ) -> ConePolicy:
+        """Follow a fixed branch schedule; each batch element draws from its own generator.
+
+        Args:
+            demo_actions: ``[K, A]`` or ``[B, K, A]`` demo actions, one per branch step.
+            taus: ``[K]`` or ``[B, K]`` task times in ``[0, 1]``.
+            generators: one generator per batch element (or one, for ``[K, A]``).
+        """
+        batched = demo_actions.ndim == 3
+        if not batched:
+            demo_actions, taus = demo_actions.unsqueeze(0), taus.unsqueeze(0)
+        if isinstance(generators, torch.Generator):
+            generators = [generators]
+        if len(generators) != demo_actions.shape[0] or taus.shape != demo_actions.shape[:2]:
+            raise ValueError(
+                f"schedule shapes disagree: demo_actions {tuple(demo_actions.shape)}, taus {tuple(taus.shape)}, "
+                f"{len(generators)} generators; expected [B, K, A], [B, K] and B generators"
+            )
+        # The branch's perturbations are open loop (they depend on the demo, not on the state reached),
+        # so all K steps are drawn at once, one call per branch with its own generator: a branch's
+        # actions never depend on which other branches share its batch (worker-count determinism).
+        theta = self.variance(taus.to(torch.float64))
+        rows = [self._perturb(demo_actions[b], theta[b], generators[b]) for b in range(len(generators))]
+        actions = torch.stack([r[0] for r in rows])
+        cos = torch.stack([r[1] for r in rows])
+        self._schedule = (demo_actions, taus, theta, actions, cos)
+        self._batched = batched
+        self._step = 0
+        return self
+
+    def reset(self) -> None:
+        """Rewind the schedule to its first step."""
+        self._step = 0
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._schedule is None:
+            demo_action = tensordict.get("demo_action")
+            tau = tensordict.get("tau")
+            theta = self.variance(tau.to(torch.float64))
+            action, cos = self._perturb(demo_action, theta, self.generator)
+        else:
+            demo_actions, taus, thetas, actions, cos_sims = self._schedule
+            k = self._step
+            if k >= demo_actions.shape[1]:
+                raise RuntimeError(
+                    f"ConePolicy schedule has {demo_actions.shape[1]} steps, asked for step {k}; call reset() "
+                    "or set_schedule() before a new branch"
+                )
+            self._step += 1
+            demo_action, tau, theta = demo_actions[:, k], taus[:, k : k + 1], thetas[:, k : k + 1]
+            action, cos = actions[:, k], cos_sims[:, k]
+            if not self._batched:
+                demo_action, tau, theta, action, cos = (x[0] for x in (demo_action, tau, theta, action, cos))
+        dtype = action.dtype
+        tensordict.set("action", action)
+        tensordict.set("demo_action", demo_action.to(dtype))
+        tensordict.set("tau", tau.to(torch.float32).reshape(*action.shape[:-1], 1))
+        tensordict.set("theta", torch.as_tensor(theta, dtype=torch.float32).reshape(*action.shape[:-1], 1))
+        tensordict.set("cos_sim", cos.to(torch.float32).reshape(*action.shape[:-1], 1))
+        return tensordict
+
+    def _perturb(self, demo_action, theta, generator):
+        return cone_perturb(demo_action, theta, generator, dims=self.dims, norm=self.norm, low=self.low, high=self.high)
