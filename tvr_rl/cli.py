@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable
 
@@ -36,6 +37,37 @@ def _add_demo(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_demo)
+
+
+def _sample(args: argparse.Namespace) -> int:
+    from tvr_rl.sampling import sample
+
+    summary = sample(
+        args.demos, args.out, interval=args.interval, branches=args.branches, steps_per_branch=args.steps,
+        theta_min=args.theta_min, theta_max=args.theta_max, kernel=args.kernel, workers=args.workers, seed=args.seed,
+        image_size=args.image_size, overwrite=args.overwrite, progress=not args.quiet, task=args.task,
+    )
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def _add_sample(sub) -> None:
+    p = sub.add_parser("sample", help="TVFS: branch rollouts around demos into a pair dataset", description="Temporal variant forward sampling (paper, Sec. III-A). Rerunning after a kill resumes from the last completed seed state.")
+    p.add_argument("--demos", required=True, help="a demo directory (tvr-rl demo --out)")
+    p.add_argument("--out", required=True, help="dataset directory (pairs/, meta.json, summary.json)")
+    p.add_argument("--interval", type=int, default=50, help="I: steps between seed states (paper: 50)")
+    p.add_argument("--branches", type=int, default=5, help="N: branches per seed state (paper: 5)")
+    p.add_argument("--steps", type=int, default=10, help="K: steps per branch (paper: 10)")
+    p.add_argument("--theta-min", type=float, default=math.pi / 12, help="narrowest cone half-angle, radians (paper: pi/12)")
+    p.add_argument("--theta-max", type=float, default=math.pi / 4, help="widest cone half-angle, radians (paper: pi/4)")
+    p.add_argument("--kernel", default="quadratic", choices=["quadratic", "constant", "gaussian"], help="theta over task time")
+    p.add_argument("--workers", type=int, default=1, help="worker processes for the branches")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--image-size", type=int, help="re-render at another size than the demos'")
+    p.add_argument("--task", help="expected task (an error if the demos are of another)")
+    p.add_argument("--overwrite", action="store_true", help="replace a complete dataset in --out")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_sample)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -92,7 +124,7 @@ def _add_evaluate(sub) -> None:
     p.set_defaults(func=_evaluate)
 
 
-COMMANDS: list[Callable] = [_add_demo, _add_train, _add_evaluate]
+COMMANDS: list[Callable] = [_add_demo, _add_sample, _add_train, _add_evaluate]
 
 
 def build_parser() -> argparse.ArgumentParser:
