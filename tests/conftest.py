@@ -25,16 +25,21 @@ def lap_joint_demos(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def smoke_checkpoint(tmp_path_factory, lap_joint_demos):
-    """A reward model trained for a few iterations (64 px, rgbd), anchored on a real expert demo.
+def lap_joint_pairs(tmp_path_factory, lap_joint_demos):
+    """A small real TVFS dataset grown from the expert demo (I=20, N=2, K=5)."""
+    from tvr_rl.sampling import sample
 
-    Its pair dataset is the trainer's synthetic moving square until a test needs TVFS data: the
-    reward tests check plumbing (keys, specs, batching), not reward quality.
-    """
+    out = tmp_path_factory.mktemp("lap_joint_pairs") / "data"
+    sample(lap_joint_demos["expert"], out, interval=20, branches=2, steps_per_branch=5, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def smoke_checkpoint(tmp_path_factory, lap_joint_demos, lap_joint_pairs):
+    """A reward model trained for a few iterations on real TVFS pairs (64 px, rgbd), anchored on the
+    expert demo: the reward tests check plumbing (keys, specs, batching), not reward quality."""
     from tvr_rl.training import train
-    from tvr_rl.training.synthetic import write_square_pairs
 
     root = tmp_path_factory.mktemp("smoke_model")
-    data = write_square_pairs(root / "data", episodes=2, length=6, image_size=64)
-    result = train(data, lap_joint_demos["expert"], root / "model", preset="smoke", iterations=3, batch_size=4, progress=False)
+    result = train(lap_joint_pairs, lap_joint_demos["expert"], root / "model", preset="smoke", iterations=3, batch_size=4, progress=False)
     return result.checkpoint

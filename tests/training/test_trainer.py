@@ -136,3 +136,14 @@ def test_config_errors_list_valid_options() -> None:
 def test_missing_dataset_says_how_to_make_one(tmp_path, demos) -> None:
     with pytest.raises(FileNotFoundError, match="tvr-rl sample"):
         train(tmp_path / "nothing", demos, tmp_path / "run", **FAST)
+
+
+def test_loss_decreases_on_real_tvfs_pairs(tmp_path, lap_joint_pairs, lap_joint_demos) -> None:
+    losses = []
+    train(
+        lap_joint_pairs, lap_joint_demos["expert"], tmp_path / "run", preset="smoke", iterations=40, batch_size=8,
+        log_every=1, eval_every=40, checkpoint_every=40, progress=False,
+        on_step=lambda step, metrics: losses.append(metrics["loss"]),
+    )
+    assert len(losses) == 40
+    assert sum(losses[-5:]) / 5 < 0.5 * sum(losses[:5]) / 5

@@ -29,7 +29,17 @@ from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.utils.camera_utils import get_real_depth_map  # noqa: E402
 
 from tvr_rl.envs.base import KeySpec, SimEnv, StepResult, TaskSim  # noqa: E402
-from tvr_rl.envs.door_state import INPUT_SPEC, PRE_SPEC, WINDOW, DoorState, DoorStateLayout  # noqa: E402
+from tvr_rl.envs.door_state import (  # noqa: E402
+    INPUT_SPEC,
+    PRE_SPEC,
+    WINDOW,
+    DoorPrivilegedState,
+    DoorState,
+    DoorStateLayout,
+    compensate_ft,
+)
+
+INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 CAMERA = "sideview"
 SUCCESS_HINGE = 0.3  # rad, robosuite's Door._check_success
@@ -62,7 +72,7 @@ def make_robosuite_door(*, camera: bool, horizon: int, seed: int = 0):
     )
 
 
-class DoorSim(TaskSim):
+class DoorSim(DoorPrivilegedState, TaskSim):
     """The Door simulation core (numpy in, numpy out).
 
     Args:
@@ -99,16 +109,23 @@ class DoorSim(TaskSim):
             "terminate_on_success": self.terminate_on_success, "reflections": self.reflections,
         }
         self.env = make_robosuite_door(camera=self.camera, horizon=self.horizon)
+        # Reload the model from its own saved XML, as robosuite's DataCollectionWrapper does for every demo:
+        # saving rounds a few parameters (armatures, one body quaternion) to 6 digits, so only the reloaded
+        # model replays robosuite's demo files bitwise, and our exports load back to the same physics.
+        self.env.reset_from_xml_string(self.env.sim.model.get_xml())
         # Observations come from MuJoCo directly; the per-substep hook records the F/T window instead.
         self.env._update_observables = self._on_substep
         self.env._get_observations = lambda force_update=False: {}
         self._setup_references()
         self._ft = np.zeros((WINDOW, 6))
+        self._raw = np.zeros((self.n_substeps, 21))
         self._pre = np.zeros(self.layout.n_pre)
         self._inputs = np.zeros(self.layout.n_inputs)
         self._mode = 0
         self._episode_step = 0
         self._substep = 0
+        self._cache_qpos: np.ndarray | None = None
+        self._const_pose: np.ndarray | None = None
         self.reset(np.random.default_rng(0))
 
     # -- setup -------------------------------------------------------------------------------------------
@@ -140,9 +157,13 @@ class DoorSim(TaskSim):
         self._grip_qvel = np.asarray(self.robot._ref_gripper_joint_vel_indexes["right"])
         # The Panda gripper's integrator starts as [0] and broadcasts to one value per finger on the first step.
         self._n_grip = len(self._grip_qpos)
-        self.arm_controller = self.robot.part_controllers["right"]
         self.layout = DoorStateLayout.for_model(m, self._n_grip, len(self._arm_qpos))
         self._vel = np.zeros(6)
+
+    @property
+    def arm_controller(self):
+        """The arm's OSC controller (robosuite builds a new one at every reset)."""
+        return self.robot.composite_controller.part_controllers["right"]
 
     # -- TaskSim -----------------------------------------------------------------------------------------
     def key_specs(self) -> dict[str, KeySpec]:
@@ -169,7 +190,16 @@ class DoorSim(TaskSim):
         self.env.rng = rng
         self.env.placement_initializer.rng = rng
         self.env.reset()
-        mujoco.mj_forward(self.model, self.data)
+        m, d = self.model, self.data
+        placed = m.body_pos[self._door_root].copy(), m.body_quat[self._door_root].copy()
+        state = np.empty(mujoco.mj_stateSize(m, INTEGRATION))
+        mujoco.mj_getState(m, d, state, INTEGRATION)
+        self._const_pose = None
+        self._place_door(*placed)  # mj_setConst overwrites MuJoCo's data: put the reset state back
+        mujoco.mj_setState(m, d, state, INTEGRATION)
+        mujoco.mj_forward(m, d)
+        self._cache_qpos = None
+        self._refresh_controllers()
         return self._start_episode()
 
     def set_horizon(self, horizon: int) -> None:
@@ -189,16 +219,52 @@ class DoorSim(TaskSim):
         expected = 1 + self.model.nq + self.model.nv
         if flat_state.size != expected:
             raise ValueError(f"a Door flat state has {expected} numbers (time, qpos, qvel), got {flat_state.size}")
+        m, d = self.model, self.data
+        self.env.rng = self.env.placement_initializer.rng = np.random.default_rng(0)  # leave the caller's alone
         self.env.reset()
-        mujoco.mj_resetData(self.model, self.data)
-        self.model.body_pos[self._door_root] = door_pos
-        self.model.body_quat[self._door_root] = door_quat
-        self.env.sim.set_state_from_flattened(flat_state)
-        mujoco.mj_forward(self.model, self.data)
-        # robosuite's DataCollectionWrapper records after a deterministic reset: the controller's nullspace
-        # target is then the noiseless initial pose, not the recorded first pose.
+        self._place_door(door_pos, door_quat)
+        # robosuite's DataCollectionWrapper records every episode after a deterministic reset, which builds
+        # the controllers at the noiseless initial pose (nullspace target and cached kinematics, used as is
+        # by the first step), and only then sets the recorded state.
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._arm_qpos] = self.robot.init_qpos
+        self._cache_qpos = d.qpos.copy()
+        self._prime_controllers(self._cache_qpos)
         self.arm_controller.initial_joint = np.array(self.robot.init_qpos, dtype=np.float64)
+        mujoco.mj_resetData(m, d)
+        self.env.sim.set_state_from_flattened(flat_state)
+        mujoco.mj_forward(m, d)
         return self._start_episode()
+
+    def _place_door(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        """Put the door's root body at ``pos``/``quat`` and recompute the model constants that depend on it.
+
+        MuJoCo's compiler derives ``dof_invweight0`` & co. (constraint regularisation) from the initial
+        configuration; robosuite moves the door in the compiled model without recomputing them, so they
+        would depend on the process's history. ``mj_setConst`` makes them a function of the placement
+        (as in a model compiled with the door there) and clobbers ``data``: callers set the state after.
+        """
+        m = self.model
+        m.body_pos[self._door_root] = pos
+        m.body_quat[self._door_root] = quat
+        pose = np.concatenate([m.body_pos[self._door_root], m.body_quat[self._door_root]])
+        if self._const_pose is None or not np.array_equal(pose, self._const_pose):
+            mujoco.mj_setConst(m, self.data)
+            self._const_pose = pose
+
+    def _refresh_controllers(self) -> None:
+        """Make every controller recompute its cached kinematics on the next step (as after any step)."""
+        for controller in self.robot.composite_controller.part_controllers.values():
+            controller.new_update = True
+
+    def _prime_controllers(self, qpos: np.ndarray) -> None:
+        """Compute the controllers' cached kinematics at ``qpos`` (leaves MuJoCo's data at that pose)."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = qpos
+        mujoco.mj_forward(self.model, self.data)
+        for controller in self.robot.composite_controller.part_controllers.values():
+            controller.new_update = True
+            controller.update()
 
     def _start_episode(self) -> dict[str, np.ndarray]:
         self.gripper.current_action = np.zeros_like(self.gripper.current_action)
@@ -218,6 +284,14 @@ class DoorSim(TaskSim):
         if self.n_substeps == 1:
             mujoco.mj_getState(self.model, self.data, self._pre, PRE_SPEC)
         _, reward, _, _ = self.env.step(action)
+        n = self._substep
+        new = compensate_ft(self._raw[:n], self._hand_weight)
+        if n >= WINDOW:
+            self._ft[:] = new[-WINDOW:]
+        else:
+            self._ft[:-n] = self._ft[n:]
+            self._ft[-n:] = new
+        self._cache_qpos = None  # a step leaves every controller due for an update
         mujoco.mj_getState(self.model, self.data, self._inputs, INPUT_SPEC)
         self._mode = 1
         self._episode_step += 1
@@ -229,14 +303,19 @@ class DoorSim(TaskSim):
     def set_state(self, sim_state: np.ndarray) -> dict[str, np.ndarray]:
         st = self.layout.unpack(sim_state)
         m, d, env = self.model, self.data, self.env
-        m.body_pos[self._door_root] = st.door_pos
-        m.body_quat[self._door_root] = st.door_quat
+        self._place_door(st.door_pos, st.door_quat)
         self.gripper.current_action = st.grip.copy()
         self.arm_controller.initial_joint = st.nullspace.copy()
         env.timestep, env.cur_time, env.done = st.rs_timestep, st.rs_cur_time, st.rs_done
         self._episode_step, self._mode = st.episode_step, st.mode
         self._ft[:] = st.ft
         self._pre[:], self._inputs[:] = st.pre, st.inputs
+        if st.stale_cache:
+            self._cache_qpos = st.cache_qpos.copy()
+            self._prime_controllers(self._cache_qpos)
+        else:
+            self._cache_qpos = None
+            self._refresh_controllers()
         mujoco.mj_setState(m, d, st.pre, PRE_SPEC)
         mujoco.mj_setState(m, d, st.inputs, INPUT_SPEC)
         if st.mode == 0:
@@ -251,22 +330,29 @@ class DoorSim(TaskSim):
 
     # -- per-substep hook and observations ---------------------------------------------------------------
     def _on_substep(self, force: bool = False) -> None:
-        """Called by robosuite after every physics substep (replaces ``_update_observables``)."""
-        self._substep += 1
-        if self._substep == self.n_substeps - 1:
+        """Called by robosuite after every physics substep (replaces ``_update_observables``).
+
+        Only copies the raw readings; the bias compensation runs once per control step, vectorised.
+        """
+        k = self._substep
+        if k == self.n_substeps - 2:
             mujoco.mj_getState(self.model, self.data, self._pre, PRE_SPEC)
-        self._ft[:-1] = self._ft[1:]
-        self._ft[-1] = self._ft_reading()
+        self._copy_raw(self._raw[k])
+        self._substep = k + 1
+
+    def _copy_raw(self, row: np.ndarray) -> None:
+        d = self.data
+        row[0:3] = d.sensordata[self._f_adr:self._f_adr + 3]
+        row[3:6] = d.sensordata[self._t_adr:self._t_adr + 3]
+        row[6:15] = d.site_xmat[self._ft_site]
+        row[15:18] = d.subtree_com[self._ft_body]
+        row[18:21] = d.site_xpos[self._ft_site]
 
     def _ft_reading(self) -> np.ndarray:
-        """Wrist force and torque in the sensor frame, minus the weight of the hand and fingers below it."""
-        d = self.data
-        rot = d.site_xmat[self._ft_site].reshape(3, 3)
-        lever = d.subtree_com[self._ft_body] - d.site_xpos[self._ft_site]
-        out = np.empty(6)
-        out[:3] = d.sensordata[self._f_adr:self._f_adr + 3] + rot.T @ self._hand_weight
-        out[3:] = d.sensordata[self._t_adr:self._t_adr + 3] + rot.T @ np.cross(lever, self._hand_weight)
-        return out
+        """The compensated F/T of MuJoCo's current data, ``[6]``."""
+        row = np.empty((1, 21))
+        self._copy_raw(row[0])
+        return compensate_ft(row, self._hand_weight)[0]
 
     def _observe(self) -> dict[str, np.ndarray]:
         m, d = self.model, self.data
@@ -284,8 +370,12 @@ class DoorSim(TaskSim):
         state = DoorState(
             mode=self._mode, episode_step=self._episode_step, rs_timestep=self.env.timestep,
             rs_cur_time=self.env.cur_time, rs_done=self.env.done, door_pos=m.body_pos[self._door_root],
-            door_quat=m.body_quat[self._door_root], grip=np.broadcast_to(np.asarray(self.gripper.current_action, dtype=np.float64), (self._n_grip,)),
-            nullspace=np.asarray(self.arm_controller.initial_joint, dtype=np.float64), ft=self._ft, pre=self._pre, inputs=self._inputs,
+            door_quat=m.body_quat[self._door_root],
+            grip=np.broadcast_to(np.asarray(self.gripper.current_action, dtype=np.float64), (self._n_grip,)),
+            nullspace=np.asarray(self.arm_controller.initial_joint, dtype=np.float64),
+            stale_cache=self._cache_qpos is not None,
+            cache_qpos=self._cache_qpos if self._cache_qpos is not None else np.zeros(m.nq),
+            ft=self._ft, pre=self._pre, inputs=self._inputs,
         )
         f32 = np.float32
         obs = {
@@ -312,43 +402,6 @@ class DoorSim(TaskSim):
         depth = get_real_depth_map(self.env.sim, depth)
         # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
         return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth[::-1, :, None], dtype=np.float32)
-
-    # -- privileged state for scripted policies ------------------------------------------------------------
-    @property
-    def handle_pos(self) -> np.ndarray:
-        """World position of the handle site (a copy)."""
-        return self.data.site_xpos[self._handle_site].copy()
-
-    @property
-    def eef_pos(self) -> np.ndarray:
-        """World position of the grip site (a copy)."""
-        return self.data.site_xpos[self._eef_site].copy()
-
-    @property
-    def eef_rot(self) -> np.ndarray:
-        """World orientation of the grip site as a 3x3 matrix (a copy)."""
-        return self.data.site_xmat[self._eef_site].reshape(3, 3).copy()
-
-    @property
-    def hinge_angle(self) -> float:
-        return float(self.data.qpos[self._hinge_adr])
-
-    @property
-    def handle_angle(self) -> float:
-        return float(self.data.qpos[self._handle_adr])
-
-    @property
-    def door_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """World position and 3x3 orientation of the door's root body (its random placement)."""
-        return self.data.xpos[self._door_root].copy(), self.data.xmat[self._door_root].reshape(3, 3).copy()
-
-    def joint_frame(self, which: str) -> tuple[np.ndarray, np.ndarray]:
-        """World anchor and axis of the ``"hinge"`` or ``"latch"`` joint."""
-        names = {"hinge": self.env.door.joints[0], "latch": self.env.door.joints[1]}
-        if which not in names:
-            raise ValueError(f"joint must be 'hinge' or 'latch', got {which!r}")
-        j = self.model.joint(names[which]).id
-        return self.data.xanchor[j].copy(), self.data.xaxis[j].copy()
 
 
 class DoorEnv(SimEnv):

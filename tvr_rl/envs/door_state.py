@@ -18,16 +18,21 @@ Layout: ``float64`` slots viewed as ``uint8`` (all offsets in slots)::
     3  n_inputs         size of the MuJoCo inputs
     4  n_grip           size of the gripper integrator (one value per finger)
     5  n_arm            number of arm joints
-    6  mode             0: reset state, restore with mj_forward; 1: after a step, replay the last substep
-    7  episode_step     our step counter (truncation at the horizon)
-    8  rs_timestep      robosuite's env.timestep
-    9  rs_cur_time      robosuite's env.cur_time
-    10 rs_done          robosuite's env.done
-    11 door_pos[3]      model.body_pos of the door's root body (the per-episode random placement)
-    14 door_quat[4]     model.body_quat of the door's root body
-    18 grip[n_grip]     the gripper's integrator (robot.gripper["right"].current_action)
+    6  n_q              model.nq
+    7  mode             0: reset state, restore with mj_forward; 1: after a step, replay the last substep
+    8  episode_step     our step counter (truncation at the horizon)
+    9  rs_timestep      robosuite's env.timestep
+    10 rs_cur_time      robosuite's env.cur_time
+    11 rs_done          robosuite's env.done
+    12 stale_cache      1: the controllers' cached kinematics were computed at ``cache_qpos`` and are used
+                        as such by the next step (a robosuite demo's first step, see DoorSim.reset_to);
+                        0: they are recomputed on the next step
+    13 door_pos[3]      model.body_pos of the door's root body (the per-episode random placement)
+    16 door_quat[4]     model.body_quat of the door's root body
+    20 grip[n_grip]     the gripper's integrator (robot.gripper["right"].current_action)
     .. nullspace[n_arm] the OSC controller's ``initial_joint``: its nullspace target, set at reset from the
                         (noisy) initial joint positions
+    .. cache_qpos[n_q]  qpos the controllers' cache was computed at (read when stale_cache is 1)
     .. ft[WINDOW*6]     the bias-compensated F/T window, oldest first
     .. pre[n_pre]       mj_getState(PRE_SPEC) before the last substep (mode 1) or at reset (mode 0)
     .. inputs[n_inputs] mj_getState(INPUT_SPEC) after the step
@@ -43,7 +48,7 @@ import numpy as np
 MAGIC = 20_260_003.0
 VERSION = 1.0
 WINDOW = 32
-_HEADER = 11
+_HEADER = 13
 
 _S = mujoco.mjtState
 # What mj_step2 of the last substep starts from (its own results overwrite these)...
@@ -66,6 +71,8 @@ class DoorState:
     door_quat: np.ndarray
     grip: np.ndarray
     nullspace: np.ndarray
+    stale_cache: bool
+    cache_qpos: np.ndarray
     ft: np.ndarray
     pre: np.ndarray
     inputs: np.ndarray
@@ -79,14 +86,20 @@ class DoorStateLayout:
     n_inputs: int
     n_grip: int
     n_arm: int
+    n_q: int
 
     @classmethod
     def for_model(cls, model: mujoco.MjModel, n_grip: int, n_arm: int) -> DoorStateLayout:
-        return cls(mujoco.mj_stateSize(model, PRE_SPEC), mujoco.mj_stateSize(model, INPUT_SPEC), n_grip, n_arm)
+        return cls(mujoco.mj_stateSize(model, PRE_SPEC), mujoco.mj_stateSize(model, INPUT_SPEC), n_grip, n_arm,
+                   model.nq)
+
+    @property
+    def _sizes(self) -> tuple[int, int, int, int, int]:
+        return (self.n_pre, self.n_inputs, self.n_grip, self.n_arm, self.n_q)
 
     @property
     def n_slots(self) -> int:
-        return _HEADER + 3 + 4 + self.n_grip + self.n_arm + WINDOW * 6 + self.n_pre + self.n_inputs
+        return _HEADER + 3 + 4 + self.n_grip + self.n_arm + self.n_q + WINDOW * 6 + self.n_pre + self.n_inputs
 
     @property
     def n_bytes(self) -> int:
@@ -94,11 +107,11 @@ class DoorStateLayout:
 
     def pack(self, state: DoorState) -> np.ndarray:
         """Encode ``state`` as a flat ``uint8`` array of ``n_bytes``."""
-        header = [MAGIC, VERSION, self.n_pre, self.n_inputs, self.n_grip, self.n_arm, state.mode, state.episode_step,
-                  state.rs_timestep, state.rs_cur_time, float(state.rs_done)]
+        header = [MAGIC, VERSION, *self._sizes, state.mode, state.episode_step, state.rs_timestep,
+                  state.rs_cur_time, float(state.rs_done), float(state.stale_cache)]
         flat = np.concatenate([
             np.asarray(header, dtype=np.float64), state.door_pos, state.door_quat, state.grip, state.nullspace,
-            state.ft.reshape(-1), state.pre, state.inputs,
+            state.cache_qpos, state.ft.reshape(-1), state.pre, state.inputs,
         ]).astype(np.float64, copy=False)
         return flat.view(np.uint8).copy()
 
@@ -115,21 +128,22 @@ class DoorStateLayout:
             raise ValueError(
                 f"not a Door sim_state (magic {flat[0]!r}, version {flat[1]!r}; expected {MAGIC}, {VERSION})"
             )
-        sizes = (self.n_pre, self.n_inputs, self.n_grip, self.n_arm)
-        if tuple(int(x) for x in flat[2:6]) != sizes:
+        sizes = self._sizes
+        if tuple(int(x) for x in flat[2:7]) != sizes:
             raise ValueError(
-                f"Door sim_state sizes {tuple(int(x) for x in flat[2:6])} do not match this model's "
+                f"Door sim_state sizes {tuple(int(x) for x in flat[2:7])} do not match this model's "
                 f"{sizes}; record it again with this robosuite version"
             )
         i = _HEADER
         parts = []
-        for n in (3, 4, self.n_grip, self.n_arm, WINDOW * 6, self.n_pre, self.n_inputs):
+        for n in (3, 4, self.n_grip, self.n_arm, self.n_q, WINDOW * 6, self.n_pre, self.n_inputs):
             parts.append(flat[i:i + n].copy())
             i += n
-        door_pos, door_quat, grip, nullspace, ft, pre, inputs = parts
+        door_pos, door_quat, grip, nullspace, cache_qpos, ft, pre, inputs = parts
         return DoorState(
-            mode=int(flat[6]), episode_step=int(flat[7]), rs_timestep=int(flat[8]), rs_cur_time=float(flat[9]),
-            rs_done=bool(flat[10]), door_pos=door_pos, door_quat=door_quat, grip=grip, nullspace=nullspace,
+            mode=int(flat[7]), episode_step=int(flat[8]), rs_timestep=int(flat[9]), rs_cur_time=float(flat[10]),
+            rs_done=bool(flat[11]), stale_cache=bool(flat[12]), cache_qpos=cache_qpos, door_pos=door_pos,
+            door_quat=door_quat, grip=grip, nullspace=nullspace,
             ft=ft.reshape(WINDOW, 6), pre=pre, inputs=inputs,
         )
 
@@ -137,3 +151,69 @@ class DoorStateLayout:
 def qpos_qvel_time(model: mujoco.MjModel, pre: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Split a ``PRE_SPEC`` state into (time, qpos, qvel) — the parts robosuite's flat states hold."""
     return float(pre[0]), pre[1:1 + model.nq].copy(), pre[1 + model.nq:1 + model.nq + model.nv].copy()
+
+
+def compensate_ft(raw: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Wrist force and torque in the sensor frame minus the weight of the hand and fingers below it.
+
+    Args:
+        raw: ``[n, 21]`` per substep: force (3), torque (3), the sensor site's rotation matrix (9), the
+            centre of mass of the subtree below the sensor (3) and the site position (3), world frame.
+        weight: ``[3]`` the subtree's weight, ``mass * gravity`` (world frame).
+
+    Returns:
+        ``[n, 6]``. At rest the sensor reads minus the subtree's weight and minus its moment about the
+        site, in the site frame; adding both back leaves the contact and inertial loads.
+    """
+    rot_t = raw[:, 6:15].reshape(-1, 3, 3).transpose(0, 2, 1)
+    lever = raw[:, 15:18] - raw[:, 18:21]
+    moment = np.stack([lever[:, 1] * weight[2] - lever[:, 2] * weight[1],
+                       lever[:, 2] * weight[0] - lever[:, 0] * weight[2],
+                       lever[:, 0] * weight[1] - lever[:, 1] * weight[0]], axis=-1)
+    out = np.empty((len(raw), 6))
+    out[:, :3] = raw[:, 0:3] + rot_t @ weight
+    out[:, 3:] = raw[:, 3:6] + np.einsum("nij,nj->ni", rot_t, moment)
+    return out
+
+
+class DoorPrivilegedState:
+    """Privileged simulator state for scripted policies (mixed into ``DoorSim``; reads its MuJoCo data)."""
+
+    data: mujoco.MjData
+    model: mujoco.MjModel
+
+    @property
+    def handle_pos(self) -> np.ndarray:
+        """World position of the handle site (a copy)."""
+        return self.data.site_xpos[self._handle_site].copy()
+
+    @property
+    def eef_pos(self) -> np.ndarray:
+        """World position of the grip site (a copy)."""
+        return self.data.site_xpos[self._eef_site].copy()
+
+    @property
+    def eef_rot(self) -> np.ndarray:
+        """World orientation of the grip site as a 3x3 matrix (a copy)."""
+        return self.data.site_xmat[self._eef_site].reshape(3, 3).copy()
+
+    @property
+    def hinge_angle(self) -> float:
+        return float(self.data.qpos[self._hinge_adr])
+
+    @property
+    def handle_angle(self) -> float:
+        return float(self.data.qpos[self._handle_adr])
+
+    @property
+    def door_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position and 3x3 orientation of the door's root body (its random placement)."""
+        return self.data.xpos[self._door_root].copy(), self.data.xmat[self._door_root].reshape(3, 3).copy()
+
+    def joint_frame(self, which: str) -> tuple[np.ndarray, np.ndarray]:
+        """World anchor and axis of the ``"hinge"`` or ``"latch"`` joint."""
+        names = {"hinge": self.env.door.joints[0], "latch": self.env.door.joints[1]}
+        if which not in names:
+            raise ValueError(f"joint must be 'hinge' or 'latch', got {which!r}")
+        j = self.model.joint(names[which]).id
+        return self.data.xanchor[j].copy(), self.data.xaxis[j].copy()

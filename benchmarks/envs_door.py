@@ -1,0 +1,106 @@
+"""Door env speed: ``DoorEnv`` (TorchRL) against a bare robosuite loop with the same settings, in one run.
+
+The baseline is ``robosuite.make("Door", ...)`` with the same robot, controller, control frequency,
+``hard_reset=False`` and, with a camera, the same ``sideview`` RGB + depth at the same size, stepped in a
+plain Python loop with random actions. ``DoorEnv`` additionally records the F/T window at physics rate,
+packs ``sim_state`` and builds TensorDicts. Prints steps/s and the ratio (target >= 0.9).
+
+Usage::
+
+    python benchmarks/envs_door.py                 # 128 px, 5 alternating rounds, medians
+    python benchmarks/envs_door.py --image-size 64 --rounds 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+
+def make_bare_robosuite(camera: bool, image_size: int, reflections: bool = True):
+    """robosuite's own Door env with the settings DoorEnv uses (camera obs through robosuite's observables)."""
+    import robosuite
+    from robosuite.controllers import load_composite_controller_config
+
+    env = robosuite.make(
+        "Door", robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC", robot="Panda"),
+        has_renderer=False, has_offscreen_renderer=camera, use_camera_obs=camera, use_object_obs=True,
+        reward_shaping=True, control_freq=20, hard_reset=False, ignore_done=True, horizon=100_000,
+        camera_names="sideview", camera_heights=image_size, camera_widths=image_size, camera_depths=camera, seed=0,
+    )
+    if not reflections:
+        env.sim.model.mat_reflectance[:] = 0.0
+    env.reset()
+    rng = np.random.default_rng(0)
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            env.step(rng.uniform(-1, 1, 7))
+
+    return env, run
+
+
+def make_door_env(camera: bool, image_size: int, reflections: bool = True):
+    """``DoorEnv`` stepped through TorchRL (``step`` + ``step_mdp``) with random actions."""
+    from tvr_rl.envs.door import DoorEnv
+
+    env = DoorEnv(image_size=image_size, camera=camera, horizon=100_000, reflections=reflections, seed=0)
+    state = {"td": env.reset()}
+    gen = torch.Generator().manual_seed(0)
+
+    def run(n: int) -> None:
+        td = state["td"]
+        for _ in range(n):
+            td["action"] = torch.rand(7, generator=gen) * 2 - 1
+            td = env.step_mdp(env.step(td))
+        state["td"] = td
+
+    return env, run
+
+
+def compare(camera: bool, image_size: int, steps: int, rounds: int, reflections: bool = True) -> tuple[float, float]:
+    """Median steps/s of (bare robosuite, DoorEnv), timed in alternating rounds so both see the same load."""
+    base_env, base_run = make_bare_robosuite(camera, image_size, reflections)
+    ours_env, ours_run = make_door_env(camera, image_size, reflections)
+    base_run(3)
+    ours_run(3)  # warm up (GL context, first render)
+    base, ours = [], []
+    for _ in range(rounds):
+        for run, out in ((base_run, base), (ours_run, ours)):
+            start = time.perf_counter()
+            run(steps)
+            out.append(steps / (time.perf_counter() - start))
+    base_env.close()
+    ours_env.close()
+    return float(np.median(base)), float(np.median(ours))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--camera-steps", type=int, default=15, help="camera steps per round")
+    parser.add_argument("--steps", type=int, default=100, help="steps per round without camera")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating timing rounds (median reported)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = []
+    for label, camera, steps, reflections in (
+        ("no camera", False, args.steps, True),
+        (f"camera {args.image_size}px", True, args.camera_steps, True),
+        (f"camera {args.image_size}px, reflections off", True, args.camera_steps, False),
+    ):
+        rows.append((label, *compare(camera, args.image_size, steps, args.rounds, reflections)))
+    print(f"{'setting':<34} {'robosuite steps/s':>18} {'DoorEnv steps/s':>16} {'ratio':>6}")
+    for label, base, ours in rows:
+        print(f"{label:<34} {base:>18.1f} {ours:>16.1f} {ours / base:>6.2f}")
+    print("target: ratio >= 0.90")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,217 @@
+"""robosuite Door as a TorchRL env: specs, determinism, exact branching (in this and another process), F/T."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+pytestmark = pytest.mark.door
+
+RESTORE_POINTS = (0, 20, 50, 62)  # reset, approach, grasped and turning, latch nearly free
+
+
+@pytest.fixture(scope="module")
+def env64():
+    from tvr_rl.envs.door import DoorEnv
+
+    env = DoorEnv(image_size=64, seed=0)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def env_nocam():
+    from tvr_rl.envs.door import DoorEnv
+
+    env = DoorEnv(camera=False, seed=0)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def expert_rollout(env64):
+    """The expert's first 70 steps at 64 px: approach, grasp, and the handle turning (unlatching)."""
+    from tvr_rl.demos.door_policies import POLICIES
+    from tvr_rl.demos.storage import record_demo
+
+    env64.set_seed(4)
+    return record_demo(env64, POLICIES["expert"](env64, 4), max_steps=70)
+
+
+def _assert_equal_step(out: TensorDict, demo: TensorDict, t: int) -> None:
+    for key in demo["next"].keys():
+        assert torch.equal(out["next", key], demo["next", key][t]), f"step {t}: next {key!r} differs after restore"
+
+
+def test_check_env_specs(env64, env_nocam):
+    from torchrl.envs.utils import check_env_specs
+
+    check_env_specs(env64)
+    check_env_specs(env_nocam)
+    assert {"pixels", "depth"} <= set(env64.observation_spec.keys())
+    assert not {"pixels", "depth"} & set(env_nocam.observation_spec.keys())
+
+
+def test_keys_shapes_and_options(env64):
+    td = env64.reset()
+    assert td["pixels"].shape == (64, 64, 3) and td["pixels"].dtype == torch.uint8
+    assert td["depth"].shape == (64, 64, 1) and td["depth"].dtype == torch.float32
+    assert 0.5 < td["depth"].min() and td["depth"].max() < 10.0  # metres, not robosuite's normalised [0, 1]
+    assert td["force_torque"].shape == (32, 6) and td["velocity"].shape == (6,)
+    assert td["position"].shape == (3,) and td["goal_position"].shape == (3,)
+    assert td["sim_state"].dtype == torch.uint8 and td["success"].dtype == torch.bool
+    assert env64.sim.options["horizon"] == 300 and env64.sim.action_dim == 7 and env64.task == "door"
+    # upright (opencv convention): the light wall is at the top, the darker floor at the bottom
+    quarter = td["pixels"].shape[0] // 4
+    assert td["pixels"][:quarter].float().mean() > td["pixels"][-quarter:].float().mean() + 15
+
+
+def test_same_seed_same_rollout(env_nocam):
+    actions = torch.rand(12, 7, generator=torch.Generator().manual_seed(0)) * 2 - 1
+
+    def run(seed):
+        env_nocam.set_seed(seed)
+        td = env_nocam.reset()
+        out = []
+        for a in actions:
+            td["action"] = a
+            td = env_nocam.step(td)
+            out.append(td["next"].clone())
+            td = env_nocam.step_mdp(td)
+        return torch.stack(out)
+
+    a, b, c = run(3), run(3), run(4)
+    for key in a.keys():
+        assert torch.equal(a[key], b[key]), key
+    assert not torch.equal(a["goal_position"], c["goal_position"])  # another seed places the door elsewhere
+
+
+def test_restore_replays_bitwise(env64, expert_rollout):
+    demo = expert_rollout
+    assert demo["handle_angle"][RESTORE_POINTS[-1]] > 0.8, "the restore points should include unlatching"
+    env64.set_seed(99)
+    env64.reset()  # another episode (door elsewhere) in between
+    for t0 in RESTORE_POINTS:
+        td = env64.reset(TensorDict({"sim_state": demo["sim_state"][t0]}, []), set_state=True)
+        for key in demo.keys():
+            if key in td.keys() and key != "action":
+                assert torch.equal(td[key], demo[key][t0]), f"restored {key!r} at step {t0} differs"
+        for t in range(t0, min(t0 + 4, demo.shape[0])):
+            td["action"] = demo["action"][t]
+            td = env64.step(td)
+            _assert_equal_step(td, demo, t)
+            td = env64.step_mdp(td)
+
+
+_CHILD = textwrap.dedent(
+    """
+    import sys, torch
+    from tensordict import TensorDict
+    from tvr_rl.envs.door import DoorEnv
+    data = torch.load(sys.argv[1])
+    env = DoorEnv(image_size=64, seed=123)
+    env.reset()
+    outs = []
+    for state, actions in zip(data["states"], data["actions"]):
+        td = env.reset(TensorDict({"sim_state": state}, []), set_state=True)
+        first = td.clone()
+        steps = []
+        for a in actions:
+            td["action"] = a
+            td = env.step(td)
+            steps.append(td["next"].clone())
+            td = env.step_mdp(td)
+        outs.append({"first": first.to_dict(), "next": torch.stack(steps).to_dict()})
+    torch.save(outs, sys.argv[2])
+    """
+)
+
+
+@pytest.mark.slow
+def test_restore_in_another_process(expert_rollout, tmp_path):
+    demo = expert_rollout
+    points = (0, 50, 62)
+    torch.save(
+        {"states": [demo["sim_state"][t] for t in points], "actions": [demo["action"][t:t + 3] for t in points]},
+        tmp_path / "in.pt",
+    )
+    script = tmp_path / "child.py"
+    script.write_text(_CHILD)
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    subprocess.run([sys.executable, str(script), str(tmp_path / "in.pt"), str(tmp_path / "out.pt")],
+                   check=True, env=env, timeout=240, capture_output=True)
+    outs = torch.load(tmp_path / "out.pt")
+    for t0, out in zip(points, outs, strict=True):
+        for key, value in out["first"].items():
+            if key in demo.keys() and key != "action":
+                assert torch.equal(value, demo[key][t0]), f"fresh process: restored {key!r} at {t0} differs"
+        for key, value in out["next"].items():
+            if key in demo["next"].keys():
+                assert torch.equal(value, demo["next", key][t0:t0 + 3]), f"fresh process: {key!r} after {t0}"
+
+
+def test_force_torque_bias_and_contact(env_nocam, expert_rollout):
+    env_nocam.set_seed(1)
+    td = env_nocam.reset()
+    for _ in range(30):  # settle in place, gripper open: only the hand's own weight loads the sensor
+        td["action"] = torch.tensor([0, 0, 0, 0, 0, 0, -1.0])
+        td = env_nocam.step_mdp(env_nocam.step(td))
+    ft = td["force_torque"]
+    assert ft[:, :3].norm(dim=-1).max() < 0.5, f"unloaded force should be ~0 N, got {ft[:, :3]}"
+    assert ft[:, 3:].norm(dim=-1).max() < 0.05
+    # the window is at physics rate: 32 distinct substeps, newest last, continuing across control steps
+    turning = expert_rollout["next", "force_torque"][55:65]
+    assert turning[..., :3].norm(dim=-1).max() > 5.0, "turning the handle should load the wrist"
+    prev, cur = expert_rollout["next", "force_torque"][60], expert_rollout["next", "force_torque"][61]
+    assert torch.equal(cur[:7], prev[25:])  # 25 substeps per control step
+
+
+def test_progress_success_and_horizon():
+    from tvr_rl.demos.door_policies import POLICIES
+    from tvr_rl.demos.storage import record_demo
+    from tvr_rl.envs.door import DoorEnv
+
+    env = DoorEnv(camera=False, horizon=150, terminate_on_success=True, seed=2)
+    demo = record_demo(env, POLICIES["expert"](env, 2))
+    nxt = demo["next"]
+    assert nxt["terminated"][-1] and nxt["success"][-1] and not nxt["truncated"].any()
+    hinge = nxt["observation"][:, -2]
+    assert torch.allclose(nxt["progress_gt"][:, 0], (hinge / 0.3).clamp(0, 1))
+    assert torch.equal(nxt["success"][:, 0], hinge > 0.3)
+    env.sim.set_horizon(5)
+    env.set_seed(0)
+    short = env.rollout(50)
+    assert short.shape[0] == 5 and short["next", "truncated"][-1] and not short["next", "terminated"].any()
+    env.close()
+
+
+def test_bad_sim_state_and_action(env_nocam):
+    with pytest.raises(ValueError, match="bytes"):
+        env_nocam.reset(TensorDict({"sim_state": torch.zeros(10, dtype=torch.uint8)}, []), set_state=True)
+    with pytest.raises(ValueError, match="finite"):
+        env_nocam.sim.step(np.full(7, np.nan))
+
+
+def test_gymnasium_front_end():
+    import gymnasium as gym
+
+    import tvr_rl.envs  # noqa: F401 - registers the gym ids
+
+    env = gym.make("tvr_rl/Door-v0", image_size=64, reflections=False)
+    obs, info = env.reset(seed=0)
+    assert obs["pixels"].shape == (64, 64, 3) and "success" in info
+    assert (env.unwrapped.sim.model.mat_reflectance == 0).all()
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert np.isfinite(reward) and not terminated and not truncated
+    first, _ = env.reset(seed=5)
+    again, _ = env.reset(options={"sim_state": first["sim_state"]})
+    assert all(np.array_equal(first[k], again[k]) for k in first)
+    env.close()
