@@ -124,7 +124,40 @@ def _add_evaluate(sub) -> None:
     p.set_defaults(func=_evaluate)
 
 
-COMMANDS: list[Callable] = [_add_demo, _add_sample, _add_train, _add_evaluate]
+def _import_robosuite(args: argparse.Namespace) -> int:
+    from tvr_rl.demos.robosuite_hdf5 import import_robosuite
+
+    paths = import_robosuite(args.file, args.out, image_size=args.image_size, overwrite=args.overwrite)
+    print(json.dumps({"demos": len(paths), "out": str(args.out)}, indent=2))
+    return 0
+
+
+def _add_import_robosuite(sub) -> None:
+    p = sub.add_parser("import-robosuite", help="convert a robosuite demo.hdf5 (DataCollectionWrapper layout) into tvr_rl demos")
+    p.add_argument("file", help="demo.hdf5 written by robosuite's gather_demonstrations_as_hdf5")
+    p.add_argument("--out", required=True)
+    p.add_argument("--image-size", type=int, default=128)
+    p.add_argument("--overwrite", action="store_true")
+    p.set_defaults(func=_import_robosuite)
+
+
+def _export_robosuite(args: argparse.Namespace) -> int:
+    from tvr_rl.demos.robosuite_hdf5 import export_robosuite
+
+    print(json.dumps({"hdf5": str(export_robosuite(args.demos, args.out))}, indent=2))
+    return 0
+
+
+def _add_export_robosuite(sub) -> None:
+    p = sub.add_parser("export-robosuite", help="write tvr_rl door demos as a robosuite demo.hdf5")
+    p.add_argument("--demos", required=True)
+    p.add_argument("--out", required=True, help="the .hdf5 file to write")
+    p.set_defaults(func=_export_robosuite)
+
+
+COMMANDS: list[Callable] = [
+    _add_demo, _add_import_robosuite, _add_export_robosuite, _add_sample, _add_train, _add_evaluate,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
