@@ -230,3 +230,21 @@ def test_theta_range_is_sec_iv_by_default():
         math.pi / 4
     )
     assert (params["interval"].default, params["branches"].default, params["steps_per_branch"].default) == (50, 5, 10)
+
+
+@pytest.mark.door
+@pytest.mark.slow
+def test_door_demo_branches_keep_the_gripper_and_the_cone(tmp_path):
+    from tvr_rl.demos.collect import record_demos
+    from tvr_rl.sampling import load_pairs, num_pairs, sample
+
+    demos = tmp_path / "demos"
+    record_demos("door", "expert", demos, episodes=1, seed=0, env_options={"image_size": 64}, progress=False)
+    summary = sample(demos, tmp_path / "data", interval=40, branches=1, steps_per_branch=3, progress=False)
+    pairs = load_pairs(tmp_path / "data")
+    T = json.loads((demos / "demo_0000" / "meta.json").read_text())["length"]
+    assert summary["pairs"] == pairs.shape[0] == num_pairs(T, 40, 1, 3)
+    branch = pairs[~pairs["is_demo"].squeeze(-1)]
+    assert torch.equal(branch["action"][:, 6], branch["demo_action"][:, 6])  # the gripper follows the demo
+    assert (branch["cos_sim"] >= torch.cos(branch["theta"]) - 1e-5).all()
+    assert branch["pixels"].shape[1:] == (64, 64, 3) and branch["next", "force_torque"].shape[1:] == (32, 6)
