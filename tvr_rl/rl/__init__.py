@@ -1,1 +1,37 @@
-"""rl"""
+"""SAC on TorchRL for the reward comparison: factories with explicit arguments (only recipes read configs).
+
+The vocabulary follows TorchRL's sota SAC: :func:`make_environment`, :func:`make_collector`,
+:func:`make_replay_buffer`, :func:`make_sac_agent`, :func:`make_loss_module`, :func:`make_optimizers`,
+plus :func:`evaluate` (fixed seeds, deterministic policy, whole episodes) and resumable checkpoints.
+``recipes/sac/sac.py`` assembles them into the training loop.
+"""
+
+from __future__ import annotations
+
+from tvr_rl.rl.agent import make_loss_module, make_optimizers, make_sac_agent, sac_update
+from tvr_rl.rl.checkpoint import latest_checkpoint, load_training_state, save_training_state
+from tvr_rl.rl.collector import BACKENDS, make_collector
+from tvr_rl.rl.env import KEEP_KEYS, base_env_options, environment_factory, make_environment
+from tvr_rl.rl.evaluation import EVAL_METRICS, EVAL_SEED_OFFSET, evaluate, evaluation_seeds
+from tvr_rl.rl.replay import make_replay_buffer
+
+__all__ = [
+    "BACKENDS",
+    "EVAL_METRICS",
+    "EVAL_SEED_OFFSET",
+    "KEEP_KEYS",
+    "base_env_options",
+    "environment_factory",
+    "evaluate",
+    "evaluation_seeds",
+    "latest_checkpoint",
+    "load_training_state",
+    "make_collector",
+    "make_environment",
+    "make_loss_module",
+    "make_optimizers",
+    "make_replay_buffer",
+    "make_sac_agent",
+    "sac_update",
+    "save_training_state",
+]

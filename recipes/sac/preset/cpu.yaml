@@ -1,0 +1,21 @@
+# @package _global_
+# The lap-joint comparison on a 2-core CPU: 100 epochs of 1000 env steps, ~10-15 min per run (dense is slower:
+# it renders 64 px images and runs the encoder every step). Smaller networks than the paper's to fit the time.
+preset: cpu
+experiment: cpu_lap_joint
+task: lap_joint
+epoch_frames: 1000
+log_every: 1000
+collector:
+  frames_per_batch: 1000
+  total_frames: 100000
+  init_random_frames: 5000
+replay_buffer:
+  size: 100000
+optim:
+  batch_size: 128
+network:
+  hidden_sizes: [128, 128]
+eval:
+  every: 5000
+  episodes: 10

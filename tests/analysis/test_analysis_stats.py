@@ -1,0 +1,32 @@
+"""IQM, bootstrap CIs and probability of improvement against answers worked out by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tvr_rl.analysis import bootstrap_ci, iqm, probability_of_improvement, probability_of_improvement_ci
+
+
+def test_iqm_known_values():
+    assert iqm([0.2, 0.4, 0.6, 1.0]) == pytest.approx(0.5)  # drops 0.2 and 1.0
+    assert iqm([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 100.0]) == pytest.approx(4.5)  # middle four
+    assert iqm([0.1, 0.2, 0.9]) == pytest.approx(0.4)  # fewer than 4 values: the mean
+
+
+def test_bootstrap_is_seeded_and_brackets_the_statistic():
+    x = np.random.default_rng(0).normal(size=12)
+    a = bootstrap_ci(x, np.mean, n_boot=500, rng=3)
+    assert a == bootstrap_ci(x, np.mean, n_boot=500, rng=3)
+    assert a != bootstrap_ci(x, np.mean, n_boot=500, rng=4)
+    assert a[0] <= x.mean() <= a[1] and x.min() <= a[0] and a[1] <= x.max()
+    assert bootstrap_ci([0.4], np.mean) == (0.4, 0.4)
+
+
+def test_probability_of_improvement():
+    assert probability_of_improvement([0.8, 0.9, 1.0], [0.1, 0.2, 0.3]) == 1.0
+    assert probability_of_improvement([0.1, 0.2], [0.8, 0.9]) == 0.0
+    assert probability_of_improvement([0.5, 0.5], [0.5, 0.5]) == 0.5  # ties count 1/2
+    assert probability_of_improvement([1.0, 0.0], [0.5]) == 0.5
+    p, lo, hi = probability_of_improvement_ci([0.8, 0.9, 1.0], [0.1, 0.2, 0.3], rng=0)
+    assert (p, lo, hi) == (1.0, 1.0, 1.0)

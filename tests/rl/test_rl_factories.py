@@ -1,0 +1,99 @@
+"""The tvr_rl.rl factories on the real lap-joint env: keys kept, evaluation, checkpoints."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tvr_rl.rl import (
+    evaluate,
+    evaluation_seeds,
+    latest_checkpoint,
+    load_training_state,
+    make_environment,
+    make_loss_module,
+    make_optimizers,
+    make_replay_buffer,
+    make_sac_agent,
+    sac_update,
+    save_training_state,
+)
+
+
+def _agent(env):
+    actor, qvalue = make_sac_agent(
+        env.observation_spec["observation"].shape[-1], env.action_spec, hidden_sizes=(16, 16)
+    )
+    loss, updater = make_loss_module(actor, qvalue, env.action_spec)
+    return actor, loss, updater, make_optimizers(loss)
+
+
+def test_dense_env_drops_images_after_the_reward(smoke_checkpoint):
+    env = make_environment("lap_joint", "dense", reward_model=smoke_checkpoint, horizon=5, seed=0)
+    td = env.rollout(3)
+    keys = set(td["next"].keys())
+    assert {"observation", "reward", "env_reward", "progress", "progress_gt", "success", "episode_reward"} <= keys
+    assert not {"pixels", "depth", "force_torque"} & keys
+    assert "pixels" not in env.observation_spec.keys()
+
+
+def test_evaluate_runs_whole_episodes_on_fixed_seeds():
+    env = make_environment("lap_joint", "distance", horizon=7, seed=0)
+    actor, *_ = _agent(env)
+    seeds = evaluation_seeds(3)
+    assert seeds == [10_000, 10_001, 10_002]
+    first = evaluate(env, actor, seeds=seeds, max_steps=7)
+    env.rollout(4)  # training-like use in between must not change what evaluation sees
+    second = evaluate(env, actor, seeds=seeds, max_steps=7)
+    assert first == second
+    assert first["episode_length"] == 7.0 and 0.0 <= first["success_rate"] <= 1.0
+    assert first["return"] < 0  # the distance reward's own return
+
+
+def test_checkpoint_round_trip(tmp_path):
+    env = make_environment("lap_joint", "sparse", horizon=10, seed=0)
+    actor, loss, updater, optimizers = _agent(env)
+    buffer = make_replay_buffer(buffer_size=100, batch_size=8)
+    buffer.extend(env.rollout(20, break_when_any_done=False).exclude("loc", "scale"))
+    sac_update(loss, optimizers, updater, buffer.sample())
+    for steps in (10, 20, 30):
+        save_training_state(
+            tmp_path,
+            counters={"env_steps": steps, "updates": 1},
+            modules={"loss": loss},
+            optimizers=optimizers,
+            replay_buffer=buffer,
+            keep=2,
+        )
+    assert sorted(p.name for p in tmp_path.glob("frames_*")) == ["frames_000000000020", "frames_000000000030"]
+    _, loss2, _, optimizers2 = _agent(env)
+    buffer2 = make_replay_buffer(buffer_size=100, batch_size=8)
+    payload = load_training_state(
+        latest_checkpoint(tmp_path), modules={"loss": loss2}, optimizers=optimizers2, replay_buffer=buffer2
+    )
+    assert payload["counters"]["env_steps"] == 30
+    for (k, a), b in zip(loss.state_dict().items(), loss2.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    assert len(buffer2) == len(buffer) == 20
+    assert torch.equal(buffer2[:]["observation"], buffer[:]["observation"])
+    assert optimizers2["critic"].state_dict()["state"].keys() == optimizers["critic"].state_dict()["state"].keys()
+
+
+def test_collector_backends():
+    from tvr_rl.rl import environment_factory, make_collector
+
+    env_fn = environment_factory("lap_joint", "sparse", horizon=10)
+    env = env_fn()
+    actor, *_ = _agent(env)
+    collector = make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="multisync", num_workers=2)
+    collector.set_seed(0)
+    batches = [data.numel() for data in collector]
+    collector.shutdown()
+    assert batches == [20, 20]
+    with pytest.raises(ValueError, match="valid backends"):
+        make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="threads")
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="pip install ray"):
+            make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray")

@@ -1,0 +1,73 @@
+"""The SAC recipe end to end with the smoke preset: real env, real collector, files on disk, config errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+from sac_recipe_utils import read_rows, run_recipe
+
+pytestmark = pytest.mark.slow
+
+
+def _check_run(run_dir, total=400, every=200):
+    assert (run_dir / "config.yaml").is_file()
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["packages"]["torchrl"] and "preset=smoke" in " ".join(meta["command"])
+    rows = read_rows(run_dir / "metrics" / "eval.csv")
+    assert [int(r["env_steps"]) for r in rows] == list(range(0, total + 1, every))
+    for r in rows:
+        assert 0.0 <= float(r["success_rate"]) <= 1.0
+        assert 0.0 <= float(r["progress_gt_final"]) <= 1.0
+        assert float(r["episode_length"]) == 50.0  # whole episodes of the smoke horizon
+    train = read_rows(run_dir / "metrics" / "train.csv")
+    assert [int(r["env_steps"]) for r in train] == [100, 200, 300, 400]
+    assert all(float(r["loss_qvalue"]) == float(r["loss_qvalue"]) for r in train[1:])  # numbers, not tensors
+    latest = json.loads((run_dir / "checkpoints" / "latest.json").read_text())
+    assert latest["counters"]["env_steps"] == total
+
+
+@pytest.mark.parametrize("reward", ["distance", "sparse"])
+def test_smoke_baselines(tmp_path, reward):
+    result = run_recipe("preset=smoke", f"reward={reward}", f"runs_dir={tmp_path / 'runs'}", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir = tmp_path / "runs" / "smoke" / "lap_joint" / reward / "seed_0"
+    _check_run(run_dir)
+    config = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert config["preset"] == "smoke" and config["reward"] == reward and config["env"]["horizon"] == 50
+
+
+def test_smoke_dense(tmp_path, smoke_checkpoint):
+    # runs_dir relative: resolved against the directory the command ran in (no hydra.job.chdir)
+    result = run_recipe(
+        "preset=smoke", "reward=dense", f"reward_model={smoke_checkpoint}", "runs_dir=rel_runs", cwd=tmp_path
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    _check_run(tmp_path / "rel_runs" / "smoke" / "lap_joint" / "dense" / "seed_0")
+
+
+def test_unknown_key_fails(tmp_path):
+    result = run_recipe("preset=smoke", "optim.learning_rate=1e-3", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0
+    assert "learning_rate" in result.stderr
+
+
+def test_dense_without_reward_model_fails(tmp_path):
+    result = run_recipe("preset=smoke", "reward=dense", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0
+    assert "reward=dense needs reward_model=" in result.stderr
+    result = run_recipe(
+        "preset=smoke", "reward=dense", "reward_model=missing/model", f"runs_dir={tmp_path}", cwd=tmp_path
+    )
+    assert result.returncode != 0 and "reward_model=missing/model does not exist" in result.stderr
+
+
+def test_bad_values_fail(tmp_path):
+    result = run_recipe("preset=smoke", "reward=shaped", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0 and "reward='shaped'" in result.stderr
+    result = run_recipe("preset=smoke", "eval.every=75", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert (
+        result.returncode != 0
+        and "eval.every=75 must be a positive multiple of collector.frames_per_batch=50" in result.stderr
+    )

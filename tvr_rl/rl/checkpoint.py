@@ -1,0 +1,131 @@
+"""Atomic, resumable SAC checkpoints: networks, optimizers, alpha, replay buffer, RNG states, counters.
+
+Layout under ``<run_dir>/checkpoints/``::
+
+    frames_<N>/state.pt        # torch.save dict, FORMAT_VERSION below
+    frames_<N>/replay_buffer/  # TensorDictReplayBuffer.dumps (storage, writer cursor, sampler)
+    latest.json                # {"name": "frames_<N>", "counters": {...}}: the one to resume from
+
+A checkpoint is written into a hidden temporary folder, renamed into place, and only then named
+in ``latest.json`` (itself replaced atomically), so a kill at any moment leaves the previous
+checkpoint whole. Older checkpoints beyond ``keep`` are deleted after the new one is named.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from torchrl.data import ReplayBuffer
+
+from tvr_rl.training.checkpoint import rng_state, set_rng_state
+
+FORMAT_VERSION = 1
+LATEST = "latest.json"
+
+
+def _write_json_atomic(path: Path, payload: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "w") as f:
+        json.dump(payload, f, indent=2)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_training_state(
+    checkpoint_dir: str | os.PathLike,
+    *,
+    counters: dict[str, int | float],
+    modules: dict[str, torch.nn.Module],
+    optimizers: dict[str, torch.optim.Optimizer],
+    replay_buffer: ReplayBuffer | None,
+    extra: dict[str, Any] | None = None,
+    keep: int = 2,
+) -> Path:
+    """Write one checkpoint named after ``counters["env_steps"]`` and make it the latest.
+
+    Args:
+        modules: state-dict holders, e.g. ``{"loss": sac_loss}`` (actor, critics, targets, log-alpha).
+        optimizers: e.g. ``make_optimizers(...)``.
+        replay_buffer: dumped whole (None: not saved, resume starts with an empty buffer).
+        keep: how many checkpoints stay on disk (>= 1).
+    """
+    if keep < 1:
+        raise ValueError(f"keep must be >= 1 checkpoint, got {keep}")
+    root = Path(checkpoint_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    name = f"frames_{int(counters['env_steps']):012d}"
+    tmp = root / f".tmp-{name}-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    payload = {
+        "format_version": FORMAT_VERSION,
+        "counters": dict(counters),
+        "modules": {key: module.state_dict() for key, module in modules.items()},
+        "optimizers": {key: opt.state_dict() for key, opt in optimizers.items()},
+        "rng": rng_state(),
+        "extra": extra or {},
+    }
+    with open(tmp / "state.pt", "wb") as f:
+        torch.save(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
+    if replay_buffer is not None:
+        replay_buffer.dumps(tmp / "replay_buffer")
+    final = root / name
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    _write_json_atomic(root / LATEST, {"name": name, "counters": dict(counters)})
+    kept = sorted(p for p in root.glob("frames_*") if p.is_dir())
+    for old in kept[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
+    for stale in root.glob(".tmp-*"):  # left by a run killed mid-write
+        shutil.rmtree(stale, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(checkpoint_dir: str | os.PathLike) -> Path | None:
+    """The folder ``latest.json`` names, or None when there is no complete checkpoint."""
+    root = Path(checkpoint_dir)
+    pointer = root / LATEST
+    if not pointer.is_file():
+        return None
+    name = json.loads(pointer.read_text())["name"]
+    path = root / name
+    if not (path / "state.pt").is_file():
+        raise FileNotFoundError(f"{pointer} names {name}, which is missing; delete {pointer} to start over")
+    return path
+
+
+def load_training_state(
+    path: str | os.PathLike,
+    *,
+    modules: dict[str, torch.nn.Module],
+    optimizers: dict[str, torch.optim.Optimizer],
+    replay_buffer: ReplayBuffer | None,
+    restore_rng: bool = True,
+) -> dict[str, Any]:
+    """Load a checkpoint folder into ``modules``, ``optimizers`` and ``replay_buffer``; return its payload."""
+    path = Path(path)
+    # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
+    payload = torch.load(path / "state.pt", map_location="cpu", weights_only=False)
+    if payload.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"checkpoint {path} has format {payload.get('format_version')}, this code reads {FORMAT_VERSION}"
+        )
+    for key, module in modules.items():
+        module.load_state_dict(payload["modules"][key])
+    for key, opt in optimizers.items():
+        opt.load_state_dict(payload["optimizers"][key])
+    if replay_buffer is not None and (path / "replay_buffer").exists():
+        replay_buffer.loads(path / "replay_buffer")
+    if restore_rng:
+        set_rng_state(payload["rng"])
+    return payload

@@ -1,0 +1,66 @@
+"""The data collector: one TorchRL collector class per ``backend``, all yielding ``[frames_per_batch]`` batches."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.envs import EnvBase, ExplorationType
+
+BACKENDS = ("single", "multisync", "multiasync", "ray")
+
+
+def make_collector(
+    env_fn: Callable[[], EnvBase],
+    policy,
+    *,
+    frames_per_batch: int,
+    total_frames: int,
+    init_random_frames: int = 0,
+    backend: str = "single",
+    num_workers: int = 2,
+    device: str = "cpu",
+) -> BaseCollector:
+    """A collector that runs ``policy`` (stochastic) in envs built by ``env_fn``.
+
+    Args:
+        env_fn: a picklable env constructor (``tvr_rl.rl.environment_factory``) for process backends.
+        frames_per_batch: env steps per yielded batch (summed over workers).
+        total_frames: env steps after which iteration stops.
+        init_random_frames: the first steps act uniformly at random (SAC warm-up).
+        backend: ``single`` (this process; ``num_envs`` in the env makes it a ``ParallelEnv``),
+            ``multisync`` / ``multiasync`` (``num_workers`` processes, TorchRL's
+            ``MultiSyncCollector`` / ``MultiAsyncCollector``), ``ray`` (``num_workers`` Ray actors,
+            needs ``pip install ray``).
+        device: where the policy acts and the batches land (the envs stay on the CPU).
+
+    The caller calls ``collector.update_policy_weights_()`` after each update round so process
+    and Ray workers act with the current policy.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown collector backend {backend!r}; valid backends: {list(BACKENDS)}")
+    if frames_per_batch < 1 or total_frames < 1:
+        raise ValueError(f"frames_per_batch and total_frames must be >= 1, got {frames_per_batch} and {total_frames}")
+    common = dict(
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        init_random_frames=init_random_frames,
+        exploration_type=ExplorationType.RANDOM,
+        env_device="cpu",  # the simulators run on the CPU; a learned reward moves its own inputs
+        policy_device=device,
+        storing_device=device,
+        auto_register_policy_transforms=False,  # the policy needs no env transform
+    )
+    if backend == "single":
+        return Collector(env_fn, policy, **common)
+    if num_workers < 1:
+        raise ValueError(f"collector.num_workers must be >= 1 for backend {backend!r}, got {num_workers}")
+    if backend == "multisync":
+        return MultiSyncCollector([env_fn] * num_workers, policy, **common)
+    if backend == "multiasync":
+        return MultiAsyncCollector([env_fn] * num_workers, policy, **common)
+    try:
+        import ray  # noqa: F401
+    except ImportError as err:
+        raise ImportError("collector.backend=ray needs Ray: pip install ray (or use multisync)") from err
+    return Collector(env_fn, policy, backend="ray", num_collectors=num_workers, sync=True, **common)

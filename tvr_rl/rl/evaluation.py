@@ -1,0 +1,57 @@
+"""Evaluation on fixed seeds with the deterministic policy, one whole episode at a time."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+
+from tvr_rl.rewards.transforms import ENV_REWARD_KEY
+
+EVAL_SEED_OFFSET = 10_000
+
+EVAL_METRICS = ("success_rate", "progress_gt_final", "progress_gt_max", "episode_length", "return", "env_return")
+
+
+def evaluation_seeds(episodes: int, offset: int = EVAL_SEED_OFFSET) -> list[int]:
+    """The reset seeds of the evaluation episodes: ``offset, offset + 1, ...`` (the same for every run)."""
+    if episodes < 1:
+        raise ValueError(f"eval_episodes must be >= 1, got {episodes}")
+    return [offset + i for i in range(episodes)]
+
+
+@torch.no_grad()
+def evaluate(env: EnvBase, policy: TensorDictModuleBase, *, seeds: Sequence[int], max_steps: int) -> dict[str, float]:
+    """Run one deterministic episode per seed in ``env`` (a single, unbatched env) and average.
+
+    Each episode runs to its own ``done`` (or ``max_steps``): episodes are never cut short by
+    another finishing, because there is no other in the batch.
+
+    Returns:
+        ``success_rate``: fraction of episodes where the ground-truth ``success`` was true at any
+        step; ``progress_gt_final`` / ``progress_gt_max``: mean last / best ground-truth progress;
+        ``episode_length``; ``return``: the training reward's own undiscounted return;
+        ``env_return``: the env's own reward's return (``env_reward``).
+    """
+    if env.batch_size != torch.Size([]):
+        raise ValueError(f"evaluate runs one env at a time; got an env of batch size {tuple(env.batch_size)}")
+    params = list(policy.parameters())
+    if params and params[0].device != env.device:
+        policy = copy.deepcopy(policy).to(env.device)  # a CPU copy acts in the CPU simulator
+    totals = dict.fromkeys(EVAL_METRICS, 0.0)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for seed in seeds:
+            env.set_seed(int(seed))
+            td = env.rollout(max_steps, policy, break_when_any_done=True, auto_reset=True)
+            nxt = td["next"]
+            totals["success_rate"] += float(nxt["success"].any())
+            totals["progress_gt_final"] += nxt["progress_gt"][-1].item()
+            totals["progress_gt_max"] += nxt["progress_gt"].max().item()
+            totals["episode_length"] += float(td.shape[0])
+            totals["return"] += nxt["reward"].sum().item()
+            if ENV_REWARD_KEY in nxt.keys():
+                totals["env_return"] += nxt[ENV_REWARD_KEY].sum().item()
+    return {key: value / len(seeds) for key, value in totals.items()}
