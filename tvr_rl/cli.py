@@ -155,8 +155,26 @@ def _add_export_robosuite(sub) -> None:
     p.set_defaults(func=_export_robosuite)
 
 
+def _plot(args: argparse.Namespace) -> int:
+    from tvr_rl.analysis import plot_runs
+
+    result = plot_runs(args.experiment, args.out, metric=args.metric, aggregate=args.aggregate, seed=args.seed)
+    print(json.dumps({key: str(value) for key, value in result.items() if key in ("curves_png", "summary_md", "summary_csv")}, indent=2))
+    return 0
+
+
+def _add_plot(sub) -> None:
+    p = sub.add_parser("plot", help="learning curves and a summary table from SAC runs", description="Success rate vs env steps per reward (IQM or mean over seeds, 95%% bootstrap CIs), final performance, steps to 50%%/80%%, probability of improvement.")
+    p.add_argument("experiment", help="RUNS_DIR/EXPERIMENT (holds <task>/<reward>/seed_<k>/metrics/eval.csv)")
+    p.add_argument("--out", required=True, help="where curves.png, summary.md and summary.csv go")
+    p.add_argument("--metric", default="success_rate")
+    p.add_argument("--aggregate", default="iqm", choices=["iqm", "mean"])
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    p.set_defaults(func=_plot)
+
+
 COMMANDS: list[Callable] = [
-    _add_demo, _add_import_robosuite, _add_export_robosuite, _add_sample, _add_train, _add_evaluate,
+    _add_demo, _add_import_robosuite, _add_export_robosuite, _add_sample, _add_train, _add_evaluate, _add_plot,
 ]
 
 

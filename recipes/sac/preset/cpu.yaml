@@ -1,6 +1,7 @@
 # @package _global_
-# The lap-joint comparison on a 2-core CPU: 100 epochs of 1000 env steps, ~10-15 min per run (dense is slower:
-# it renders 64 px images and runs the encoder every step). Smaller networks than the paper's to fit the time.
+# The lap-joint comparison on a 2-core CPU: 50 epochs of 1000 env steps, ~8 min per run alone on a core (dense is
+# slower: it renders 64 px images and runs the encoder every step). Smaller networks than the paper's to fit the
+# time; the nine runs (3 rewards x 3 seeds) take ~45-50 min with hydra/launcher=local (2 at a time).
 preset: cpu
 experiment: cpu_lap_joint
 task: lap_joint
@@ -8,10 +9,10 @@ epoch_frames: 1000
 log_every: 1000
 collector:
   frames_per_batch: 1000
-  total_frames: 100000
+  total_frames: 50000
   init_random_frames: 5000
 replay_buffer:
-  size: 100000
+  size: 50000
 optim:
   batch_size: 128
 network:
