@@ -1,0 +1,23 @@
+# @package _global_
+# The short SAC runs of recipes/quickstart.py: about half a minute each on a CPU (a dense run about a minute).
+# Far too short to learn the task; they show the whole loop and the curves' format. The comparison is preset=cpu.
+preset: quickstart
+experiment: quickstart
+epoch_frames: 500
+log_every: 500
+env:
+  horizon: 100
+collector:
+  frames_per_batch: 500
+  total_frames: 4000
+  init_random_frames: 1000
+replay_buffer:
+  size: 10000
+  save_in_checkpoint: false
+optim:
+  batch_size: 64
+network:
+  hidden_sizes: [64, 64]
+eval:
+  every: 1000
+  episodes: 3
