@@ -36,6 +36,8 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from tvr_rl.demos.storage import write_json_atomic  # noqa: F401 - re-exported for the sampler
+
 PAIRS_FORMAT_VERSION = 1
 CHUNK_RE = re.compile(r"^demo_(\d{4,})_(demo|seed_(\d{4,}))$")
 
@@ -43,16 +45,6 @@ CHUNK_RE = re.compile(r"^demo_(\d{4,})_(demo|seed_(\d{4,}))$")
 def chunk_name(demo_id: int, seed_index: int | None) -> str:
     """Directory name of a chunk: the demo's own transitions (``seed_index=None``) or one seed."""
     return f"demo_{demo_id:04d}_demo" if seed_index is None else f"demo_{demo_id:04d}_seed_{seed_index:04d}"
-
-
-def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write JSON so that a reader sees the old file or the new one, never half of it."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def write_chunk(chunks_dir: Path, name: str, td: TensorDictBase) -> Path:
