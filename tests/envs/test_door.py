@@ -215,3 +215,45 @@ def test_gymnasium_front_end():
     again, _ = env.reset(options={"sim_state": first["sim_state"]})
     assert all(np.array_equal(first[k], again[k]) for k in first)
     env.close()
+
+
+def test_render_survives_another_env_closing(env64):
+    """Another camera env closed or collected in the same process leaves this env's images intact.
+
+    robosuite releases whatever GL context is current when an env's renderer is freed; without making
+    its own context current before each render, an env then read garbage depth (NaN, 1e37) and robosuite's
+    depth assertion ended the run (seen in SAC: the evaluation env's reset after a temporary env was freed).
+    """
+    import gc
+
+    from tvr_rl.envs.door import DoorEnv
+
+    env64.set_seed(11)
+    before = env64.reset()
+    other = DoorEnv(image_size=64, seed=1)
+    other.rollout(2)
+    other.close()
+    del other
+    gc.collect()
+    env64.set_seed(11)
+    after = env64.reset()
+    for key in ("pixels", "depth"):
+        assert torch.equal(after[key], before[key]), f"{key} changed after another env was freed"
+    step = env64.rand_step(after)
+    assert torch.isfinite(step["next", "depth"]).all()
+
+
+def test_random_actions_through_many_resets():
+    """Saturated random actions for several episodes never leave the simulation non-finite."""
+    from tvr_rl.envs.door import DoorEnv
+
+    env = DoorEnv(camera=False, horizon=40, seed=3)
+    generator = torch.Generator().manual_seed(0)
+    td = env.reset()
+    for _ in range(4 * 40):
+        td["action"] = torch.randint(0, 2, (7,), generator=generator).float() * 2 - 1
+        td = env.step(td)
+        assert torch.isfinite(td["next", "observation"]).all()
+        assert torch.isfinite(td["next", "force_torque"]).all()
+        td = env.step_mdp(td) if not td["next", "done"].item() else env.reset()
+    env.close()

@@ -398,6 +398,13 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         if not self.camera:
             raise RuntimeError("this DoorSim was built with camera=False; build it with camera=True to render")
         s = self.image_size
+        # robosuite makes an env's GL context current only when it creates it, and an env that is closed or
+        # garbage-collected releases whatever context is current: with more than one env in a process
+        # (training and evaluation), a render would then read another context's or no framebuffer (garbage
+        # depth, NaN). Make ours current every time (a no-op when it already is).
+        context = self.env.sim._render_context_offscreen
+        if context is not None:
+            context.gl_ctx.make_current()
         rgb, depth = self.env.sim.render(width=s, height=s, camera_name=CAMERA, depth=True)
         depth = get_real_depth_map(self.env.sim, depth)
         # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
