@@ -74,10 +74,13 @@ def test_pair_count_and_layout(dataset, demos):
     assert "sim_state" not in pairs.keys() and ("next", "sim_state") not in pairs.keys(True)
     assert isinstance(TensorDict.load_memmap(out / "pairs"), TensorDict)
     meta = load_pairs_meta(out)
-    assert meta["format_version"] == 1 and meta["counts"]["pairs"] == want and "torch" in meta["versions"]
+    assert meta["format_version"] == 2 and meta["counts"]["pairs"] == want and "torch" in meta["versions"]
     assert [d["name"] for d in meta["config"]["demos"]] == ["demo_0000", "demo_0001"]
     assert json.loads((out / "summary.json").read_text())["pairs"] == want
-    assert not (out / "chunks").exists()
+    assert not (out / "chunks").exists() and not (out / "pairs.partial").exists()
+    assert [u[0] for u in meta["units"]][:2] == ["demo_0000_demo", "demo_0000_seed_0000"]
+    assert sum(rows for _, _, rows in meta["units"]) == want
+    assert ds.dataset_checksum(out) == meta["checksum"] == summary["checksum"]
 
 
 def test_branches_start_on_the_demo_and_stay_in_their_cones(dataset, demos):
@@ -115,7 +118,7 @@ def test_same_dataset_whatever_the_worker_count(camera_demos, tmp_path):
     one = sample(camera_demos, tmp_path / "w1", **OPTS, workers=1)
     two = sample(camera_demos, tmp_path / "w2", **OPTS, workers=2)
     lockstep = sample(camera_demos, tmp_path / "pe", **OPTS, workers=2, backend="parallel_env")
-    assert one["checksum"] == two["checksum"] == lockstep["checksum"] == ds.pairs_checksum(load_pairs(tmp_path / "w2"))
+    assert one["checksum"] == two["checksum"] == lockstep["checksum"] == ds.dataset_checksum(tmp_path / "w2")
     pairs = load_pairs(tmp_path / "w2")
     assert pairs["pixels"].shape[1:] == (32, 32, 3) and pairs["next", "depth"].shape[1:] == (32, 32, 1)
     other = sample(camera_demos, tmp_path / "s1", **OPTS, seed=1)
@@ -127,12 +130,13 @@ def test_resume_after_a_kill(demos, dataset, tmp_path, monkeypatch):
     real_write = ds.write_chunk
     calls = {"n": 0}
 
-    def dying_write(chunks_dir, name, td):
+    def dying_write(store, name, td, offset):
         if calls["n"] == 4:
-            (chunks_dir / f".{name}.tmp-torn").mkdir()  # what a kill mid-write leaves
+            store.open(td)[offset : offset + 3] = td[:3]  # a kill mid-write: some rows written, no marker
+            (store.chunks_dir / f".{name}.json.torn").write_text("{")
             raise KeyboardInterrupt("simulated kill")
         calls["n"] += 1
-        return real_write(chunks_dir, name, td)
+        return real_write(store, name, td, offset)
 
     monkeypatch.setattr(ds, "write_chunk", dying_write)
     with pytest.raises(KeyboardInterrupt):

@@ -324,8 +324,15 @@ class ConePolicy(TensorDictModuleBase):
         rows = [self._perturb(demo_actions[b], theta[b], generators[b]) for b in range(len(generators))]
         actions = torch.stack([r[0] for r in rows])
         cos = torch.stack([r[1] for r in rows])
-        self._schedule = (demo_actions, taus, theta, actions, cos)
-        self._batched = batched
+        # Everything forward() writes, converted once per branch: [K, B, ...] (or [K, ...] unbatched).
+        columns = (
+            actions,
+            demo_actions.to(actions.dtype),
+            taus.to(torch.float32).unsqueeze(-1),
+            theta.to(torch.float32).unsqueeze(-1),
+            cos.to(torch.float32).unsqueeze(-1),
+        )
+        self._schedule = tuple(x[0] if not batched else x.transpose(0, 1) for x in columns)
         self._step = 0
         return self
 
@@ -339,25 +346,26 @@ class ConePolicy(TensorDictModuleBase):
             tau = tensordict.get("tau")
             theta = self.variance(tau.to(torch.float64))
             action, cos = self._perturb(demo_action, theta, self.generator)
+            batch = action.shape[:-1]
+            demo_action = demo_action.to(action.dtype)
+            tau = tau.to(torch.float32).reshape(*batch, 1)
+            theta = torch.as_tensor(theta, dtype=torch.float32).reshape(*batch, 1)
+            cos = cos.to(torch.float32).reshape(*batch, 1)
         else:
-            demo_actions, taus, thetas, actions, cos_sims = self._schedule
             k = self._step
-            if k >= demo_actions.shape[1]:
+            steps = self._schedule[0].shape[0]
+            if k >= steps:
                 raise RuntimeError(
-                    f"ConePolicy schedule has {demo_actions.shape[1]} steps, asked for step {k}; call reset() "
+                    f"ConePolicy schedule has {steps} steps, asked for step {k}; call reset() "
                     "or set_schedule() before a new branch"
                 )
             self._step += 1
-            demo_action, tau, theta = demo_actions[:, k], taus[:, k : k + 1], thetas[:, k : k + 1]
-            action, cos = actions[:, k], cos_sims[:, k]
-            if not self._batched:
-                demo_action, tau, theta, action, cos = (x[0] for x in (demo_action, tau, theta, action, cos))
-        dtype = action.dtype
+            action, demo_action, tau, theta, cos = (x[k] for x in self._schedule)
         tensordict.set("action", action)
-        tensordict.set("demo_action", demo_action.to(dtype))
-        tensordict.set("tau", tau.to(torch.float32).reshape(*action.shape[:-1], 1))
-        tensordict.set("theta", torch.as_tensor(theta, dtype=torch.float32).reshape(*action.shape[:-1], 1))
-        tensordict.set("cos_sim", cos.to(torch.float32).reshape(*action.shape[:-1], 1))
+        tensordict.set("demo_action", demo_action)
+        tensordict.set("tau", tau)
+        tensordict.set("theta", theta)
+        tensordict.set("cos_sim", cos)
         return tensordict
 
     def _perturb(self, demo_action, theta, generator):

@@ -1,19 +1,24 @@
-"""The on-disk TVFS pair dataset: chunks while sampling, one TensorDict memmap when done.
+"""The on-disk TVFS pair dataset: one TensorDict memmap, filled in place unit by unit while sampling.
 
-Layout of a dataset directory ``DIR`` (``format_version`` 1)::
+Layout of a dataset directory ``DIR`` (``format_version`` 2)::
 
     DIR/
         config.json    # the run's resolved options and demo list, written first; a resume must match it
-        chunks/        # while sampling: one TensorDict memmap per completed unit, renamed into place
-            demo_0000_demo/       #   the demo's own T transitions
-            demo_0000_seed_0003/  #   the N*K pairs of seed 3 of demo 0
-        pairs/         # when done: TensorDict memmap [num_pairs] (TensorDict.load_memmap(DIR / "pairs"))
-        meta.json      # when done: format_version, config, demos, counts, checksum, package versions
+        pairs.partial/ # while sampling: the TensorDict memmap [num_pairs], allocated when the first unit ends
+        chunks/        # while sampling: one marker per completed unit (rows, offset, sha256), written atomically
+            demo_0000_demo.json       #   the demo's own T transitions
+            demo_0000_seed_0003.json  #   the N*K pairs of seed 3 of demo 0
+        pairs/         # when done: pairs.partial renamed (TensorDict.load_memmap(DIR / "pairs"))
+        meta.json      # when done: format_version, config, demos, counts, units, checksum, package versions
         summary.json   # when done: pairs, seeds, demos, seconds (what the CLI prints)
 
-A dataset is complete when ``meta.json`` exists; ``chunks/`` is removed once ``pairs/`` and
-``meta.json`` are written. Pairs are ordered demo by demo: the demo's T transitions, then seed by
-seed, branch by branch, step by step — the order does not depend on the number of workers.
+Every unit (a demo's own transitions, or one seed's branches) owns a fixed range of rows, known before
+sampling starts, and whoever computes it (this process or a worker) writes its rows straight into the
+memmap and then its marker; nothing is copied again at the end. A unit killed mid-write has no marker
+and is recomputed on resume. The dataset is complete when ``meta.json`` exists. Pairs are ordered demo
+by demo: the demo's T transitions, then seed by seed, branch by branch, step by step — the order does
+not depend on the number of workers. The checksum combines the units' own SHA-256 digests in that
+order (:func:`dataset_checksum` recomputes it from the files).
 
 Examples:
     >>> from tvr_rl.sampling import load_pairs, pair_loader  # doctest: +SKIP
@@ -29,52 +34,104 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from tvr_rl.demos.storage import write_json_atomic  # noqa: F401 - re-exported for the sampler
+from tvr_rl.demos.storage import write_json_atomic
 
-PAIRS_FORMAT_VERSION = 1
+PAIRS_FORMAT_VERSION = 2
+STORE_NAME = "pairs.partial"
 CHUNK_RE = re.compile(r"^demo_(\d{4,})_(demo|seed_(\d{4,}))$")
 
 
 def chunk_name(demo_id: int, seed_index: int | None) -> str:
-    """Directory name of a chunk: the demo's own transitions (``seed_index=None``) or one seed."""
+    """Name of a unit: the demo's own transitions (``seed_index=None``) or one seed."""
     return f"demo_{demo_id:04d}_demo" if seed_index is None else f"demo_{demo_id:04d}_seed_{seed_index:04d}"
 
 
-def write_chunk(chunks_dir: Path, name: str, td: TensorDictBase) -> Path:
-    """Write ``td`` as the memmap ``chunks_dir/name`` atomically (temporary name, then rename).
+class PairStore:
+    """The dataset memmap of one sampling run, opened lazily (once per process) and written in place.
 
-    A run killed mid-write leaves only a ``.tmp-*`` directory, which :func:`completed_chunks`
-    ignores and :func:`clean_partial_chunks` removes.
+    Args:
+        out_dir: the dataset directory.
+        total: rows of the finished dataset (every unit's size is known before sampling starts).
     """
+
+    def __init__(self, out_dir: str | os.PathLike, total: int):
+        self.out_dir = Path(out_dir)
+        self.total = int(total)
+        self._td: TensorDict | None = None
+
+    @property
+    def chunks_dir(self) -> Path:
+        return self.out_dir / "chunks"
+
+    @property
+    def path(self) -> Path:
+        return self.out_dir / STORE_NAME
+
+    def open(self, template: TensorDictBase) -> TensorDict:
+        """The memmap, allocated from ``template``'s keys, shapes and dtypes if no process has yet."""
+        if self._td is None:
+            if not self.path.is_dir():
+                tmp = Path(tempfile.mkdtemp(prefix=".alloc-", dir=self.chunks_dir))
+                try:
+                    template[0].expand(self.total).memmap_like(tmp / "td")
+                    try:
+                        os.rename(tmp / "td", self.path)
+                    except OSError:
+                        if not self.path.is_dir():  # not another worker's allocation that won the race
+                            raise
+                finally:
+                    shutil.rmtree(tmp, ignore_errors=True)
+            self._td = TensorDict.load_memmap(self.path)
+            if self._td.shape[0] != self.total:
+                raise RuntimeError(f"{self.path} holds {self._td.shape[0]} rows, this run needs {self.total}")
+        return self._td
+
+    def close(self) -> None:
+        self._td = None
+
+
+def write_chunk(store: PairStore, name: str, td: TensorDictBase, offset: int) -> Path:
+    """Write unit ``name`` (``td [n]``) into rows ``[offset, offset + n)`` of the store, then its marker.
+
+    The marker (rows, offset, SHA-256 of ``td``) is written atomically after the rows, so a run killed
+    mid-write leaves the unit unmarked and a resume recomputes it.
+    """
+    n = int(td.shape[0])
+    if offset < 0 or offset + n > store.total:
+        raise ValueError(f"unit {name} ({n} rows at {offset}) does not fit a dataset of {store.total} rows")
+    data = store.open(td)
+    data[offset : offset + n] = td
+    marker = store.chunks_dir / f"{name}.json"
+    write_json_atomic(marker, {"name": name, "offset": int(offset), "rows": n, "sha256": pairs_checksum(td)})
+    return marker
+
+
+def chunk_markers(chunks_dir: Path) -> dict[str, dict[str, Any]]:
+    """The markers of the units fully written under ``chunks_dir``: ``{name: {offset, rows, sha256}}``."""
     chunks_dir = Path(chunks_dir)
-    final = chunks_dir / name
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=chunks_dir))
-    try:
-        td.memmap(tmp / "td")
-        os.rename(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return final
+    if not chunks_dir.is_dir():
+        return {}
+    out = {}
+    for p in chunks_dir.iterdir():
+        if p.suffix == ".json" and CHUNK_RE.match(p.stem):
+            out[p.stem] = json.loads(p.read_text())
+    return out
 
 
 def completed_chunks(chunks_dir: Path) -> set[str]:
-    """Names of the chunks fully written under ``chunks_dir``."""
-    chunks_dir = Path(chunks_dir)
-    if not chunks_dir.is_dir():
-        return set()
-    return {p.name for p in chunks_dir.iterdir() if p.is_dir() and CHUNK_RE.match(p.name) and (p / "td").is_dir()}
+    """Names of the units fully written under ``chunks_dir``."""
+    return set(chunk_markers(chunks_dir))
 
 
 def clean_partial_chunks(chunks_dir: Path) -> None:
-    """Remove what a killed :func:`write_chunk` left behind."""
+    """Remove what a killed allocation or marker write left behind (dot-prefixed temporaries)."""
     chunks_dir = Path(chunks_dir)
     if chunks_dir.is_dir():
         for p in chunks_dir.iterdir():
@@ -82,37 +139,32 @@ def clean_partial_chunks(chunks_dir: Path) -> None:
                 shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
 
 
-def load_chunk(chunks_dir: Path, name: str) -> TensorDict:
-    """A completed chunk as a memmapped TensorDict ``[n]``."""
-    return TensorDict.load_memmap(Path(chunks_dir) / name / "td")
+def combine_digests(units: Sequence[tuple[str, str]]) -> str:
+    """The dataset checksum: SHA-256 over the ``(name, unit sha256)`` list in dataset order."""
+    h = hashlib.sha256()
+    for name, digest in units:
+        h.update(f"{name} {digest}\n".encode())
+    return h.hexdigest()
 
 
-def consolidate(chunks_dir: Path, names: Iterable[str], pairs_dir: Path) -> TensorDict:
-    """Concatenate the chunks ``names`` (in that order) into one memmap at ``pairs_dir``.
-
-    The memmap is allocated once and filled chunk by chunk, so the dataset never has to fit in RAM.
-    Written under a temporary name and renamed, like the chunks.
-    """
-    names = list(names)
-    chunks = [load_chunk(chunks_dir, n) for n in names]
-    total = sum(c.shape[0] for c in chunks)
-    pairs_dir = Path(pairs_dir)
+def finish_store(store: PairStore, units: Sequence[tuple[str, int, int]]) -> tuple[TensorDict, str]:
+    """Check that every unit ``(name, offset, rows)`` is marked, publish ``pairs/``; return it and the checksum."""
+    markers = chunk_markers(store.chunks_dir)
+    digests = []
+    for name, offset, rows in units:
+        marker = markers.get(name)
+        if marker is None or (marker["offset"], marker["rows"]) != (offset, rows):
+            raise RuntimeError(
+                f"unit {name} (rows {offset}..{offset + rows}) is missing or inconsistent in {store.chunks_dir}: "
+                f"{marker}; rerun to resume, or resample with overwrite=True"
+            )
+        digests.append((name, marker["sha256"]))
+    store.close()
+    pairs_dir = store.out_dir / "pairs"
     if pairs_dir.exists():
         shutil.rmtree(pairs_dir)
-    tmp = Path(tempfile.mkdtemp(prefix=".pairs.tmp-", dir=pairs_dir.parent))
-    try:
-        template = chunks[0][0]
-        out = template.expand(total).memmap_like(tmp / "td")
-        start = 0
-        for chunk in chunks:
-            out[start : start + chunk.shape[0]] = chunk
-            start += chunk.shape[0]
-        out.memmap_()  # flush metadata
-        del out
-        os.rename(tmp / "td", pairs_dir)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return TensorDict.load_memmap(pairs_dir)
+    os.rename(store.path, pairs_dir)
+    return TensorDict.load_memmap(pairs_dir), combine_digests(digests)
 
 
 def pairs_checksum(td: TensorDictBase, chunk: int = 4096) -> str:
@@ -129,6 +181,15 @@ def pairs_checksum(td: TensorDictBase, chunk: int = 4096) -> str:
                 block.view(torch.uint8).numpy().tobytes() if block.dtype != torch.bool else block.numpy().tobytes()
             )
     return h.hexdigest()
+
+
+def dataset_checksum(directory: str | os.PathLike) -> str:
+    """Recompute a complete dataset's checksum from its files (equals ``meta.json["checksum"]`` if intact)."""
+    meta = load_pairs_meta(directory)
+    pairs = load_pairs(directory)
+    return combine_digests(
+        [(name, pairs_checksum(pairs[offset : offset + rows])) for name, offset, rows in meta["units"]]
+    )
 
 
 def load_pairs_meta(directory: str | os.PathLike) -> dict[str, Any]:

@@ -27,6 +27,7 @@ Examples:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import itertools
@@ -426,6 +427,7 @@ class _Unit:
     seed_index: int | None
     start: int
     size: int
+    offset: int = 0  # first row of the unit in the dataset
 
 
 @dataclass(frozen=True)
@@ -471,7 +473,7 @@ def _unit_chunk(unit: _Unit, ctx: _UnitContext, runner: BranchRunner, policies, 
     return torch.cat(pieces)
 
 
-def _collect_in_process(units: list[_Unit], ctx: _UnitContext, chunks_dir: Path, bar, action_dim: int) -> None:
+def _collect_in_process(units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, action_dim: int) -> None:
     runner, key = None, None
     policies = ctx.policies()
     try:
@@ -482,7 +484,7 @@ def _collect_in_process(units: list[_Unit], ctx: _UnitContext, chunks_dir: Path,
                 runner, key = BranchRunner(ctx.task, unit.demo.env_options, 1), unit.demo.env_options
                 if runner.action_dim != action_dim:
                     raise ValueError(f"demos have {action_dim}-D actions, the {ctx.task} env {runner.action_dim}-D")
-            ds.write_chunk(chunks_dir, unit.name, _unit_chunk(unit, ctx, runner, policies, bar))
+            ds.write_chunk(store, unit.name, _unit_chunk(unit, ctx, runner, policies, bar), unit.offset)
     finally:
         if runner is not None:
             runner.close()
@@ -495,8 +497,8 @@ def _pool_init() -> None:
     torch.set_num_threads(1)
 
 
-def _pool_unit(unit: _Unit, ctx: _UnitContext, chunks_dir: str) -> tuple[str, int]:
-    """Run one unit in a pool worker (its own env, built once per env options) and write its chunk."""
+def _pool_unit(unit: _Unit, ctx: _UnitContext, out_dir: str, total: int) -> tuple[str, int]:
+    """Run one unit in a pool worker (its own env, built once per env options) and write its rows."""
     from tvr_rl.demos.storage import load_demo
 
     key = json.dumps(unit.demo.env_options, sort_keys=True)
@@ -507,20 +509,16 @@ def _pool_unit(unit: _Unit, ctx: _UnitContext, chunks_dir: str) -> tuple[str, in
     demos = _WORKER_STATE.setdefault("demos", {})
     if unit.demo.path not in demos:
         demos[unit.demo.path] = load_demo(unit.demo.path)
-    unit = _Unit(
-        unit.name,
-        DemoInfo(**{**unit.demo.__dict__, "td": demos[unit.demo.path]}),
-        unit.seed_index,
-        unit.start,
-        unit.size,
-    )
+    unit = dataclasses.replace(unit, demo=DemoInfo(**{**unit.demo.__dict__, "td": demos[unit.demo.path]}))
+    if _WORKER_STATE.get("store_dir") != out_dir:  # the memmap is opened once per worker and run
+        _WORKER_STATE.update(store_dir=out_dir, store=ds.PairStore(out_dir, total))
     chunk = _unit_chunk(unit, ctx, _WORKER_STATE["runner"], _WORKER_STATE["policies"])
-    ds.write_chunk(Path(chunks_dir), unit.name, chunk)
+    ds.write_chunk(_WORKER_STATE["store"], unit.name, chunk, unit.offset)
     return unit.name, chunk.shape[0]
 
 
-def _collect_in_pool(units: list[_Unit], ctx: _UnitContext, chunks_dir: Path, bar, workers: int) -> None:
-    """One env per worker process; each worker runs whole units (seeds) and writes their chunks.
+def _collect_in_pool(units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, workers: int) -> None:
+    """One env per worker process; each worker runs whole units (seeds) and writes their rows.
 
     Only a unit's identity goes to a worker (the demo is memory-mapped there from its path), and
     only a name comes back, so the processes never wait on each other.
@@ -528,10 +526,10 @@ def _collect_in_pool(units: list[_Unit], ctx: _UnitContext, chunks_dir: Path, ba
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    light = [_Unit(u.name, DemoInfo(**{**u.demo.__dict__, "td": None}), u.seed_index, u.start, u.size) for u in units]
+    light = [dataclasses.replace(u, demo=DemoInfo(**{**u.demo.__dict__, "td": None})) for u in units]
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_pool_init)
     try:
-        pending = {pool.submit(_pool_unit, u, ctx, str(chunks_dir)) for u in light}
+        pending = {pool.submit(_pool_unit, u, ctx, str(store.out_dir), store.total) for u in light}
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in finished:
@@ -541,7 +539,7 @@ def _collect_in_pool(units: list[_Unit], ctx: _UnitContext, chunks_dir: Path, ba
 
 
 def _collect_parallel_env(
-    units: list[_Unit], ctx: _UnitContext, chunks_dir: Path, bar, workers: int, action_dim: int
+    units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, workers: int, action_dim: int
 ) -> None:
     """``workers`` branches side by side in one TorchRL ``ParallelEnv`` (lock-step)."""
     policies = ctx.policies()
@@ -572,7 +570,7 @@ def _collect_parallel_env(
                     results.setdefault(ui, []).append(_pairs_of(roll, job, runner.obs_keys, replay))
                     bar.update(results[ui][-1].shape[0])
                     if len(results[ui]) == len(unit_jobs[ui]):
-                        ds.write_chunk(chunks_dir, segment[ui].name, torch.cat(results.pop(ui)))
+                        ds.write_chunk(store, segment[ui].name, torch.cat(results.pop(ui)), segment[ui].offset)
     finally:
         if runner is not None:
             runner.close()
@@ -598,7 +596,7 @@ def _versions() -> dict[str, str]:
 
 def _prepare_out_dir(out_dir: Path, config: dict[str, Any], overwrite: bool) -> bool:
     """Make ``out_dir`` ready; return whether an unfinished run of the same config is resumed."""
-    ours = ("config.json", "chunks", "pairs", "meta.json", "summary.json")
+    ours = ("config.json", "chunks", ds.STORE_NAME, "pairs", "meta.json", "summary.json")
     if overwrite and out_dir.exists():
         for name in ours:
             path = out_dir / name
@@ -759,9 +757,11 @@ def _sample(
     chunks_dir = out_dir / "chunks"
     chunks_dir.mkdir(exist_ok=True)
     ds.clean_partial_chunks(chunks_dir)
+    if resumed and (out_dir / "pairs").is_dir() and not (out_dir / ds.STORE_NAME).exists():
+        os.rename(out_dir / "pairs", out_dir / ds.STORE_NAME)  # killed between publishing and meta.json
     done = ds.completed_chunks(chunks_dir) if resumed else set()
 
-    # Canonical chunk order: per demo, its own transitions, then its seeds.
+    # Canonical unit order: per demo, its own transitions, then its seeds; each owns a fixed row range.
     plan: list[_Unit] = []
     for d in demos:
         plan.append(_Unit(ds.chunk_name(d.demo_id, None), d, None, 0, d.length))
@@ -769,7 +769,10 @@ def _sample(
             _Unit(ds.chunk_name(d.demo_id, i), d, i, t, branches * steps_per_branch)
             for i, t in enumerate(seed_starts(d.length, interval, steps_per_branch))
         )
+    offsets = itertools.accumulate((u.size for u in plan), initial=0)
+    plan = [dataclasses.replace(u, offset=o) for u, o in zip(plan, offsets, strict=False)]
     total = sum(u.size for u in plan)
+    store = ds.PairStore(out_dir, total)
     todo = [u for u in plan if u.name not in done]
 
     from tqdm.auto import tqdm
@@ -789,20 +792,20 @@ def _sample(
         for unit in todo:  # the demos' own transitions need no env unless re-rendered
             if unit.seed_index is None and not unit.demo.replay:
                 chunk = demo_pairs(unit.demo.td, unit.demo.demo_id, _demo_obs_keys(unit.demo.td))
-                ds.write_chunk(chunks_dir, unit.name, chunk)
+                ds.write_chunk(store, unit.name, chunk, unit.offset)
                 bar.update(chunk.shape[0])
         env_units = [u for u in todo if u.seed_index is not None or u.demo.replay]
         if workers == 1:
-            _collect_in_process(env_units, ctx, chunks_dir, bar, action_dim)
+            _collect_in_process(env_units, ctx, store, bar, action_dim)
         elif backend == "processes":
-            _collect_in_pool(env_units, ctx, chunks_dir, bar, workers)
+            _collect_in_pool(env_units, ctx, store, bar, workers)
         else:
-            _collect_parallel_env(env_units, ctx, chunks_dir, bar, workers, action_dim)
+            _collect_parallel_env(env_units, ctx, store, bar, workers, action_dim)
     finally:
         bar.close()
 
-    names = [u.name for u in plan]
-    pairs = ds.consolidate(chunks_dir, names, out_dir / "pairs")
+    units = [(u.name, u.offset, u.size) for u in plan]
+    pairs, checksum = ds.finish_store(store, units)
     seeds = sum(1 for u in plan if u.seed_index is not None)
     counts = {
         "pairs": int(pairs.shape[0]),
@@ -814,7 +817,7 @@ def _sample(
     }
     if counts["pairs"] != total:
         raise RuntimeError(
-            f"consolidated {counts['pairs']} pairs, expected {total}; chunks in {chunks_dir} are inconsistent"
+            f"the dataset holds {counts['pairs']} pairs, expected {total}; {chunks_dir} is inconsistent"
         )
     meta = {
         "format_version": ds.PAIRS_FORMAT_VERSION,
@@ -824,7 +827,8 @@ def _sample(
             "/".join(k) if isinstance(k, tuple) else k: [list(v.shape[1:]), str(v.dtype)]
             for k, v in pairs.items(True, True)
         },
-        "checksum": ds.pairs_checksum(pairs),
+        "units": [list(u) for u in units],
+        "checksum": checksum,
         "versions": _versions(),
     }
     ds.write_json_atomic(out_dir / "meta.json", meta)
