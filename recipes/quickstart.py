@@ -26,7 +26,7 @@ from pathlib import Path
 
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.rewards.evaluate import evaluate
-from tvr_rl.sampling import sample
+from tvr_rl.sampling import load_pairs_meta, sample
 from tvr_rl.training import train
 
 HERE = Path(__file__).resolve().parent
@@ -58,6 +58,15 @@ def demos_stage(out: Path) -> dict[str, Path]:
     return paths
 
 
+def dataset_done(path: Path) -> bool:
+    """A complete TVFS dataset of this tvr_rl's format (an older format is resampled)."""
+    try:
+        load_pairs_meta(path)
+    except (FileNotFoundError, ValueError):
+        return False
+    return (path / "summary.json").exists()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="quickstart", help="where everything goes")
@@ -72,7 +81,7 @@ def main() -> int:
     demos = demos_stage(out)
 
     data = out / "data"
-    if stage("tvfs: I=50, N=5, K=10 around the training demos", (data / "summary.json").exists()):
+    if stage("tvfs: I=50, N=5, K=10 around the training demos", dataset_done(data)):
         print(json.dumps(sample(demos["train"], data, workers=args.workers, overwrite=True), default=str))
 
     model = out / "model"
