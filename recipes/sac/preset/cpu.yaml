@@ -1,7 +1,7 @@
 # @package _global_
 # The lap-joint comparison on a 2-core CPU: 50 epochs of 1000 env steps, ~8 min per run alone on a core (dense is
 # slower: it renders 64 px images and runs the encoder every step). Smaller networks than the paper's to fit the
-# time; the nine runs (3 rewards x 3 seeds) take ~45-50 min with hydra/launcher=local (2 at a time).
+# time; the nine runs (3 rewards x 3 seeds) take ~55 min with hydra/launcher=local (2 at a time).
 preset: cpu
 experiment: cpu_lap_joint
 task: lap_joint
