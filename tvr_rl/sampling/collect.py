@@ -1,0 +1,245 @@
+"""How TVFS units run: in this process, in a pool of worker processes, or in a TorchRL ``ParallelEnv``.
+
+A unit is one chunk of the dataset with a fixed row range — a demo's own transitions or one seed's
+``N`` branches. Whoever runs a unit writes its rows into the dataset memmap
+(:func:`tvr_rl.sampling.dataset.write_chunk`), so the backends differ only in where the env steps run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from tvr_rl.sampling import dataset as ds
+from tvr_rl.sampling.branches import (
+    BranchJob,
+    BranchRunner,
+    DemoActionPolicy,
+    branch_generator,
+    branch_pairs,
+    demo_tau,
+)
+from tvr_rl.sampling.cone import ConePolicy
+from tvr_rl.sampling.variance import TemporalVariance
+
+
+@dataclass(frozen=True)
+class DemoInfo:
+    """One demo to sample from: its id (position in the directory), name, data and env options."""
+
+    demo_id: int
+    name: str
+    td: TensorDict
+    env_options: dict[str, Any]
+    replay: bool  # re-render the demo's own transitions (image_size differs from the recording)
+    path: str = ""
+
+    @property
+    def length(self) -> int:
+        return int(self.td.shape[0])
+
+
+def _jobs_for_seed(
+    demo: DemoInfo, seed_index: int, start: int, branches: int, steps: int, seed: int
+) -> list[BranchJob]:
+    t = torch.arange(start, start + steps)
+    actions = demo.td.get("action")[start : start + steps].clone()
+    taus = demo_tau(t, demo.length)
+    state = demo.td.get("sim_state")[start].clone()
+    return [
+        BranchJob(
+            demo.demo_id,
+            seed_index,
+            b,
+            start,
+            state,
+            actions,
+            taus,
+            branch_generator(seed, demo.demo_id, seed_index, b),
+        )
+        for b in range(branches)
+    ]
+
+
+def _replay_jobs(demo: DemoInfo) -> list[BranchJob]:
+    """The demo's own steps as one-step branches with ``theta = 0`` (used to re-render at another size)."""
+    acts, states = demo.td.get("action"), demo.td.get("sim_state")
+    gen = torch.Generator().manual_seed(0)
+    return [
+        BranchJob(
+            demo.demo_id,
+            -1,
+            -1,
+            t,
+            states[t].clone(),
+            acts[t : t + 1].clone(),
+            demo_tau(t, demo.length).reshape(1),
+            gen,
+        )
+        for t in range(demo.length)
+    ]
+
+
+# ----------------------------------------------------------------------------- the entry point
+@dataclass(frozen=True)
+class _Unit:
+    """One chunk of the dataset: a demo's own transitions (``seed_index=None``) or one seed's branches."""
+
+    name: str
+    demo: DemoInfo
+    seed_index: int | None
+    start: int
+    size: int
+    offset: int = 0  # first row of the unit in the dataset
+
+
+@dataclass(frozen=True)
+class _UnitContext:
+    """What every unit of one run shares (picklable, sent to pool workers)."""
+
+    task: str
+    variance: tuple  # (kernel, theta_min, theta_max, points): rebuilt in each process
+    groups: list[list[int]]
+    norm: Any
+    branches: int
+    steps: int
+    seed: int
+
+    def policies(self) -> dict[bool, ConePolicy | DemoActionPolicy]:
+        kernel, lo, hi, points = self.variance
+        cone = ConePolicy(TemporalVariance(kernel, lo, hi, points=points), dims=self.groups, norm=self.norm)
+        return {False: cone, True: DemoActionPolicy()}
+
+    def jobs(self, unit: _Unit) -> list[BranchJob]:
+        if unit.seed_index is None:
+            return _replay_jobs(unit.demo)
+        return _jobs_for_seed(unit.demo, unit.seed_index, unit.start, self.branches, self.steps, self.seed)
+
+
+def _pairs_of(roll: TensorDictBase, job: BranchJob, obs_keys: Sequence[str], replay: bool) -> TensorDict:
+    pairs = branch_pairs(roll, job, obs_keys)
+    if replay:
+        pairs.set("step_in_branch", torch.full_like(pairs.get("step_in_branch"), -1))
+        pairs.set("is_demo", torch.ones_like(pairs.get("is_demo")))
+    return pairs
+
+
+def _unit_chunk(unit: _Unit, ctx: _UnitContext, runner: BranchRunner, policies, bar=None) -> TensorDict:
+    """All pairs of one unit, run on a one-env runner."""
+    replay = unit.seed_index is None
+    pieces = []
+    for job in ctx.jobs(unit):
+        (roll,) = runner.run([job], policies[replay])
+        pieces.append(_pairs_of(roll, job, runner.obs_keys, replay))
+        if bar is not None:
+            bar.update(pieces[-1].shape[0])
+    return torch.cat(pieces)
+
+
+def _collect_in_process(units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, action_dim: int) -> None:
+    runner, key = None, None
+    policies = ctx.policies()
+    try:
+        for unit in units:
+            if runner is None or key != unit.demo.env_options:
+                if runner is not None:
+                    runner.close()
+                runner, key = BranchRunner(ctx.task, unit.demo.env_options, 1), unit.demo.env_options
+                if runner.action_dim != action_dim:
+                    raise ValueError(f"demos have {action_dim}-D actions, the {ctx.task} env {runner.action_dim}-D")
+            ds.write_chunk(store, unit.name, _unit_chunk(unit, ctx, runner, policies, bar), unit.offset)
+    finally:
+        if runner is not None:
+            runner.close()
+
+_WORKER_STATE: dict[str, Any] = {}
+
+
+def _pool_init() -> None:
+    torch.set_num_threads(1)
+
+
+def _pool_unit(unit: _Unit, ctx: _UnitContext, out_dir: str, total: int) -> tuple[str, int]:
+    """Run one unit in a pool worker (its own env, built once per env options) and write its rows."""
+    from tvr_rl.demos.storage import load_demo
+
+    key = json.dumps(unit.demo.env_options, sort_keys=True)
+    if _WORKER_STATE.get("key") != key:
+        if "runner" in _WORKER_STATE:
+            _WORKER_STATE["runner"].close()
+        _WORKER_STATE.update(key=key, runner=BranchRunner(ctx.task, unit.demo.env_options, 1), policies=ctx.policies())
+    demos = _WORKER_STATE.setdefault("demos", {})
+    if unit.demo.path not in demos:
+        demos[unit.demo.path] = load_demo(unit.demo.path)
+    unit = dataclasses.replace(unit, demo=DemoInfo(**{**unit.demo.__dict__, "td": demos[unit.demo.path]}))
+    if _WORKER_STATE.get("store_dir") != out_dir:  # the memmap is opened once per worker and run
+        _WORKER_STATE.update(store_dir=out_dir, store=ds.PairStore(out_dir, total))
+    chunk = _unit_chunk(unit, ctx, _WORKER_STATE["runner"], _WORKER_STATE["policies"])
+    ds.write_chunk(_WORKER_STATE["store"], unit.name, chunk, unit.offset)
+    return unit.name, chunk.shape[0]
+
+
+def _collect_in_pool(units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, workers: int) -> None:
+    """One env per worker process; each worker runs whole units (seeds) and writes their rows.
+
+    Only a unit's identity goes to a worker (the demo is memory-mapped there from its path), and
+    only a name comes back, so the processes never wait on each other.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    light = [dataclasses.replace(u, demo=DemoInfo(**{**u.demo.__dict__, "td": None})) for u in units]
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_pool_init)
+    try:
+        pending = {pool.submit(_pool_unit, u, ctx, str(store.out_dir), store.total) for u in light}
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                bar.update(future.result()[1])
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _collect_parallel_env(
+    units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, workers: int, action_dim: int
+) -> None:
+    """``workers`` branches side by side in one TorchRL ``ParallelEnv`` (lock-step)."""
+    policies = ctx.policies()
+    runner, runner_key = None, None
+
+    def segment_key(u: _Unit):
+        return json.dumps(u.demo.env_options, sort_keys=True), u.seed_index is None
+
+    try:
+        # Branches of consecutive seeds (of every demo with the same env options) are batched
+        # together, so that all workers stay busy even when N is not a multiple of the worker count.
+        for key, segment in itertools.groupby(units, key=segment_key):
+            segment = list(segment)
+            replay = key[1]
+            if runner is None or runner_key != key[0]:
+                if runner is not None:
+                    runner.close()
+                runner, runner_key = BranchRunner(ctx.task, segment[0].demo.env_options, workers), key[0]
+                if runner.action_dim != action_dim:
+                    raise ValueError(f"demos have {action_dim}-D actions, the {ctx.task} env {runner.action_dim}-D")
+            unit_jobs = [ctx.jobs(u) for u in segment]
+            flat = [(ui, job) for ui, jobs in enumerate(unit_jobs) for job in jobs]
+            results: dict[int, list[TensorDict]] = {}
+            for b in range(0, len(flat), workers):
+                batch = flat[b : b + workers]
+                rolls = runner.run([job for _, job in batch], policies[replay])
+                for (ui, job), roll in zip(batch, rolls, strict=True):
+                    results.setdefault(ui, []).append(_pairs_of(roll, job, runner.obs_keys, replay))
+                    bar.update(results[ui][-1].shape[0])
+                    if len(results[ui]) == len(unit_jobs[ui]):
+                        ds.write_chunk(store, segment[ui].name, torch.cat(results.pop(ui)), segment[ui].offset)
+    finally:
+        if runner is not None:
+            runner.close()
