@@ -49,13 +49,20 @@ def demo_success(demo: TensorDictBase) -> bool:
     return bool(demo.get(("next", "success")).any())
 
 
-def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write ``payload`` to ``path`` so that a reader sees the old file or the new one, never half."""
+def write_json_atomic(path: Path, payload: dict[str, Any], *, fsync: bool = True) -> None:
+    """Write ``payload`` to ``path`` so that a reader sees the old file or the new one, never half.
+
+    ``fsync=False`` skips forcing the file to disk before the rename (for markers of data that is
+    itself only in the page cache: a killed process keeps both, a power loss neither).
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     with os.fdopen(fd, "w") as f:
         json.dump(payload, f, indent=2, sort_keys=True)
         f.write("\n")
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
     os.replace(tmp, path)
 
 

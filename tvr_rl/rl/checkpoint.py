@@ -22,19 +22,11 @@ from typing import Any
 import torch
 from torchrl.data import ReplayBuffer
 
+from tvr_rl.demos.storage import write_json_atomic
 from tvr_rl.training.checkpoint import rng_state, set_rng_state
 
 FORMAT_VERSION = 1
 LATEST = "latest.json"
-
-
-def _write_json_atomic(path: Path, payload: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(payload, f, indent=2)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def save_training_state(
@@ -82,7 +74,7 @@ def save_training_state(
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    _write_json_atomic(root / LATEST, {"name": name, "counters": dict(counters)})
+    write_json_atomic(root / LATEST, {"name": name, "counters": dict(counters)})
     kept = sorted(p for p in root.glob("frames_*") if p.is_dir())
     for old in kept[:-keep]:
         shutil.rmtree(old, ignore_errors=True)

@@ -109,7 +109,8 @@ def write_chunk(store: PairStore, name: str, td: TensorDictBase, offset: int) ->
     data = store.open(td)
     data[offset : offset + n] = td
     marker = store.chunks_dir / f"{name}.json"
-    write_json_atomic(marker, {"name": name, "offset": int(offset), "rows": n, "sha256": pairs_checksum(td)})
+    payload = {"name": name, "offset": int(offset), "rows": n, "sha256": pairs_checksum(td)}
+    write_json_atomic(marker, payload, fsync=False)  # the rows are in the page cache too (a kill keeps both)
     return marker
 
 
