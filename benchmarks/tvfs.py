@@ -14,6 +14,7 @@ Usage::
 
     python benchmarks/tvfs.py                       # 64 px camera, 2 demos of T = 200, I = 5, N = 5, K = 10
     python benchmarks/tvfs.py --no-camera --interval 10
+    python benchmarks/tvfs.py --task door --demos 1 --horizon 300 --interval 50   # render-bound (~50 ms a step)
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
 from tvr_rl.demos import load_demos, record_demo, save_demo
-from tvr_rl.demos.lap_joint_policies import POLICIES
+from tvr_rl.demos.policies import make_policy
 from tvr_rl.envs import make_env
 from tvr_rl.sampling import load_pairs, sample, seed_starts
 
@@ -63,6 +64,7 @@ def timed(fn) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", default="lap_joint", choices=["lap_joint", "door"])
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--no-camera", action="store_true")
     parser.add_argument("--horizon", type=int, default=200, help="demo length T")
@@ -77,11 +79,11 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        env = make_env("lap_joint", **options)
+        env = make_env(args.task, **options)
         for i in range(args.demos):
             env.set_seed(i)
-            demo = record_demo(env, POLICIES["expert"](env, i))
-            meta = {"task": "lap_joint", "env_options": env.options, "seed": i, "policy": "expert"}
+            demo = record_demo(env, make_policy(args.task, "expert", env, i))
+            meta = {"task": args.task, "env_options": env.options, "seed": i, "policy": "expert"}
             save_demo(demo, tmp / "demos" / f"demo_{i:04d}", metadata=meta)
         save_demo(demo, tmp / "small" / "demo_0000", metadata=meta)
         demos = load_demos(tmp / "demos")
@@ -89,7 +91,7 @@ def main() -> None:
             sum(len(seed_starts(d.shape[0], args.interval, args.steps)) for d in demos) * args.branches * args.steps
         )
         print(
-            f"lap_joint {options}, {args.demos} demos of T={args.horizon}, I={args.interval}, N={args.branches}, "
+            f"{args.task} {options}, {args.demos} demos of T={args.horizon}, I={args.interval}, N={args.branches}, "
             f"K={args.steps}: {n_branch} branch pairs; cpus={os.cpu_count()}, load average {os.getloadavg()[0]:.2f}"
         )
 
