@@ -178,9 +178,8 @@ def pairs_checksum(td: TensorDictBase, chunk: int = 4096) -> str:
         h.update(f"{tuple(value.shape)}{value.dtype}".encode())
         for start in range(0, max(value.shape[0], 1), chunk):
             block = value[start : start + chunk].contiguous()
-            h.update(
-                block.view(torch.uint8).numpy().tobytes() if block.dtype != torch.bool else block.numpy().tobytes()
-            )
+            # The array's buffer is hashed in place (the same bytes as tobytes(), without the copy).
+            h.update(block.view(torch.uint8).numpy() if block.dtype != torch.bool else block.numpy())
     return h.hexdigest()
 
 
