@@ -72,6 +72,7 @@ def main() -> None:
     parser.add_argument("--interval", type=int, default=5)
     parser.add_argument("--branches", type=int, default=5)
     parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--backends", nargs="+", default=["processes", "parallel_env"], choices=["processes", "parallel_env"])
     args = parser.parse_args()
     torch.set_num_threads(1)  # what sample() uses; the same for every measurement here
     options = {"image_size": args.image_size, "camera": not args.no_camera, "horizon": args.horizon}
@@ -113,7 +114,7 @@ def main() -> None:
 
         # 2. two workers against one.
         small = {**opts, "interval": max(args.horizon, 1)}  # one seed: mostly start-up
-        for backend in ("processes", "parallel_env"):
+        for backend in args.backends:
             big = timed(lambda b=backend: sample(tmp / "demos", tmp / f"w2_{b}", **opts, workers=2, backend=b))
             little = timed(lambda b=backend: sample(tmp / "small", tmp / f"s2_{b}", **small, workers=2, backend=b))
             little1 = timed(lambda b=backend: sample(tmp / "small", tmp / f"s1_{b}", **small, workers=1))
