@@ -1,11 +1,12 @@
 """TVFS collection speed, as ratios against baselines measured in the same run.
 
-1. TVFS (``tvr_rl.sampling.sample``, one worker, everything included: chunk writes, consolidation,
-   checksum) against the plain ``env.reset(set_state=True)`` + ``env.step`` loop that produces the
+1. TVFS (``tvr_rl.sampling.sample``, one worker, everything included: building its env, the cone
+   draws, writing every unit's rows and its SHA-256) against the plain ``env.reset(set_state=True)`` + ``env.step`` loop that produces the
    same branch observations with the same actions, keeping them (stacked per branch) as any
    dataset writer must; the loop that throws them away is printed too. Target: >= 0.9x.
-2. Two workers against one, end to end, with the default ``"processes"`` backend and with TorchRL's
-   ``ParallelEnv`` (lock-step). The start-up of the worker processes is also taken out by a
+2. Two workers against one, end to end, with the default ``"processes"`` backend (this process and
+   one worker process, forked for the lap joint and spawned for the door; see ``start_method``) and
+   with TorchRL's ``ParallelEnv`` (lock-step). The start-up of the worker processes is also taken out by a
    differential measurement (big run minus small run). Target: >= 1.7x on 2 cores.
 
 Only branch pairs are counted (the demo's own transitions cost TVFS nothing but a copy).
@@ -14,7 +15,8 @@ Usage::
 
     python benchmarks/tvfs.py                       # 64 px camera, 2 demos of T = 200, I = 5, N = 5, K = 10
     python benchmarks/tvfs.py --no-camera --interval 10
-    python benchmarks/tvfs.py --task door --demos 1 --horizon 300 --interval 50   # render-bound (~50 ms a step)
+    python benchmarks/tvfs.py --task door --demos 2 --horizon 300 --interval 25 --backends processes
+                                                    # render-bound (~70 ms a step)
 """
 
 from __future__ import annotations

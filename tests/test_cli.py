@@ -11,7 +11,7 @@ from tvr_rl.sampling import load_pairs
 def test_pipeline_through_the_cli(tmp_path, lap_joint_demos, capsys):
     demos, failures = str(lap_joint_demos["expert"]), str(lap_joint_demos["failing"])
     data, model, report = tmp_path / "data", tmp_path / "model", tmp_path / "report"
-    assert main(["sample", "--demos", demos, "--out", str(data), "--interval", "20", "--branches", "2", "--steps", "5", "--quiet"]) == 0
+    assert main(["sample", "--demos", demos, "--out", str(data), "--interval", "20", "--branches", "2", "--steps", "5", "--workers", "2", "--start-method", "fork", "--quiet"]) == 0
     T = json.loads((lap_joint_demos["expert"] / "demo_0000" / "meta.json").read_text())["length"]
     seeds = (T - 5) // 20 + 1
     assert load_pairs(data).shape[0] == T + seeds * 2 * 5

@@ -46,6 +46,7 @@ def _sample(args: argparse.Namespace) -> int:
         args.demos, args.out, interval=args.interval, branches=args.branches, steps_per_branch=args.steps,
         theta_min=args.theta_min, theta_max=args.theta_max, kernel=args.kernel, workers=args.workers, seed=args.seed,
         image_size=args.image_size, overwrite=args.overwrite, progress=not args.quiet, task=args.task,
+        start_method=args.start_method,
     )
     print(json.dumps(summary, indent=2, default=str))
     return 0
@@ -62,6 +63,10 @@ def _add_sample(sub) -> None:
     p.add_argument("--theta-max", type=float, default=math.pi / 4, help="widest cone half-angle, radians (paper: pi/4)")
     p.add_argument("--kernel", default="quadratic", choices=["quadratic", "constant", "gaussian"], help="theta over task time")
     p.add_argument("--workers", type=int, default=1, help="worker processes for the branches")
+    p.add_argument(
+        "--start-method", default="auto", choices=["auto", "fork", "forkserver", "spawn"],
+        help="how worker processes start (auto: fork on Linux where the task allows it, else spawn)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--image-size", type=int, help="re-render at another size than the demos'")
     p.add_argument("--task", help="expected task (an error if the demos are of another)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import sys
 
 import pytest
 import torch
@@ -116,9 +117,11 @@ def test_branches_start_on_the_demo_and_stay_in_their_cones(dataset, demos):
 
 def test_same_dataset_whatever_the_worker_count(camera_demos, tmp_path):
     one = sample(camera_demos, tmp_path / "w1", **OPTS, workers=1)
-    two = sample(camera_demos, tmp_path / "w2", **OPTS, workers=2)
+    two = sample(camera_demos, tmp_path / "w2", **OPTS, workers=2)  # forked workers (the lap joint's "auto")
+    spawned = sample(camera_demos, tmp_path / "sp", **OPTS, workers=2, start_method="spawn")
     lockstep = sample(camera_demos, tmp_path / "pe", **OPTS, workers=2, backend="parallel_env")
-    assert one["checksum"] == two["checksum"] == lockstep["checksum"] == ds.dataset_checksum(tmp_path / "w2")
+    assert one["checksum"] == two["checksum"] == spawned["checksum"] == lockstep["checksum"]
+    assert one["checksum"] == ds.dataset_checksum(tmp_path / "w2")
     pairs = load_pairs(tmp_path / "w2")
     assert pairs["pixels"].shape[1:] == (32, 32, 3) and pairs["next", "depth"].shape[1:] == (32, 32, 1)
     other = sample(camera_demos, tmp_path / "s1", **OPTS, seed=1)
@@ -201,6 +204,7 @@ def test_loader_shuffles_batches_from_the_memmap(dataset):
         ({"theta_min": 0.0}, "theta_min must be an angle in radians in \\(0, pi\\], got 0.0"),
         ({"kernel": "cubic"}, "unknown kernel 'cubic'"),
         ({"backend": "ray"}, "backend must be 'processes' or 'parallel_env', got 'ray'"),
+        ({"start_method": "thread"}, "start_method must be one of \\['auto', 'fork', 'forkserver', 'spawn'\\], got 'thread'"),
         ({"task": "door"}, "holds 'lap_joint' demos but task='door'"),
         ({"steps_per_branch": 25}, "demo_0001.*shorter than steps_per_branch=25"),
     ],
@@ -209,6 +213,16 @@ def test_bad_input_fails_before_any_work(demos, tmp_path, kwargs, match):
     with pytest.raises(ValueError, match=match):
         sample(demos, tmp_path / "never", **{**OPTS, **kwargs})
     assert not (tmp_path / "never").exists()
+
+
+def test_worker_start_method():
+    from tvr_rl.sampling.collect import resolve_start_method
+
+    assert resolve_start_method("lap_joint") == ("fork" if sys.platform.startswith("linux") else "spawn")
+    assert resolve_start_method("door") == "spawn"  # robosuite's EGL contexts do not survive a fork
+    assert resolve_start_method("lap_joint", "spawn") == "spawn"
+    with pytest.raises(ValueError, match="'fork' is unsafe for task 'door'.*use 'spawn' or 'auto'"):
+        resolve_start_method("door", "fork")
 
 
 def test_bad_demo_directories(demos, tmp_path):

@@ -23,6 +23,11 @@ TASKS: dict[str, tuple[str, str, str]] = {
     "door": ("tvr_rl.envs.door", "DoorEnv", "tvr_rl/Door-v0"),
 }
 
+# Tasks whose simulator a forked worker process can use: PyBullet in DIRECT mode renders with its CPU
+# TinyRenderer and holds no GPU, GL or thread state. robosuite's EGL contexts (with Mesa, llvmpipe's
+# rasteriser threads) do not survive a fork, so door workers are spawned.
+FORK_SAFE_TASKS: frozenset[str] = frozenset({"lap_joint"})
+
 
 def env_class(task: str) -> type[SimEnv]:
     """The TorchRL env class registered for ``task``."""
@@ -68,4 +73,4 @@ def register_gym_envs() -> None:
 
 register_gym_envs()
 
-__all__ = ["TASKS", "KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim", "env_class", "make_env", "task_options"]
+__all__ = ["FORK_SAFE_TASKS", "TASKS", "KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim", "env_class", "make_env", "task_options"]

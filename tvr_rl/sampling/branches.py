@@ -108,16 +108,19 @@ class BranchRunner:
         task: the task name (for ``make_env``).
         env_options: options the demos were recorded with (``meta.json["env_options"]``).
         workers: branches stepped side by side (processes when > 1).
+        start_method: how the ``ParallelEnv`` starts its processes (``None``: TorchRL's default).
     """
 
-    def __init__(self, task: str, env_options: dict[str, Any], workers: int):
+    def __init__(self, task: str, env_options: dict[str, Any], workers: int, start_method: str | None = None):
         self.workers = workers
         if workers == 1:
             self.env = _make_env(task, env_options)
         else:
             from torchrl.envs import ParallelEnv
 
-            self.env = ParallelEnv(workers, functools.partial(_make_env, task, dict(env_options)))
+            self.env = ParallelEnv(
+                workers, functools.partial(_make_env, task, dict(env_options)), mp_start_method=start_method
+            )
         self.obs_keys = [k for k in self.env.full_observation_spec.keys() if k != "sim_state"]
         self.action_dim = int(self.env.action_spec.shape[-1])
 
@@ -197,10 +200,13 @@ def _meta_td(
 
 
 def branch_pairs(rollout: TensorDictBase, job: BranchJob, obs_keys: Sequence[str]) -> TensorDict:
-    """The ``K`` pairs of one branch rollout, with its metadata (no ``sim_state``)."""
+    """The ``K`` pairs of one branch rollout, with its metadata (no ``sim_state``).
+
+    The observations are the rollout's own tensors (not copies): the unit's ``torch.cat`` copies them once.
+    """
     k = rollout.shape[0]
     steps = torch.arange(k)
-    td = rollout.select(*_pair_keys(obs_keys)).clone()
+    td = rollout.select(*_pair_keys(obs_keys))
     td.update(
         _meta_td(
             k,

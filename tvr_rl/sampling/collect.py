@@ -7,10 +7,14 @@ A unit is one chunk of the dataset with a fixed row range — a demo's own trans
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import itertools
 import json
-from collections.abc import Sequence
+import multiprocessing as mp
+import sys
+import threading
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,6 +32,35 @@ from tvr_rl.sampling.branches import (
 )
 from tvr_rl.sampling.cone import ConePolicy
 from tvr_rl.sampling.variance import TemporalVariance
+
+START_METHODS = ("auto", "fork", "forkserver", "spawn")
+
+
+def resolve_start_method(task: str, start_method: str = "auto") -> str:
+    """How worker processes start: ``"auto"`` forks on Linux for tasks that survive a fork, else spawns.
+
+    A forked worker starts in milliseconds with everything this process imported; a spawned one first
+    imports torch, TorchRL and the simulator (~3 s each, measured on the lap joint), which a short run
+    feels. :data:`tvr_rl.envs.FORK_SAFE_TASKS` lists the tasks that may fork (not the door: EGL).
+    """
+    from tvr_rl.envs import FORK_SAFE_TASKS
+
+    if start_method not in START_METHODS:
+        raise ValueError(f"start_method must be one of {list(START_METHODS)}, got {start_method!r}")
+    if start_method == "auto":
+        fork = task in FORK_SAFE_TASKS and sys.platform.startswith("linux")
+        return "fork" if fork else "spawn"
+    if start_method not in mp.get_all_start_methods():
+        raise ValueError(
+            f"start_method {start_method!r} is not available on {sys.platform}; "
+            f"available: {mp.get_all_start_methods()} (or 'auto')"
+        )
+    if start_method == "fork" and task not in FORK_SAFE_TASKS:
+        raise ValueError(
+            f"start_method 'fork' is unsafe for task {task!r} (its renderer's GL state does not survive a fork); "
+            "use 'spawn' or 'auto'"
+        )
+    return start_method
 
 
 @dataclass(frozen=True)
@@ -111,6 +144,7 @@ class _UnitContext:
     branches: int
     steps: int
     seed: int
+    start_method: str = "spawn"
 
     def policies(self) -> dict[bool, ConePolicy | DemoActionPolicy]:
         kernel, lo, hi, points = self.variance
@@ -143,7 +177,10 @@ def _unit_chunk(unit: _Unit, ctx: _UnitContext, runner: BranchRunner, policies, 
     return torch.cat(pieces)
 
 
-def _collect_in_process(units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, action_dim: int) -> None:
+def _collect_in_process(
+    units: Iterable[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, action_dim: int
+) -> None:
+    """Run ``units`` (any iterable, consumed lazily) on one env in this process, building it per env options."""
     runner, key = None, None
     policies = ctx.policies()
     try:
@@ -158,6 +195,7 @@ def _collect_in_process(units: list[_Unit], ctx: _UnitContext, store: ds.PairSto
     finally:
         if runner is not None:
             runner.close()
+
 
 _WORKER_STATE: dict[str, Any] = {}
 
@@ -186,25 +224,75 @@ def _pool_unit(unit: _Unit, ctx: _UnitContext, out_dir: str, total: int) -> tupl
     return unit.name, chunk.shape[0]
 
 
-def _collect_in_pool(units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, workers: int) -> None:
-    """One env per worker process; each worker runs whole units (seeds) and writes their rows.
+class _UnitQueue:
+    """The units left to run, shared by this process's loop and the threads that feed the worker processes."""
 
-    Only a unit's identity goes to a worker (the demo is memory-mapped there from its path), and
-    only a name comes back, so the processes never wait on each other.
+    def __init__(self, units: Iterable[_Unit], bar):
+        self._units = collections.deque(units)
+        self._lock = threading.Lock()
+        self._bar = bar
+        self.stopped = threading.Event()
+
+    def take(self) -> _Unit | None:
+        with self._lock:
+            return self._units.popleft() if self._units and not self.stopped.is_set() else None
+
+    def __iter__(self):
+        return iter(self.take, None)
+
+    def update(self, rows: int) -> None:  # the progress bar, from any thread
+        with self._lock:
+            self._bar.update(rows)
+
+
+def _collect_in_pool(
+    units: list[_Unit], ctx: _UnitContext, store: ds.PairStore, bar, workers: int, action_dim: int
+) -> None:
+    """``workers`` envs side by side: this process and ``workers - 1`` worker processes, each running whole units.
+
+    Every process takes the next unit from one queue as soon as it has written its last, so none waits
+    on another, and the time a worker takes to start is spent sampling here. Only a unit's identity goes
+    to a worker (the demo is memory-mapped there from its path) and only its row count comes back.
     """
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import Future, ProcessPoolExecutor
 
-    light = [dataclasses.replace(u, demo=DemoInfo(**{**u.demo.__dict__, "td": None})) for u in units]
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_pool_init)
+    queue = _UnitQueue(units, bar)
+    errors: list[BaseException] = []
+
+    def submit(unit: _Unit | None) -> Future | None:
+        if unit is None:
+            return None
+        light = dataclasses.replace(unit, demo=DemoInfo(**{**unit.demo.__dict__, "td": None}))
+        return pool.submit(_pool_unit, light, ctx, str(store.out_dir), store.total)
+
+    def feed(future: Future | None) -> None:  # one thread per worker process: keep it busy
+        try:
+            while future is not None:
+                queue.update(future.result()[1])
+                future = submit(queue.take())
+        except BaseException as err:  # noqa: BLE001 - re-raised by the main thread
+            errors.append(err)
+            queue.stopped.set()
+
+    pool = ProcessPoolExecutor(workers - 1, mp_context=mp.get_context(ctx.start_method), initializer=_pool_init)
+    feeders: list[threading.Thread] = []
     try:
-        pending = {pool.submit(_pool_unit, u, ctx, str(store.out_dir), store.total) for u in light}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                bar.update(future.result()[1])
+        # The first units are submitted from this thread, before any other starts: a forked worker
+        # then copies a process with no thread of ours running.
+        first = [submit(queue.take()) for _ in range(workers - 1)]
+        feeders = [threading.Thread(target=feed, args=(f,), name="tvfs-feed", daemon=True) for f in first]
+        for thread in feeders:
+            thread.start()
+        _collect_in_process(queue, ctx, store, queue, action_dim)
+    except BaseException:
+        queue.stopped.set()  # workers finish (and mark) the unit they run; nothing new starts
+        raise
     finally:
+        for thread in feeders:
+            thread.join()
         pool.shutdown(wait=True, cancel_futures=True)
+    if errors:
+        raise errors[0]
 
 
 def _collect_parallel_env(
@@ -226,7 +314,8 @@ def _collect_parallel_env(
             if runner is None or runner_key != key[0]:
                 if runner is not None:
                     runner.close()
-                runner, runner_key = BranchRunner(ctx.task, segment[0].demo.env_options, workers), key[0]
+                runner = BranchRunner(ctx.task, segment[0].demo.env_options, workers, start_method=ctx.start_method)
+                runner_key = key[0]
                 if runner.action_dim != action_dim:
                     raise ValueError(f"demos have {action_dim}-D actions, the {ctx.task} env {runner.action_dim}-D")
             unit_jobs = [ctx.jobs(u) for u in segment]

@@ -232,6 +232,8 @@ def load_pairs_meta(directory: str | os.PathLike) -> dict[str, Any]:
             if (directory / "chunks").is_dir()
             else ""
         )
+        if not hint:
+            hint = f"; create one with `tvr-rl sample --demos DEMOS --out {directory}`"
         raise FileNotFoundError(f"{directory} is not a complete TVFS dataset: {meta_file} is missing{hint}")
     meta = json.loads(meta_file.read_text())
     if meta.get("format_version") != PAIRS_FORMAT_VERSION:
@@ -254,7 +256,7 @@ def load_pairs(directory: str | os.PathLike) -> TensorDict:
     directory = Path(directory)
     meta = load_pairs_meta(directory)
     td = TensorDict.load_memmap(directory / "pairs")
-    if td.shape[0] != meta["counts"]["pairs"]:
+    if td.ndim != 1 or td.shape[0] != meta["counts"]["pairs"]:
         raise ValueError(
             f"{directory / 'pairs'} holds {td.shape[0]} pairs but meta.json says {meta['counts']['pairs']}; "
             "the dataset is corrupted, resample with overwrite=True"

@@ -55,6 +55,7 @@ from tvr_rl.sampling.collect import (
     _collect_parallel_env,
     _Unit,
     _UnitContext,
+    resolve_start_method,
 )
 from tvr_rl.sampling.cone import normalize_groups
 from tvr_rl.sampling.variance import TemporalVariance, check_theta_range
@@ -210,6 +211,7 @@ def sample(
     action_groups: Sequence[Sequence[int]] | None = None,
     norm: str | tuple[float, float] = "preserve",
     backend: str = "processes",
+    start_method: str = "auto",
 ) -> dict[str, Any]:
     """Run TVFS on every demo of ``demos_dir`` and write the pair dataset to ``out_dir`` (Sec. III-A).
 
@@ -222,7 +224,7 @@ def sample(
         steps_per_branch: ``K``, steps per branch.
         theta_min, theta_max: range of the cone half-angle in radians, ``0 < theta_min <= theta_max <= pi``.
         kernel: the temporal variance kernel (:class:`TemporalVariance`); ``points`` for ``"piecewise"``.
-        workers: branches stepped in parallel processes (a ``ParallelEnv``); the data do not depend on it.
+        workers: envs stepped side by side, each in its own process; the data do not depend on it.
         seed: root of every branch's generator.
         image_size: re-render pixels and depth at this size (camera turned on); the demo's own
             transitions are then replayed, one restored step at a time. ``None``: as recorded.
@@ -231,10 +233,13 @@ def sample(
         task: if given, the task the demos must be of.
         action_groups: dimension groups with their own cone (default :data:`ACTION_GROUPS` of the task).
         norm: ``"preserve"`` or a ``(lo, hi)`` range of norm scale factors (see :func:`cone_perturb`).
-        backend: how ``workers > 1`` run: ``"processes"`` (default; each worker process owns an env
-            and runs whole seeds, writing their chunks) or ``"parallel_env"`` (a TorchRL
-            ``ParallelEnv``, ``workers`` branches in lock-step). A callable ``kernel`` must then be
+        backend: how ``workers > 1`` run: ``"processes"`` (default; this process and ``workers - 1``
+            worker processes each own an env and take whole seeds from one queue, writing their rows)
+            or ``"parallel_env"`` (a TorchRL ``ParallelEnv``, ``workers`` branches in lock-step). A callable ``kernel`` must then be
             picklable (a module-level function).
+        start_method: how worker processes start: ``"auto"`` (fork on Linux for tasks in
+            :data:`tvr_rl.envs.FORK_SAFE_TASKS`, else spawn), ``"fork"``, ``"forkserver"`` or ``"spawn"``.
+            The data do not depend on it.
 
     Returns:
         The summary also written to ``out_dir/summary.json``: ``pairs``, ``seeds``, ``demos``,
@@ -275,6 +280,7 @@ def _sample(
     action_groups,
     norm,
     backend,
+    start_method,
     t0,
 ) -> dict[str, Any]:
     interval = _check_count("interval", interval, "--interval 50")
@@ -292,6 +298,7 @@ def _sample(
         raise ValueError(f"image_size must be a positive number of pixels or None (as recorded), got {image_size!r}")
     variance = TemporalVariance(kernel, theta_min, theta_max, points=points)
     task, demos = _load_demos(demos_dir, task, steps_per_branch, image_size)
+    start_method = resolve_start_method(task, start_method)
     action_dim = int(demos[0].td.get("action").shape[-1])
     groups = (
         normalize_groups(action_groups, action_dim)
@@ -354,7 +361,7 @@ def _sample(
         smoothing=0.1,
     )
     ctx = _UnitContext(
-        task, (kernel, theta_min, theta_max, points), groups, norm, branches, steps_per_branch, int(seed)
+        task, (kernel, theta_min, theta_max, points), groups, norm, branches, steps_per_branch, int(seed), start_method
     )
     try:
         for unit in todo:  # the demos' own transitions need no env unless re-rendered
@@ -366,7 +373,7 @@ def _sample(
         if workers == 1:
             _collect_in_process(env_units, ctx, store, bar, action_dim)
         elif backend == "processes":
-            _collect_in_pool(env_units, ctx, store, bar, workers)
+            _collect_in_pool(env_units, ctx, store, bar, workers, action_dim)
         else:
             _collect_parallel_env(env_units, ctx, store, bar, workers, action_dim)
     finally:

@@ -7,12 +7,14 @@ For tests and for trying the trainer without a simulator: the square moves one s
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
+
+from tvr_rl.demos.storage import write_json_atomic
+from tvr_rl.sampling.dataset import PAIRS_FORMAT_VERSION
 
 
 def square_episode(
@@ -73,6 +75,12 @@ def write_square_pairs(
     pairs = torch.cat(eps)
     data_dir.mkdir(parents=True, exist_ok=True)
     pairs.memmap(data_dir / "pairs")
-    meta = {"source": "tvr_rl.training.synthetic", "episodes": episodes, "length": length, "image_size": image_size}
-    (data_dir / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    # The meta.json of a TVFS dataset (what tvr_rl.sampling.load_pairs checks), marked as synthetic.
+    meta = {
+        "format_version": PAIRS_FORMAT_VERSION,
+        "source": "tvr_rl.training.synthetic",
+        "counts": {"pairs": int(pairs.shape[0]), "episodes": episodes},
+        "config": {"length": length, "image_size": image_size, "seed": seed},
+    }
+    write_json_atomic(data_dir / "meta.json", meta)
     return data_dir

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tqdm.auto import tqdm
 
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
@@ -107,24 +107,23 @@ def batch_indices(seed: int, step: int, n: int, batch_size: int) -> torch.Tensor
 
 
 def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
-    """Open ``data_dir/pairs`` as a memmap (nothing is read yet) and ``data_dir/meta.json`` (``{}`` if absent)."""
-    data_dir = Path(data_dir)
-    pairs_dir = data_dir / "pairs"
-    if not pairs_dir.is_dir():
-        raise FileNotFoundError(
-            f"no pair dataset at {pairs_dir}; create one with `tvr-rl sample --out {data_dir}` "
-            "(a TensorDict memmap [N] with s_t keys and ('next', key))"
-        )
-    pairs = TensorDict.load_memmap(pairs_dir)
-    if pairs.ndim != 1 or pairs.shape[0] < 1:
-        raise ValueError(f"{pairs_dir} must hold a TensorDict of batch size [N] with N >= 1, got {tuple(pairs.shape)}")
+    """The TVFS dataset in ``data_dir`` (:func:`tvr_rl.sampling.load_pairs`, a memmap: nothing is read yet),
+    narrowed to what a model reading ``keys`` trains on, and its ``meta.json``.
+
+    Raises:
+        KeyError: the dataset lacks one of ``keys`` (at ``s_t``, or at ``s_{t+1}`` for a static key).
+    """
+    from tvr_rl.sampling.dataset import load_pairs as load_dataset
+    from tvr_rl.sampling.dataset import load_pairs_meta
+
+    pairs, meta = load_dataset(data_dir), load_pairs_meta(data_dir)
     have = set(pairs.keys(True, True))
     need = [*keys, *(("next", key) for key in keys if key not in DYNAMIC_KEYS)]
     missing = [key for key in need if key not in have]
     if missing:
-        raise KeyError(f"{pairs_dir} lacks {missing} (has {sorted(map(str, have))}); pick modalities the data holds")
-    meta_path = data_dir / "meta.json"
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+        raise KeyError(
+            f"{Path(data_dir) / 'pairs'} lacks {missing} (has {sorted(map(str, have))}); pick modalities the data holds"
+        )
     return pairs.select(*need), meta
 
 
