@@ -176,3 +176,38 @@ def test_cone_policy_schedule_is_per_branch():
             assert torch.equal(alone[k], batched[k][b])
     with pytest.raises(RuntimeError, match="schedule has 4 steps"):
         policy(TensorDict({}, []))
+
+
+@pytest.mark.parametrize(
+    ("dims", "norm", "low", "high"),
+    [
+        (GROUPS, "preserve", -1.0, 1.0),
+        ([[0, 1], [2, 3, 4, 5], [6]], (0.5, 1.5), -1.0, 1.0),  # a 2-D group (rejection sampling), a 1-D one
+        (None, "preserve", [0.1] * 7, [1.0] * 7),  # a box without the origin: moved toward the demo, redraws
+    ],
+)
+def test_branches_drawn_together_equal_branches_drawn_alone(dims, norm, low, high):
+    """All branches of a seed are drawn in one pass; each still gets exactly its own numbers, bit for bit."""
+    g = torch.Generator().manual_seed(7)
+    actions = torch.rand(6, 9, 7, generator=g) * 2.4 - 1.2
+    actions[1, :, :3] = 0.0  # a zero group
+    actions[2, 0] = 0.0  # a zero action
+    taus = torch.rand(6, 9, generator=g)
+    taus[3] = 0.5
+    policy = ConePolicy(dims=dims, norm=norm, low=low, high=high)
+    policy.set_schedule(actions, taus, [torch.Generator().manual_seed(100 + b) for b in range(6)])
+    together = policy._batched
+    for b in range(6):
+        expected, cos = cone_perturb(
+            actions[b], policy.variance(taus[b].double()), torch.Generator().manual_seed(100 + b),
+            dims=dims, norm=norm, low=low, high=high,
+        )
+        policy.follow(b)
+        steps = [policy(TensorDict({}, [])) for _ in range(9)]
+        assert torch.equal(torch.stack([s["action"] for s in steps]), expected)
+        assert torch.equal(torch.stack([s["cos_sim"] for s in steps]).squeeze(-1), cos.float())
+        assert torch.equal(together[0][:, b], expected)
+    with pytest.raises(RuntimeError, match="schedule has 9 steps"):
+        policy(TensorDict({}, []))
+    with pytest.raises(RuntimeError, match="follow\\(\\) needs a batched schedule"):
+        ConePolicy().set_schedule(actions[0], taus[0], torch.Generator()).follow(0)

@@ -81,10 +81,17 @@ class DemoActionPolicy(TensorDictModuleBase):
     def __init__(self):
         super().__init__()
         self._schedule = None
+        self._batched = None
         self._step = 0
 
     def set_schedule(self, demo_actions: torch.Tensor, taus: torch.Tensor, generators=None) -> DemoActionPolicy:
-        self._schedule, self._step = (demo_actions, taus), 0
+        self._schedule, self._batched, self._step = (demo_actions, taus), (demo_actions, taus), 0
+        return self
+
+    def follow(self, branch: int) -> DemoActionPolicy:
+        """After a batched :meth:`set_schedule`, act unbatched as branch ``branch`` alone (rewound)."""
+        actions, taus = self._batched
+        self._schedule, self._step = (actions[branch], taus[branch]), 0
         return self
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -132,12 +139,20 @@ class BranchRunner:
         so a branch always has ``K`` steps).
         """
         out: list[TensorDict] = []
+        if self.workers == 1 and len(jobs) > 1 and len({j.demo_actions.shape for j in jobs}) == 1:
+            # One env, several branches: draw all their actions in one pass, then run them in turn.
+            policy.set_schedule(
+                torch.stack([j.demo_actions for j in jobs]), torch.stack([j.taus for j in jobs]), [j.generator for j in jobs]
+            )
+            for i, job in enumerate(jobs):
+                policy.follow(i)
+                out.append(self._rollout(TensorDict({"sim_state": job.sim_state}, []), job, policy))
+            return out
         for start in range(0, len(jobs), self.workers):
             batch = list(jobs[start : start + self.workers])
             n_real = len(batch)
             while len(batch) < self.workers:  # pad the last batch; padded results are dropped
                 batch.append(BranchJob(**{**batch[-1].__dict__, "generator": torch.Generator().manual_seed(0)}))
-            steps = batch[0].demo_actions.shape[0]
             if self.workers == 1:
                 job = batch[0]
                 policy.set_schedule(job.demo_actions, job.taus, job.generator)
@@ -149,16 +164,19 @@ class BranchRunner:
                     [j.generator for j in batch],
                 )
                 states = TensorDict({"sim_state": torch.stack([j.sim_state for j in batch])}, [self.workers])
-            with torch.no_grad():
-                reset_td = self.env.reset(states, set_state=True)
-                rollout = self.env.rollout(
-                    steps, policy, auto_reset=False, tensordict=reset_td, break_when_any_done=False
-                )
+            rollout = self._rollout(states, batch[0], policy)
             if self.workers == 1:
                 out.append(rollout)
             else:
                 out.extend(rollout[i] for i in range(n_real))
         return out
+
+    def _rollout(self, states: TensorDict, job: BranchJob, policy) -> TensorDict:
+        with torch.no_grad():
+            reset_td = self.env.reset(states, set_state=True)
+            return self.env.rollout(
+                job.demo_actions.shape[0], policy, auto_reset=False, tensordict=reset_td, break_when_any_done=False
+            )
 
     def close(self) -> None:
         self.env.close()

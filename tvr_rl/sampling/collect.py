@@ -168,13 +168,12 @@ def _pairs_of(roll: TensorDictBase, job: BranchJob, obs_keys: Sequence[str], rep
 def _unit_chunk(unit: _Unit, ctx: _UnitContext, runner: BranchRunner, policies, bar=None) -> TensorDict:
     """All pairs of one unit, run on a one-env runner."""
     replay = unit.seed_index is None
-    pieces = []
-    for job in ctx.jobs(unit):
-        (roll,) = runner.run([job], policies[replay])
-        pieces.append(_pairs_of(roll, job, runner.obs_keys, replay))
-        if bar is not None:
-            bar.update(pieces[-1].shape[0])
-    return torch.cat(pieces)
+    jobs = ctx.jobs(unit)
+    pieces = [_pairs_of(roll, job, runner.obs_keys, replay) for roll, job in zip(runner.run(jobs, policies[replay]), jobs, strict=True)]
+    chunk = torch.cat(pieces)
+    if bar is not None:
+        bar.update(chunk.shape[0])
+    return chunk
 
 
 def _collect_in_process(

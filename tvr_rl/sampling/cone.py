@@ -109,7 +109,26 @@ def _unit_orthogonal(u: torch.Tensor, generator: torch.Generator | None) -> torc
             return v / norm
 
 
-def _fit_in_box(a_new: torch.Tensor, a_demo: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+def _unit_orthogonal_rows(u: torch.Tensor, generators: Sequence, active: Sequence[int]) -> torch.Tensor:
+    """:func:`_unit_orthogonal` for ``u [B, *R, n]``, row block ``b`` drawing from ``generators[b]``.
+
+    Only the blocks in ``active`` draw (the others get zeros); each draws exactly what
+    :func:`_unit_orthogonal` draws on its own, so a branch's numbers never depend on the others.
+    """
+    g = torch.zeros(u.shape, dtype=torch.float64)
+    for b in active:
+        g[b] = torch.randn(u.shape[1:], generator=generators[b], dtype=torch.float64)
+    v = g - (g * u).sum(-1, keepdim=True) * u
+    norm = v.norm(dim=-1, keepdim=True)
+    for b in active:
+        if not bool((norm[b] > 1e-12).all()):  # redraw this block alone, as _unit_orthogonal would
+            v[b], norm[b] = _unit_orthogonal(u[b], generators[b]), 1.0
+    return v / norm
+
+
+def _fit_in_box(
+    a_new: torch.Tensor, a_demo: torch.Tensor, low: torch.Tensor, high: torch.Tensor, origin_inside: bool | None = None
+) -> torch.Tensor:
     """Bring ``a_new`` inside ``[low, high]`` without leaving the cone around ``a_demo``.
 
     If the box holds the origin (the usual ``[-1, 1]``), the group is scaled toward the origin: its
@@ -119,7 +138,8 @@ def _fit_in_box(a_new: torch.Tensor, a_demo: torch.Tensor, low: torch.Tensor, hi
     """
     over = torch.where(a_new > high, (high / a_new), torch.ones_like(a_new))
     under = torch.where(a_new < low, (low / a_new), torch.ones_like(a_new))
-    origin_inside = bool((low <= 0).all() and (high >= 0).all())
+    if origin_inside is None:
+        origin_inside = bool((low <= 0).all() and (high >= 0).all())
     if origin_inside:
         scale = torch.minimum(over, under).amin(-1, keepdim=True).clamp(0.0, 1.0)
         return a_new * scale
@@ -207,30 +227,64 @@ def cone_perturb(
         raise ValueError(f"low must be <= high in every dimension, got low={low}, high={high}")
 
     demo = action.detach().to(torch.float64).clamp(low_t, high_t)
+    bounds = (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
+    out, cos_min = _perturb_branches(demo.unsqueeze(0), theta_t.unsqueeze(0), [generator], groups, norm, bounds)
+    return out[0].to(action.dtype), cos_min[0].to(action.dtype if action.is_floating_point() else torch.float32)
+
+
+def _perturb_branches(
+    demo: torch.Tensor,
+    theta: torch.Tensor,
+    generators: Sequence,
+    groups: list[list[int]],
+    norm: NormLike,
+    bounds: tuple[torch.Tensor, torch.Tensor, bool],
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The core of :func:`cone_perturb` for ``B`` branches at once, branch ``b`` drawing from ``generators[b]``.
+
+    ``demo [B, *R, A]`` float64, already clipped; ``theta [B, *R]`` float64, checked; ``bounds`` is
+    ``(low [A], high [A], origin inside the box)``. Every branch draws exactly the numbers
+    :func:`cone_perturb` draws for it alone, in the same order, and its rows go through the same
+    element-wise arithmetic, so the result of a branch does not depend on the others (the per-branch
+    call is kept as the reference in the tests). Returns ``(sampled [B, *R, A], cos_min [B, *R])``.
+    """
+    low_t, high_t, origin_inside = bounds
+    lo, hi = (0.0, 0.0) if norm == "preserve" else (float(x) for x in norm)
+    branches = range(demo.shape[0])
     out = demo.clone()
-    cos_min = torch.ones(batch, dtype=torch.float64)
-    cos_bound = torch.cos(theta_t) - _COS_TOL
+    cos_min = torch.ones(theta.shape, dtype=torch.float64)
+    cos_bound = torch.cos(theta) - _COS_TOL
     for group in groups:
         a = demo[..., group]
         g_low, g_high = low_t[group], high_t[group]
         r = a.norm(dim=-1, keepdim=True)
         zero = r.squeeze(-1) < _EPS
         u = a / r.clamp(min=_EPS)
+        u_draw = torch.where(zero.unsqueeze(-1), torch.ones_like(u) / len(group) ** 0.5, u)
         result = a.clone()
         todo = ~zero
         for _ in range(_MAX_TRIES):
-            if not bool(todo.any()):
+            # A branch with nothing left to draw stops drawing, exactly as it would alone.
+            active = [b for b in branches if bool(todo[b].any())]
+            if not active:
                 break
-            c = sample_cap_cosine(len(group), theta_t, generator).unsqueeze(-1)
+            c = torch.ones(theta.shape, dtype=torch.float64)
+            for b in active:
+                c[b] = sample_cap_cosine(len(group), theta[b], generators[b])
+            c = c.unsqueeze(-1)
             if len(group) == 1:
                 direction = c * u
             else:
-                v = _unit_orthogonal(
-                    torch.where(zero.unsqueeze(-1), torch.ones_like(u) / len(group) ** 0.5, u), generator
-                )
+                v = _unit_orthogonal_rows(u_draw, generators, active)
                 direction = c * u + torch.sqrt((1.0 - c * c).clamp(min=0.0)) * v
-            radius = r if norm == "preserve" else r * (lo + (hi - lo) * _rand(r.shape, generator))
-            cand = _fit_in_box(radius * direction, a, g_low, g_high).clamp(g_low, g_high)
+            if norm == "preserve":
+                radius = r
+            else:
+                scale = torch.zeros(r.shape, dtype=torch.float64)
+                for b in active:
+                    scale[b] = _rand(r.shape[1:], generators[b])
+                radius = r * (lo + (hi - lo) * scale)
+            cand = _fit_in_box(radius * direction, a, g_low, g_high, origin_inside).clamp(g_low, g_high)
             ok = _cosine(cand, a) >= cos_bound
             take = todo & ok
             result = torch.where(take.unsqueeze(-1), cand, result)
@@ -240,7 +294,7 @@ def cone_perturb(
         result = torch.where(todo.unsqueeze(-1), a, result)
         out[..., group] = result
         cos_min = torch.minimum(cos_min, _cosine(result, a))
-    return out.to(action.dtype), cos_min.to(action.dtype if action.is_floating_point() else torch.float32)
+    return out, cos_min
 
 
 class ConePolicy(TensorDictModuleBase):
@@ -292,6 +346,8 @@ class ConePolicy(TensorDictModuleBase):
         self.high = high
         self.generator = generator
         self._schedule: tuple[torch.Tensor, ...] | None = None
+        self._batched: tuple[torch.Tensor, ...] | None = None
+        self._checked: set[int] = set()
         self._step = 0
 
     def set_schedule(
@@ -321,9 +377,7 @@ class ConePolicy(TensorDictModuleBase):
         # so all K steps are drawn at once, one call per branch with its own generator: a branch's
         # actions never depend on which other branches share its batch (worker-count determinism).
         theta = self.variance(taus.to(torch.float64))
-        rows = [self._perturb(demo_actions[b], theta[b], generators[b]) for b in range(len(generators))]
-        actions = torch.stack([r[0] for r in rows])
-        cos = torch.stack([r[1] for r in rows])
+        actions, cos = self._perturb_branches(demo_actions, theta, list(generators))
         # Everything forward() writes, converted once per branch: [K, B, ...] (or [K, ...] unbatched).
         columns = (
             actions,
@@ -333,6 +387,18 @@ class ConePolicy(TensorDictModuleBase):
             cos.to(torch.float32).unsqueeze(-1),
         )
         self._schedule = tuple(x[0] if not batched else x.transpose(0, 1) for x in columns)
+        self._batched = self._schedule if batched else None
+        self._step = 0
+        return self
+
+    def follow(self, branch: int) -> ConePolicy:
+        """After a batched :meth:`set_schedule`, act unbatched as branch ``branch`` alone (rewound).
+
+        Lets one env run a batch of branches one after the other with their actions drawn in one pass.
+        """
+        if self._batched is None:
+            raise RuntimeError("follow() needs a batched schedule: set_schedule([B, K, A], [B, K], B generators)")
+        self._schedule = tuple(x[:, branch] for x in self._batched)
         self._step = 0
         return self
 
@@ -370,3 +436,21 @@ class ConePolicy(TensorDictModuleBase):
 
     def _perturb(self, demo_action, theta, generator):
         return cone_perturb(demo_action, theta, generator, dims=self.dims, norm=self.norm, low=self.low, high=self.high)
+
+    def _perturb_branches(self, demo_actions: torch.Tensor, theta: torch.Tensor, generators: list):
+        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass."""
+        if len(generators) == 1:  # one branch: the plain call (same numbers)
+            action, cos = self._perturb(demo_actions[0], theta[0], generators[0])
+            return action.unsqueeze(0), cos.unsqueeze(0)
+        # Validate the options once per action size (theta comes from TemporalVariance, inside (0, pi]).
+        action_dim = demo_actions.shape[-1]
+        if action_dim not in self._checked:
+            self._perturb(demo_actions[0, :1], theta[0, :1], torch.Generator())
+            self._checked.add(action_dim)
+        groups = normalize_groups(self.dims, action_dim)
+        low_t, high_t = _as_bound(self.low, action_dim), _as_bound(self.high, action_dim)
+        bounds = (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
+        demo = demo_actions.detach().to(torch.float64).clamp(low_t, high_t)
+        out, cos = _perturb_branches(demo, theta.to(torch.float64), generators, groups, self.norm, bounds)
+        dtype = demo_actions.dtype
+        return out.to(dtype), cos.to(dtype if demo_actions.is_floating_point() else torch.float32)
