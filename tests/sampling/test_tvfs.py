@@ -134,7 +134,6 @@ def test_resume_after_a_kill(demos, dataset, tmp_path, monkeypatch):
     calls = {"n": 0}
 
     def dying_write(store, name, td, offset):
-        td = td if isinstance(td, TensorDict) else torch.cat(td)  # a unit may come in pieces (one per branch)
         if calls["n"] == 4:
             store.open(td)[offset : offset + 3] = td[:3]  # a kill mid-write: some rows written, no marker
             (store.chunks_dir / f".{name}.json.torn").write_text("{")
@@ -267,9 +266,3 @@ def test_door_demo_branches_keep_the_gripper_and_the_cone(tmp_path):
     assert torch.equal(branch["action"][:, 6], branch["demo_action"][:, 6])  # the gripper follows the demo
     assert (branch["cos_sim"] >= torch.cos(branch["theta"]) - 1e-5).all()
     assert branch["pixels"].shape[1:] == (64, 64, 3) and branch["next", "force_torque"].shape[1:] == (32, 6)
-
-
-def test_a_unit_in_pieces_has_the_digest_of_the_whole(dataset):
-    pairs = load_pairs(dataset[0])[:25].to_tensordict()
-    assert ds.pairs_checksum([pairs[:3], pairs[3:10], pairs[10:]]) == ds.pairs_checksum(pairs)
-    assert ds.pairs_checksum([pairs[:3], pairs[4:]]) != ds.pairs_checksum(pairs)

@@ -165,15 +165,15 @@ def _pairs_of(roll: TensorDictBase, job: BranchJob, obs_keys: Sequence[str], rep
     return pairs
 
 
-def _unit_chunk(unit: _Unit, ctx: _UnitContext, runner: BranchRunner, policies, bar=None) -> list[TensorDict]:
-    """All pairs of one unit, run on a one-env runner: one piece per branch, in dataset order."""
+def _unit_chunk(unit: _Unit, ctx: _UnitContext, runner: BranchRunner, policies, bar=None) -> TensorDict:
+    """All pairs of one unit, run on a one-env runner."""
     replay = unit.seed_index is None
     jobs = ctx.jobs(unit)
-    rolls = runner.run(jobs, policies[replay])
-    pieces = [_pairs_of(roll, job, runner.obs_keys, replay) for roll, job in zip(rolls, jobs, strict=True)]
+    pieces = [_pairs_of(roll, job, runner.obs_keys, replay) for roll, job in zip(runner.run(jobs, policies[replay]), jobs, strict=True)]
+    chunk = torch.cat(pieces)
     if bar is not None:
-        bar.update(sum(p.shape[0] for p in pieces))
-    return pieces  # written piece by piece (write_chunk): never concatenated in memory
+        bar.update(chunk.shape[0])
+    return chunk
 
 
 def _collect_in_process(
@@ -218,9 +218,9 @@ def _pool_unit(unit: _Unit, ctx: _UnitContext, out_dir: str, total: int) -> tupl
     unit = dataclasses.replace(unit, demo=DemoInfo(**{**unit.demo.__dict__, "td": demos[unit.demo.path]}))
     if _WORKER_STATE.get("store_dir") != out_dir:  # the memmap is opened once per worker and run
         _WORKER_STATE.update(store_dir=out_dir, store=ds.PairStore(out_dir, total))
-    pieces = _unit_chunk(unit, ctx, _WORKER_STATE["runner"], _WORKER_STATE["policies"])
-    ds.write_chunk(_WORKER_STATE["store"], unit.name, pieces, unit.offset)
-    return unit.name, sum(p.shape[0] for p in pieces)
+    chunk = _unit_chunk(unit, ctx, _WORKER_STATE["runner"], _WORKER_STATE["policies"])
+    ds.write_chunk(_WORKER_STATE["store"], unit.name, chunk, unit.offset)
+    return unit.name, chunk.shape[0]
 
 
 class _UnitQueue:
@@ -327,7 +327,7 @@ def _collect_parallel_env(
                     results.setdefault(ui, []).append(_pairs_of(roll, job, runner.obs_keys, replay))
                     bar.update(results[ui][-1].shape[0])
                     if len(results[ui]) == len(unit_jobs[ui]):
-                        ds.write_chunk(store, segment[ui].name, results.pop(ui), segment[ui].offset)
+                        ds.write_chunk(store, segment[ui].name, torch.cat(results.pop(ui)), segment[ui].offset)
     finally:
         if runner is not None:
             runner.close()

@@ -98,63 +98,50 @@ class PairStore:
         self._td = None
 
 
-def write_chunk(store: PairStore, name: str, td: TensorDictBase | Sequence[TensorDictBase], offset: int) -> Path:
-    """Write unit ``name`` into rows ``[offset, offset + n)`` of the store, then its marker.
+def write_chunk(store: PairStore, name: str, td: TensorDictBase, offset: int) -> Path:
+    """Write unit ``name`` (``td [n]``) into rows ``[offset, offset + n)`` of the store, then its marker.
 
-    ``td`` is the unit ``[n]``, or its consecutive pieces (e.g. one per branch: written in place one after
-    the other, never concatenated in memory). The marker (rows, offset, SHA-256 of the unit's rows) is
-    written atomically after the rows, so a run killed mid-write leaves the unit unmarked and a resume
-    recomputes it.
+    The marker (rows, offset, SHA-256 of ``td``) is written atomically after the rows, so a run killed
+    mid-write leaves the unit unmarked and a resume recomputes it.
     """
-    pieces = [td] if isinstance(td, TensorDictBase) else list(td)
-    n = sum(int(p.shape[0]) for p in pieces)
+    n = int(td.shape[0])
     if offset < 0 or offset + n > store.total:
         raise ValueError(f"unit {name} ({n} rows at {offset}) does not fit a dataset of {store.total} rows")
-    data = store.open(pieces[0])
+    data = store.open(td)
     for key in data.keys(True, True):
-        _write_rows(data.get(key), [p.get(key) for p in pieces], offset, key)
+        _write_rows(data.get(key), td.get(key), offset, key)
     marker = store.chunks_dir / f"{name}.json"
-    payload = {"name": name, "offset": int(offset), "rows": n, "sha256": pairs_checksum(pieces)}
+    payload = {"name": name, "offset": int(offset), "rows": n, "sha256": pairs_checksum(td)}
     write_json_atomic(marker, payload, fsync=False)  # the rows are in the page cache too (a kill keeps both)
     return marker
 
 
-def _write_rows(target: torch.Tensor, values: Sequence[torch.Tensor], offset: int, key) -> None:
-    """Write ``values`` one after the other into rows ``offset...`` of the memory-mapped ``target``.
+def _write_rows(target: torch.Tensor, value: torch.Tensor, offset: int, key) -> None:
+    """Write ``value`` into rows ``offset...`` of the memory-mapped ``target`` with ``pwrite`` on its file.
 
-    With ``pwrite`` on the memmap's file: the same bytes as ``target[offset : offset + n] = value``, ~10x
-    faster for a fresh dataset, as assigning through the mapping page-faults on every first-touched page
-    (measured: 1.5 GB in 3.9 s vs 0.37 s). Readers of the mapping see the data (one page cache).
+    The same bytes as ``target[offset : offset + n] = value``, ~10x faster for a fresh dataset: assigning
+    through the mapping page-faults on every first-touched page (measured: 1.5 GB in 3.9 s vs 0.37 s).
+    Readers of the mapping see the data (one page cache).
     """
-    for value in values:
-        if value.dtype != target.dtype or value.shape[1:] != target.shape[1:]:
-            raise ValueError(
-                f"{key!r}: the unit has {value.dtype} rows of shape {tuple(value.shape[1:])}, the dataset "
-                f"{target.dtype} rows of {tuple(target.shape[1:])}; the demos' env options differ"
-            )
+    if value.dtype != target.dtype or value.shape[1:] != target.shape[1:]:
+        raise ValueError(
+            f"{key!r}: the unit has {value.dtype} rows of shape {tuple(value.shape[1:])}, the dataset "
+            f"{target.dtype} rows of {tuple(target.shape[1:])}; the demos' env options differ"
+        )
     filename = getattr(target, "filename", None)
+    value = value.detach().contiguous()
     if filename is None:  # not file-backed: plain assignment
-        for value in values:
-            target[offset : offset + value.shape[0]] = value
-            offset += value.shape[0]
+        target[offset : offset + value.shape[0]] = value
         return
     row = math.prod(target.shape[1:]) * target.element_size()
+    buf = memoryview(value.view(torch.uint8).numpy() if value.dtype != torch.bool else value.numpy()).cast("B")
     fd = os.open(filename, os.O_WRONLY)
     try:
-        for value in values:
-            buf = _bytes(value)
-            done = 0
-            while done < len(buf):
-                done += os.pwrite(fd, buf[done:], offset * row + done)
-            offset += value.shape[0]
+        done = 0
+        while done < len(buf):
+            done += os.pwrite(fd, buf[done:], offset * row + done)
     finally:
         os.close(fd)
-
-
-def _bytes(value: torch.Tensor) -> memoryview:
-    """The raw bytes of ``value`` (a view when it is contiguous)."""
-    value = value.detach().contiguous()
-    return memoryview(value.view(torch.uint8).numpy() if value.dtype != torch.bool else value.numpy()).cast("B")
 
 
 def chunk_markers(chunks_dir: Path) -> dict[str, dict[str, Any]]:
@@ -211,25 +198,18 @@ def finish_store(store: PairStore, units: Sequence[tuple[str, int, int]]) -> tup
     return TensorDict.load_memmap(pairs_dir), combine_digests(digests)
 
 
-def pairs_checksum(td: TensorDictBase | Sequence[TensorDictBase], chunk: int = 4096) -> str:
-    """SHA-256 over every leaf of ``td`` (sorted keys, raw bytes), read ``chunk`` rows at a time.
-
-    ``td`` may also be the consecutive pieces of one TensorDict: the digest is the same as of their
-    concatenation (the same bytes are hashed in the same order).
-    """
-    pieces = [td] if isinstance(td, TensorDictBase) else list(td)
+def pairs_checksum(td: TensorDictBase, chunk: int = 4096) -> str:
+    """SHA-256 over every leaf of ``td`` (sorted keys, raw bytes), read ``chunk`` rows at a time."""
     h = hashlib.sha256()
-    keys = sorted(pieces[0].keys(True, True), key=lambda k: k if isinstance(k, tuple) else (k,))
-    rows = sum(int(p.shape[0]) for p in pieces)
+    keys = sorted(td.keys(True, True), key=lambda k: k if isinstance(k, tuple) else (k,))
     for key in keys:
         h.update(repr(key).encode())
-        first = pieces[0].get(key)
-        h.update(f"{(rows, *first.shape[1:])}{first.dtype}".encode())
-        for piece in pieces:
-            value = piece.get(key)
-            for start in range(0, value.shape[0], chunk):
-                # The array's buffer is hashed in place (the same bytes as tobytes(), without the copy).
-                h.update(_bytes(value[start : start + chunk]))
+        value = td.get(key)
+        h.update(f"{tuple(value.shape)}{value.dtype}".encode())
+        for start in range(0, max(value.shape[0], 1), chunk):
+            block = value[start : start + chunk].contiguous()
+            # The array's buffer is hashed in place (the same bytes as tobytes(), without the copy).
+            h.update(block.view(torch.uint8).numpy() if block.dtype != torch.bool else block.numpy())
     return h.hexdigest()
 
 
