@@ -136,7 +136,8 @@ class BranchRunner:
 
         Every branch starts with ``env.reset(td, set_state=True)`` and runs
         ``env.rollout(K, policy, auto_reset=False, tensordict=reset_td)`` (no early stop on ``done``,
-        so a branch always has ``K`` steps).
+        so a branch always has ``K`` steps). On one env the actions of all ``jobs`` are drawn in one
+        batched :meth:`ConePolicy.set_schedule` and the branches then run in turn (:meth:`ConePolicy.follow`).
         """
         out: list[TensorDict] = []
         if self.workers == 1 and len(jobs) > 1 and len({j.demo_actions.shape for j in jobs}) == 1:
