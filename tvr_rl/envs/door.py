@@ -108,7 +108,10 @@ class DoorSim(DoorPrivilegedState, TaskSim):
             "image_size": self.image_size, "camera": self.camera, "horizon": self.horizon,
             "terminate_on_success": self.terminate_on_success, "reflections": self.reflections,
         }
-        self.env = make_robosuite_door(camera=self.camera, horizon=self.horizon)
+        # The first model is only there to be saved and reloaded (below), so it gets no render context
+        # (~0.5 s of EGL set-up saved); the reloaded one does.
+        self.env = make_robosuite_door(camera=False, horizon=self.horizon)
+        self.env.has_offscreen_renderer = self.camera
         # Reload the model from its own saved XML, as robosuite's DataCollectionWrapper does for every demo:
         # saving rounds a few parameters (armatures, one body quaternion) to 6 digits, so only the reloaded
         # model replays robosuite's demo files bitwise, and our exports load back to the same physics.
