@@ -139,37 +139,30 @@ class BranchRunner:
         so a branch always has ``K`` steps). On one env the actions of all ``jobs`` are drawn in one
         batched :meth:`ConePolicy.set_schedule` and the branches then run in turn (:meth:`ConePolicy.follow`).
         """
-        out: list[TensorDict] = []
-        if self.workers == 1 and len(jobs) > 1 and len({j.demo_actions.shape for j in jobs}) == 1:
-            # One env, several branches: draw all their actions in one pass, then run them in turn.
+        if self.workers == 1:
+            # One env: draw every branch's actions in one pass, then run the branches in turn.
             policy.set_schedule(
                 torch.stack([j.demo_actions for j in jobs]), torch.stack([j.taus for j in jobs]), [j.generator for j in jobs]
             )
+            out = []
             for i, job in enumerate(jobs):
                 policy.follow(i)
                 out.append(self._rollout(TensorDict({"sim_state": job.sim_state}, []), job, policy))
             return out
+        out: list[TensorDict] = []
         for start in range(0, len(jobs), self.workers):
             batch = list(jobs[start : start + self.workers])
             n_real = len(batch)
             while len(batch) < self.workers:  # pad the last batch; padded results are dropped
                 batch.append(BranchJob(**{**batch[-1].__dict__, "generator": torch.Generator().manual_seed(0)}))
-            if self.workers == 1:
-                job = batch[0]
-                policy.set_schedule(job.demo_actions, job.taus, job.generator)
-                states = TensorDict({"sim_state": job.sim_state}, [])
-            else:
-                policy.set_schedule(
-                    torch.stack([j.demo_actions for j in batch]),
-                    torch.stack([j.taus for j in batch]),
-                    [j.generator for j in batch],
-                )
-                states = TensorDict({"sim_state": torch.stack([j.sim_state for j in batch])}, [self.workers])
+            policy.set_schedule(
+                torch.stack([j.demo_actions for j in batch]),
+                torch.stack([j.taus for j in batch]),
+                [j.generator for j in batch],
+            )
+            states = TensorDict({"sim_state": torch.stack([j.sim_state for j in batch])}, [self.workers])
             rollout = self._rollout(states, batch[0], policy)
-            if self.workers == 1:
-                out.append(rollout)
-            else:
-                out.extend(rollout[i] for i in range(n_real))
+            out.extend(rollout[i] for i in range(n_real))
         return out
 
     def _rollout(self, states: TensorDict, job: BranchJob, policy) -> TensorDict:

@@ -206,7 +206,7 @@ def cone_perturb(
     if action.ndim == 0:
         raise ValueError("action must have a trailing action dimension [*B, A], got a scalar")
     batch, action_dim = action.shape[:-1], action.shape[-1]
-    groups = normalize_groups(dims, action_dim)
+    groups, bounds = _cone_options(dims, norm, low, high, action_dim)
     theta_t = torch.as_tensor(theta, dtype=torch.float64)
     if theta_t.ndim == len(batch) + 1 and theta_t.shape[-1] == 1:
         theta_t = theta_t.squeeze(-1)
@@ -215,6 +215,16 @@ def cone_perturb(
         raise ValueError(
             f"theta must lie in [0, pi] radians, got values in [{float(theta_t.min())}, {float(theta_t.max())}]"
         )
+    demo = action.detach().to(torch.float64).clamp(bounds[0], bounds[1])
+    out, cos_min = _perturb_branches(demo.unsqueeze(0), theta_t.unsqueeze(0), [generator], groups, norm, bounds)
+    return out[0].to(action.dtype), cos_min[0].to(action.dtype if action.is_floating_point() else torch.float32)
+
+
+def _cone_options(
+    dims, norm: NormLike, low, high, action_dim: int
+) -> tuple[list[list[int]], tuple[torch.Tensor, torch.Tensor, bool]]:
+    """Checked options of :func:`cone_perturb`: the groups and ``(low [A], high [A], origin inside the box)``."""
+    groups = normalize_groups(dims, action_dim)
     if norm != "preserve":
         try:
             lo, hi = (float(x) for x in norm)
@@ -225,11 +235,7 @@ def cone_perturb(
     low_t, high_t = _as_bound(low, action_dim), _as_bound(high, action_dim)
     if bool((low_t > high_t).any()):
         raise ValueError(f"low must be <= high in every dimension, got low={low}, high={high}")
-
-    demo = action.detach().to(torch.float64).clamp(low_t, high_t)
-    bounds = (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
-    out, cos_min = _perturb_branches(demo.unsqueeze(0), theta_t.unsqueeze(0), [generator], groups, norm, bounds)
-    return out[0].to(action.dtype), cos_min[0].to(action.dtype if action.is_floating_point() else torch.float32)
+    return groups, (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
 
 
 def _perturb_branches(
@@ -347,7 +353,6 @@ class ConePolicy(TensorDictModuleBase):
         self.generator = generator
         self._schedule: tuple[torch.Tensor, ...] | None = None
         self._batched: tuple[torch.Tensor, ...] | None = None
-        self._checked: set[int] = set()
         self._step = 0
 
     def set_schedule(
@@ -438,19 +443,12 @@ class ConePolicy(TensorDictModuleBase):
         return cone_perturb(demo_action, theta, generator, dims=self.dims, norm=self.norm, low=self.low, high=self.high)
 
     def _perturb_branches(self, demo_actions: torch.Tensor, theta: torch.Tensor, generators: list):
-        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass."""
-        if len(generators) == 1:  # one branch: the plain call (same numbers)
-            action, cos = self._perturb(demo_actions[0], theta[0], generators[0])
-            return action.unsqueeze(0), cos.unsqueeze(0)
-        # Validate the options once per action size (theta comes from TemporalVariance, inside (0, pi]).
-        action_dim = demo_actions.shape[-1]
-        if action_dim not in self._checked:
-            self._perturb(demo_actions[0, :1], theta[0, :1], torch.Generator())
-            self._checked.add(action_dim)
-        groups = normalize_groups(self.dims, action_dim)
-        low_t, high_t = _as_bound(self.low, action_dim), _as_bound(self.high, action_dim)
-        bounds = (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
-        demo = demo_actions.detach().to(torch.float64).clamp(low_t, high_t)
+        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass.
+
+        ``theta`` comes from :class:`TemporalVariance`, so it is inside ``(0, pi]`` and not checked again.
+        """
+        groups, bounds = _cone_options(self.dims, self.norm, self.low, self.high, demo_actions.shape[-1])
+        demo = demo_actions.detach().to(torch.float64).clamp(bounds[0], bounds[1])
         out, cos = _perturb_branches(demo, theta.to(torch.float64), generators, groups, self.norm, bounds)
         dtype = demo_actions.dtype
         return out.to(dtype), cos.to(dtype if demo_actions.is_floating_point() else torch.float32)

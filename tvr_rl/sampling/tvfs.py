@@ -235,8 +235,8 @@ def sample(
         norm: ``"preserve"`` or a ``(lo, hi)`` range of norm scale factors (see :func:`cone_perturb`).
         backend: how ``workers > 1`` run: ``"processes"`` (default; this process and ``workers - 1``
             worker processes each own an env and take whole seeds from one queue, writing their rows)
-            or ``"parallel_env"`` (a TorchRL ``ParallelEnv``, ``workers`` branches in lock-step). A callable ``kernel`` must then be
-            picklable (a module-level function).
+            or ``"parallel_env"`` (a TorchRL ``ParallelEnv``, ``workers`` branches in lock-step). A
+            callable ``kernel`` must then be picklable (a module-level function).
         start_method: how worker processes start: ``"auto"`` (fork on Linux for tasks in
             :data:`tvr_rl.envs.FORK_SAFE_TASKS`, else spawn), ``"fork"``, ``"forkserver"`` or ``"spawn"``.
             The data do not depend on it.
