@@ -111,8 +111,13 @@ def _add_train(sub) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
     from tvr_rl.rewards.evaluate import evaluate
 
-    metrics = evaluate(args.model, args.demos, args.out, failures=args.failures, device=args.device, distance=args.distance, allow_resize=args.allow_resize)
-    keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures")
+    metrics = evaluate(
+        args.model, args.demos, args.out, failures=args.failures, device=args.device, distance=args.distance,
+        allow_resize=args.allow_resize, novelty_weight=args.novelty_weight, rollouts=args.rollouts,
+        rollout_horizon=args.rollout_horizon,
+    )
+    keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures",
+            "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_n_states")
     print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
     return 0
 
@@ -126,6 +131,17 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--distance", default="l2", choices=["l2", "cosine"])
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
+    p.add_argument(
+        "--novelty-weight", type=float,
+        help="w of the novelty-discounted progress p - w*max(0, ln(e/e_ref)) (ours; default 1 for models that carry "
+        "recon_ref; 0 = the paper's Eq. (1) alone)",
+    )
+    p.add_argument(
+        "--rollouts", type=int,
+        help="also roll out each off-demo policy (random, noisy_expert, away_back) N times from the task's reset "
+        "distribution and score the states they visit (offdemo_* metrics, reward_landscape.png)",
+    )
+    p.add_argument("--rollout-horizon", type=int, help="steps per off-demo rollout (default: 100 lap joint, 150 door)")
     p.set_defaults(func=_evaluate)
 
 

@@ -146,6 +146,7 @@ def main(cfg: DictConfig) -> None:
     # ---- envs: the training env is built by the collector (in this process or in workers)
     env_options = dict(
         reward_model=reward_model,
+        novelty_weight=cfg.novelty_weight,
         image_size=cfg.env.image_size,
         horizon=cfg.env.horizon,
         terminate_on_success=cfg.env.terminate_on_success,

@@ -44,7 +44,10 @@ def trained(lap_joint_demos, tmp_path_factory):
 
 def test_evaluate_writes_metrics_figures_and_csv(trained, lap_joint_demos, tmp_path):
     out = tmp_path / "report"
-    metrics = evaluate(trained.checkpoint.parent, lap_joint_demos["expert"], out, failures=lap_joint_demos["failing"])
+    # Eq. (1) alone: the model was trained on synthetic squares, so the lap joint's images are novel to it.
+    metrics = evaluate(
+        trained.checkpoint.parent, lap_joint_demos["expert"], out, failures=lap_joint_demos["failing"], novelty_weight=0
+    )
 
     on_disk = json.loads((out / "metrics.json").read_text())
     assert on_disk == metrics

@@ -10,6 +10,7 @@ from tvr_rl.models.assembly import (
     DYNAMIC_KEYS,
     TemporalVariantModel,
     make_embedding_module,
+    make_novelty_module,
     make_representation_module,
 )
 from tvr_rl.models.decoder import StaticDecoder
@@ -32,6 +33,7 @@ __all__ = [
     "StaticEncoder",
     "TemporalVariantModel",
     "make_embedding_module",
+    "make_novelty_module",
     "make_representation_module",
     "normalize_force_torque",
     "preprocess_static",

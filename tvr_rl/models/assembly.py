@@ -93,6 +93,21 @@ class TemporalVariantModel(nn.Module):
         """:math:`h_\\phi(s) = \\mathbf{E^s}(s)` (Eq. (1), (2)) from the static modalities: ``[..., latent_dim]``."""
         return self.static_encoder(pixels=pixels, depth=depth)
 
+    def embed_with_recon_error(
+        self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:math:`\\mathbf{E^s}(s)` ``[..., latent_dim]`` and the autoencoder's reconstruction error of ``s``
+        ``[...]``: the MSE of :math:`\\mathbf{D^s}(\\mathbf{E^s}(s))` against the normalised inputs, over every
+        channel of every pixel (Eq. (6) for one observation). High on images unlike the training data: the
+        novelty of :func:`tvr_rl.rewards.progress.novelty`."""
+        enc = self.static_encoder
+        x, batch_shape = enc.preprocess(pixels=pixels, depth=depth)
+        h = enc.encode(x)
+        recon = self.static_decoder(h)
+        sq = sum((recon[key] - x[key]).pow(2).flatten(1).sum(1) for key in self.static_keys)
+        numel = sum(x[key][0].numel() for key in self.static_keys)
+        return h.reshape(*batch_shape, -1), (sq / numel).reshape(batch_shape)
+
     def decode(self, embedding: torch.Tensor) -> dict[str, torch.Tensor]:
         """:math:`\\mathbf{D^s}`: ``[..., latent_dim]`` -> ``{key: [..., S, S, C]}`` channels-last, clamped to [0, 1]."""
         batch_shape = embedding.shape[:-1]
@@ -137,3 +152,13 @@ def make_embedding_module(model: TemporalVariantModel, out_key: str = "embedding
         torch.Size([3, 64])
     """
     return TensorDictModule(model, in_keys={key: key for key in model.static_keys}, out_keys=[out_key], method="embed")
+
+
+def make_novelty_module(
+    model: TemporalVariantModel, out_keys: tuple[str, str] = ("embedding", "recon_error")
+) -> TensorDictModule:
+    """:math:`h_\\phi` and the reconstruction error as a ``TensorDictModule``: reads ``pixels`` / ``depth``, writes
+    ``out_keys`` (``[..., Z]`` and ``[...]``). What a novelty-discounted reward needs (encoder and decoder)."""
+    return TensorDictModule(
+        model, in_keys={key: key for key in model.static_keys}, out_keys=list(out_keys), method="embed_with_recon_error"
+    )

@@ -38,7 +38,7 @@ from tvr_rl.rewards.metrics import (
     progress_along_demo,
     value_order_correlation,
 )
-from tvr_rl.rewards.progress import DISTANCES
+from tvr_rl.rewards.progress import DISTANCES, latent_distance
 
 FIGURES = ("progress_success_vs_failure.png", "progress_vs_handcrafted.png")
 CSV_COLUMNS = ("trajectory", "source", "policy", "success", "t", "p", "progress_gt", "env_reward", "distance_reward")
@@ -134,9 +134,10 @@ def _trajectory(
     meta: dict[str, Any],
     source: str,
     distance: str,
+    novelty_weight: float = 0.0,
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    p = progress_along_demo(model, anchors, demo, distance=distance).double().numpy()
+    p = progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight).double().numpy()
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
@@ -253,6 +254,9 @@ def evaluate(
     distance: str = "l2",
     tolerance: float = 0.0,
     allow_resize: bool = False,
+    novelty_weight: float | None = None,
+    rollouts: int | None = None,
+    rollout_horizon: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate a learned dense reward (Section IV-A) and write ``metrics.json``, ``progress.csv`` and two figures.
 
@@ -269,6 +273,13 @@ def evaluate(
         distance: ``d`` of Eq. (1), ``"l2"`` or ``"cosine"``.
         tolerance: a drop of p by at most this much still counts as monotone (``monotonicity``).
         allow_resize: evaluate on demos whose images differ in size from the model's (it resizes them).
+        novelty_weight: w of the novelty-discounted progress (ours; :func:`tvr_rl.rewards.progress.progress`);
+            ``None`` takes :data:`~tvr_rl.rewards.progress.DEFAULT_NOVELTY_WEIGHT` for checkpoints that carry
+            ``recon_ref`` and 0 (Eq. (1) alone) for older ones; 0 scores the paper's reward.
+        rollouts: also roll out each off-demo policy this many times from the task's reset distribution
+            (:mod:`tvr_rl.rewards.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
+            ``reward_landscape.png``; ``None`` skips them.
+        rollout_horizon: steps per off-demo rollout (default: the task's in ``offdemo.DEFAULT_HORIZON``).
 
     Returns:
         the dict written to ``metrics.json`` (NaN written as ``null``):
@@ -278,26 +289,40 @@ def evaluate(
         missing), ``monotonicity`` (mean over the successful demos of ``demos``), ``final_p_success``,
         ``final_p_failure``, ``n_demos``, ``n_failures`` (trajectories in the two folders), ``n_success``,
         ``n_failed`` (by label), ``trajectories`` (per-trajectory scores), ``model``, ``step``, ``model_config``,
-        ``distance``, ``tolerance``, ``demos``, ``failures``, ``figures``, ``csv``.
+        ``distance``, ``tolerance``, ``novelty_weight``, ``demos``, ``failures``, ``figures``, ``csv``; with
+        ``rollouts``: ``offdemo_spearman``, ``offdemo_spearman_distance``, ``offdemo_far_high`` (and the distance
+        reward's), ``offdemo_per_policy``, ``offdemo_far_latent`` / ``offdemo_near_latent`` (median latent
+        distances to the anchors in units of ``d(h_0, h_g)``, norms, reconstruction errors), ``offdemo_rollouts``,
+        ``offdemo_seeds``, ``offdemo_task``.
 
     Raises:
         FileNotFoundError: no checkpoint at ``model`` or no demos in a folder.
-        ValueError: a bad ``distance``, or demos without the model's modalities / at another image size.
+        ValueError: a bad ``distance``, ``rollouts`` < 1, a task without a reset distribution, or demos without the
+            model's modalities / at another image size.
     """
     from tvr_rl.training.checkpoint import load_checkpoint, load_model
 
     if distance not in DISTANCES:
         raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
+    if rollouts is not None and (isinstance(rollouts, bool) or int(rollouts) != rollouts or rollouts < 1):
+        raise ValueError(f"rollouts must be an integer >= 1 (rollouts per off-demo policy), got {rollouts!r}")
     ckpt_path = resolve_checkpoint(model)
-    step = int(load_checkpoint(ckpt_path, map_location="cpu").get("step", 0))
+    ckpt = load_checkpoint(ckpt_path, map_location="cpu")
+    step = int(ckpt.get("step", 0))
     net, anchors = load_model(ckpt_path, device=device)
+    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path)
 
     loaded = [(*item, "demos") for item in _load_trajectories(demos)]
     if failures is not None:
         loaded += [(*item, "failures") for item in _load_trajectories(failures)]
     for name, demo, _, _ in loaded:
         check_demo_matches_model(net, demo, name, allow_resize)
-    trajectories = [_trajectory(net, anchors, name, demo, meta, src, distance) for name, demo, meta, src in loaded]
+    task = (ckpt["config"].get("data_meta") or {}).get("task") or (loaded[0][2].get("task") if loaded else None)
+    if rollouts is not None:
+        _check_rollout_task(task)
+    trajectories = [
+        _trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight) for name, demo, meta, src in loaded
+    ]
 
     ours = [traj for traj in trajectories if traj.source == "demos"]
     good = [traj for traj in ours if traj.success]
@@ -341,6 +366,11 @@ def evaluate(
     inexpert = next((t for t in ours if t.policy == "inexpert"), ours[0])
     plot_vs_handcrafted(inexpert, out_dir / FIGURES[1])
     _write_csv(trajectories, out_dir / "progress.csv")
+    if rollouts is not None:
+        metrics.update(
+            _offdemo(net, anchors, task, int(rollouts), rollout_horizon, loaded[0][2].get("env_options", {}),
+                     distance, novelty_weight, out_dir)
+        )
 
     metrics.update(
         {
@@ -349,6 +379,7 @@ def evaluate(
             "model_config": net.config,
             "distance": distance,
             "tolerance": tolerance,
+            "novelty_weight": novelty_weight,
             "demos": str(demos),
             "failures": None if failures is None else str(failures),
             "figures": {
@@ -362,6 +393,63 @@ def evaluate(
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
+
+
+def resolve_novelty_weight(novelty_weight: float | None, anchors: dict[str, torch.Tensor], where: Any) -> float:
+    """``None`` -> the default for this checkpoint (``DEFAULT_NOVELTY_WEIGHT`` if it has ``recon_ref``, else 0);
+    a weight > 0 on a checkpoint without ``recon_ref`` is a one-line error."""
+    from tvr_rl.rewards.progress import DEFAULT_NOVELTY_WEIGHT
+
+    has_ref = "recon_ref" in anchors
+    if novelty_weight is None:
+        return DEFAULT_NOVELTY_WEIGHT if has_ref else 0.0
+    if not (novelty_weight >= 0 and math.isfinite(novelty_weight)):
+        raise ValueError(f"novelty_weight must be a finite number >= 0 (0: Eq. (1) alone), got {novelty_weight}")
+    if novelty_weight > 0 and not has_ref:
+        raise ValueError(
+            f"{where} has no anchors['recon_ref'] (trained before the novelty discount), so novelty_weight="
+            f"{novelty_weight} cannot be applied; retrain it with `tvr-rl train`, or pass novelty_weight=0"
+        )
+    return float(novelty_weight)
+
+
+def _check_rollout_task(task: str | None) -> None:
+    from tvr_rl.envs import TASKS
+
+    if task not in TASKS:
+        raise ValueError(
+            f"off-demo rollouts need the task's reset distribution, but the model's task is {task!r} (none of "
+            f"{sorted(TASKS)}); train on a TVFS dataset of one of them, or evaluate without rollouts"
+        )
+
+
+def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novelty_weight, out_dir: Path) -> dict:
+    """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
+    from tvr_rl.rewards import offdemo
+
+    options = {k: v for k, v in env_options.items() if k in ("clearance",)}
+    runs = offdemo.offdemo_rollouts(
+        task, rollouts, image_size=int(net.config["image_size"]), horizon=horizon, env_options=options
+    )
+    scores = offdemo.score_rollouts(net, anchors, runs, distance=distance, novelty_weight=novelty_weight)
+    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], distance))
+    result = offdemo.offdemo_metrics(scores, scale)
+    result.update(
+        offdemo_rollouts=rollouts, offdemo_seeds=[r.seed for r in runs], offdemo_task=task,
+        offdemo_figure="reward_landscape.png", offdemo_csv="offdemo.csv",
+    )
+    offdemo.plot_reward_landscape(
+        scores, out_dir / "reward_landscape.png", title=f"{task}: {len(runs)} off-demo rollouts from the reset distribution",
+        novelty_weight=novelty_weight,
+    )
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    columns = list(scores)
+    writer.writerow(["policy_name", *columns])
+    for i in range(len(scores["p"])):
+        writer.writerow([offdemo.OFFDEMO_POLICIES[int(scores["policy"][i])], *(f"{scores[c][i]:.6g}" for c in columns)])
+    _write_atomic(out_dir / "offdemo.csv", buf.getvalue().encode())
+    return result
 
 
 def _mean_score(trajectories: list[Trajectory], key: str) -> float | None:

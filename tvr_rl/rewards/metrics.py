@@ -178,6 +178,7 @@ def progress_along_demo(
     *,
     distance: str = "l2",
     batch_size: int = 64,
+    novelty_weight: float = 0.0,
 ) -> torch.Tensor:
     """Learned progress p (Eq. (1)) of every observation of a demo: ``[T + 1]`` on the CPU.
 
@@ -188,6 +189,8 @@ def progress_along_demo(
             ``("next", key)``; p is computed for ``demo[key][0..T-1]`` and the final ``demo["next", key][T-1]``.
         distance: ``"l2"`` or ``"cosine"``.
         batch_size: observations embedded per forward pass.
+        novelty_weight: w of the novelty-discounted progress (:func:`tvr_rl.rewards.progress.progress`; needs
+            ``anchors["recon_ref"]``); 0 is Eq. (1) alone.
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -196,10 +199,14 @@ def progress_along_demo(
     frames = demo_observations(demo, model.static_keys)
     was_training = model.training
     model.eval()
+    embed = model.embed_with_recon_error if novelty_weight else model.embed
     try:
-        h = torch.cat(
-            [model.embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(batch_size)]
-        )
+        out = [embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(batch_size)]
     finally:
         model.train(was_training)
-    return progress(h, h_0, h_g, distance).cpu()  # Eq. (1)
+    if not novelty_weight:
+        return progress(torch.cat(out), h_0, h_g, distance).cpu()  # Eq. (1)
+    h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
+    return progress(
+        h, h_0, h_g, distance, recon_error=err, recon_ref=anchors.get("recon_ref"), novelty_weight=novelty_weight
+    ).cpu()

@@ -5,6 +5,9 @@ from __future__ import annotations
 import torch
 
 DISTANCES = ("l2", "cosine")
+DEFAULT_NOVELTY_WEIGHT = 1.0
+"""w of the novelty-discounted progress for checkpoints that carry ``recon_ref`` (ours; measured in
+``docs/results/reward_quality.md``); 0 is the paper's Eq. (1) alone."""
 
 
 def latent_distance(a: torch.Tensor, b: torch.Tensor, distance: str = "l2") -> torch.Tensor:
@@ -16,15 +19,52 @@ def latent_distance(a: torch.Tensor, b: torch.Tensor, distance: str = "l2") -> t
     raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
 
 
-def progress(h: torch.Tensor, h_0: torch.Tensor, h_g: torch.Tensor, distance: str = "l2") -> torch.Tensor:
+def novelty(recon_error: torch.Tensor, recon_ref: torch.Tensor | float) -> torch.Tensor:
+    """How unlike the training data an observation is: ``max(0, ln(e / e_ref))`` (ours, not the paper's).
+
+    ``e`` is the autoencoder's reconstruction error of the observation
+    (:meth:`~tvr_rl.models.TemporalVariantModel.embed_with_recon_error`), ``e_ref`` the reference error of the
+    training pairs saved in the checkpoint (``anchors["recon_ref"]``, their 95th percentile). 0 on images as
+    familiar as the training data; ln(10) = 2.3 on an image reconstructed ten times worse.
+    """
+    ref = torch.as_tensor(recon_ref, dtype=recon_error.dtype, device=recon_error.device)
+    return torch.log(recon_error.clamp_min(1e-12) / ref).clamp_min(0.0)
+
+
+def progress(
+    h: torch.Tensor,
+    h_0: torch.Tensor,
+    h_g: torch.Tensor,
+    distance: str = "l2",
+    *,
+    recon_error: torch.Tensor | None = None,
+    recon_ref: torch.Tensor | float | None = None,
+    novelty_weight: float = 0.0,
+) -> torch.Tensor:
     """p = 1 - d(h, h_g) / d(h_0, h_g)  (Eq. (1)); 0 at the start anchor, 1 at the goal anchor.
+
+    With ``novelty_weight`` w > 0 (ours): ``p - w * novelty(recon_error, recon_ref)``, the novelty-discounted
+    progress. Eq. (1) alone is right on the demos' neighbourhood, but an image unlike any training image
+    embeds near the middle of the latent space (p ~ 0.5) whatever the state (``docs/results/reward_quality.md``);
+    the autoencoder's own reconstruction error flags exactly those images.
 
     Args:
         h: embeddings ``[..., Z]``.
         h_0, h_g: start and goal anchors ``[Z]``.
         distance: ``"l2"`` or ``"cosine"``.
+        recon_error: ``[...]``, needed when ``novelty_weight > 0``.
+        recon_ref: the reference error (``anchors["recon_ref"]``), needed when ``novelty_weight > 0``.
+        novelty_weight: w (0: Eq. (1) alone, the paper's reward).
 
     Returns:
         progress ``[...]`` (not clipped: states farther from the goal than the start give p < 0).
     """
-    return 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance)
+    p = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance)
+    if novelty_weight:
+        if recon_error is None or recon_ref is None:
+            raise ValueError(
+                f"novelty_weight={novelty_weight} needs recon_error and recon_ref (a checkpoint's anchors['recon_ref']); "
+                "pass novelty_weight=0 for Eq. (1) alone"
+            )
+        p = p - novelty_weight * novelty(recon_error, recon_ref)
+    return p

@@ -109,6 +109,13 @@ class ProgressRewardTransform(_ObservationReward):
         clip: optional ``(low, high)`` applied to the reward before ``scale``.
         scale: multiplies the reward.
         task: the task the model was trained on; attaching to an env of another task raises.
+        novelty_weight: w of the novelty-discounted progress ``p - w * max(0, ln(e / recon_ref))`` (ours, not the
+            paper's; :func:`tvr_rl.rewards.progress.progress`); needs ``embedding`` to write ``"recon_error"`` too
+            (``tvr_rl.models.make_novelty_module``) and ``recon_ref``. 0: Eq. (1) alone.
+        recon_ref: the checkpoint's reference reconstruction error (``anchors["recon_ref"]``).
+
+    ``from_checkpoint`` takes ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (1) for checkpoints that carry
+    ``recon_ref``: off the demos' path Eq. (1) alone ranks states the wrong way (docs/results/reward_quality.md).
 
     Every observation also carries ``"progress"`` ``[1]``, p of that state. The encoder runs in eval
     mode under ``no_grad``; outside a ``ParallelEnv`` it encodes the whole batch in one forward pass.
@@ -133,6 +140,8 @@ class ProgressRewardTransform(_ObservationReward):
         scale: float = 1.0,
         task: str | None = None,
         progress_key: str = "progress",
+        novelty_weight: float = 0.0,
+        recon_ref: torch.Tensor | float | None = None,
     ):
         if distance not in DISTANCES:
             raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
@@ -147,6 +156,13 @@ class ProgressRewardTransform(_ObservationReward):
                 f"the anchors coincide: d(h(s_0), h(s_g)) = {span:.3g} under {distance!r}, so Eq. (1) is undefined; "
                 "retrain the model (or use demos whose first and last observations differ)"
             )
+        if not (novelty_weight >= 0 and novelty_weight < float("inf")):
+            raise ValueError(f"novelty_weight must be a finite number >= 0 (0: Eq. (1) alone), got {novelty_weight}")
+        if novelty_weight > 0 and (recon_ref is None or "recon_error" not in embedding.out_keys):
+            raise ValueError(
+                f"novelty_weight={novelty_weight} needs recon_ref and an embedding module that writes 'recon_error' "
+                f"(tvr_rl.models.make_novelty_module); got recon_ref={recon_ref}, out_keys={embedding.out_keys}"
+            )
         in_keys = [k if isinstance(k, str) else k[0] for k in embedding.in_keys]
         super().__init__(in_keys, out_key)
         self.embedding = embedding.eval()
@@ -156,17 +172,26 @@ class ProgressRewardTransform(_ObservationReward):
         self.distance, self.mode, self.clip, self.scale = distance, mode, clip, float(scale)
         self.task = task
         self.progress_key = progress_key
+        self.novelty_weight = float(novelty_weight)
+        self.register_buffer("recon_ref", torch.as_tensor(1.0 if recon_ref is None else recon_ref, dtype=torch.float32))
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, device=None, **options) -> ProgressRewardTransform:
         """Build the transform from a ``tvr-rl train`` checkpoint (file or directory)."""
-        from tvr_rl.models import make_embedding_module
+        from tvr_rl.models import make_embedding_module, make_novelty_module
+        from tvr_rl.rewards.evaluate import resolve_checkpoint, resolve_novelty_weight
         from tvr_rl.training import load_checkpoint, load_model
 
+        path = resolve_checkpoint(path)
         model, anchors = load_model(path, device=device or "cpu")
         config = load_checkpoint(path)["config"]
         task = options.pop("task", None) or (config.get("data_meta") or {}).get("task")
-        transform = cls(make_embedding_module(model), anchors["h_0"], anchors["h_g"], task=task, **options)
+        weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path)
+        module = make_novelty_module(model) if weight > 0 else make_embedding_module(model)
+        transform = cls(
+            module, anchors["h_0"], anchors["h_g"], task=task, novelty_weight=weight,
+            recon_ref=anchors.get("recon_ref"), **options,
+        )
         return transform if device is None else transform.to(device)
 
     def train(self, mode: bool = True):
@@ -183,8 +208,12 @@ class ProgressRewardTransform(_ObservationReward):
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
         """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``."""
-        h = self.embedding(tensordict.select(*self.in_keys).to(self.h_0.device))["embedding"]
-        return progress(h, self.h_0, self.h_g, self.distance).unsqueeze(-1).to(tensordict.device)
+        out = self.embedding(tensordict.select(*self.in_keys).to(self.h_0.device))
+        p = progress(
+            out["embedding"], self.h_0, self.h_g, self.distance, recon_error=out.get("recon_error", None),
+            recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
+        )
+        return p.unsqueeze(-1).to(tensordict.device)
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
         p_next = self.progress_of(next_tensordict)

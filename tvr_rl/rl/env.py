@@ -49,6 +49,7 @@ def make_environment(
     reward: str,
     *,
     reward_model: str | os.PathLike | None = None,
+    novelty_weight: float | None = None,
     image_size: int = 64,
     horizon: int = 200,
     terminate_on_success: bool = False,
@@ -62,6 +63,8 @@ def make_environment(
         task: a registered task (``"lap_joint"``, ``"door"``).
         reward: ``"dense"`` (learned, needs ``reward_model``), ``"distance"`` or ``"sparse"``.
         reward_model: checkpoint of ``tvr-rl train`` for ``dense``.
+        novelty_weight: ``dense`` only: w of the novelty-discounted progress (ours; ``None``: 1 for checkpoints
+            with ``recon_ref``, see :class:`~tvr_rl.rewards.ProgressRewardTransform`); 0 is the paper's Eq. (1).
         image_size: camera resolution; the camera is on only for ``dense``.
         horizon: control steps per episode (the end is ``truncated``, so SAC bootstraps through it).
         terminate_on_success: end episodes at the first successful step.
@@ -95,7 +98,8 @@ def make_environment(
         base: EnvBase = make_env(task, **options)
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
-    reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device)
+    dense_options = {"novelty_weight": novelty_weight} if reward == "dense" else {}
+    reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
     emitted = list(base.observation_spec.keys())
     dropped = [key for key in emitted if key not in KEEP_KEYS]
     transforms = [reward_transform]

@@ -11,7 +11,8 @@ Layout of ``checkpoint.pt`` (a ``torch.save`` dict; ``FORMAT_VERSION`` = 1)::
         "optimizer": state_dict,         # Adam
         "rng": {"torch": ByteTensor, "numpy": tuple, "python": tuple, "cuda": list[ByteTensor] | None},
         "anchors": {"h_0": Tensor[latent_dim], "h_g": Tensor[latent_dim],       # mean over demos (Eq. (1))
-                    "h_0_per_demo": Tensor[D, latent_dim], "h_g_per_demo": Tensor[D, latent_dim]},
+                    "h_0_per_demo": Tensor[D, latent_dim], "h_g_per_demo": Tensor[D, latent_dim],
+                    "recon_ref": Tensor[]},  # 95th pct. reconstruction error of the training pairs (novelty)
         "metrics": {"loss": float, "loss_recon": float, "loss_temporal": float, "eval_spearman": float | None},
         "elapsed_s": float,              # training wall time summed over resumed runs
     }
@@ -146,3 +147,30 @@ def compute_anchors(model: TemporalVariantModel, demos: Sequence[TensorDictBase]
     model.train(was_training)
     h0_all, hg_all = torch.stack(h0).cpu(), torch.stack(hg).cpu()
     return {"h_0": h0_all.mean(0), "h_g": hg_all.mean(0), "h_0_per_demo": h0_all, "h_g_per_demo": hg_all}
+
+
+RECON_REF_QUANTILE = 0.95
+RECON_REF_MAX_PAIRS = 1024
+
+
+@torch.no_grad()
+def reference_recon_error(
+    model: TemporalVariantModel, pairs: TensorDictBase, quantile: float = RECON_REF_QUANTILE
+) -> torch.Tensor:
+    """The reference reconstruction error ``e_ref`` of :func:`tvr_rl.rewards.progress.novelty`: the ``quantile`` of
+    the autoencoder's error over the training pairs' ``s_t`` (at most ``RECON_REF_MAX_PAIRS``, evenly spaced, so
+    the value is a function of the weights and the dataset only). A scalar tensor on the CPU."""
+    n = int(pairs.shape[0])
+    if n < 1:
+        raise ValueError("reference_recon_error needs at least one training pair")
+    index = torch.linspace(0, n - 1, min(n, RECON_REF_MAX_PAIRS)).round().long().unique()
+    device = next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    errors = []
+    for chunk in index.split(64):
+        batch = pairs[chunk]
+        _, err = model.embed_with_recon_error(**{k: batch.get(k).to(device) for k in model.static_keys})
+        errors.append(err.cpu())
+    model.train(was_training)
+    return torch.quantile(torch.cat(errors).double(), quantile).float()

@@ -1,0 +1,308 @@
+"""The learned reward where a policy goes: off-demo rollouts from the task's reset distribution, scored.
+
+On the demos' path a reward can be excellent and still teach nothing: RL explores, and what counts is how the
+reward ranks the states exploration visits. This module rolls out off-demo policies from the env's own reset
+distribution, scores every visited observation with the learned progress p (Eq. (1)) and with the normalised
+distance reward, and compares both with the simulator's ground-truth progress (never an input to the reward):
+
+- ``offdemo_spearman``: Spearman of p against ``progress_gt`` over all visited states (pooled);
+- ``offdemo_spearman_distance``: the same for ``1 - ||x - x_g|| / ||x_0 - x_g||`` (the yardstick);
+- ``offdemo_far_high``: the share of far states (``progress_gt < 0.3``) with ``p > 0.5``.
+
+The policies (``OFFDEMO_POLICIES``), the same for every task:
+
+- ``random``: uniform random actions in the action box;
+- ``noisy_expert``: the task's scripted expert with Gaussian action noise (sigma 0.5 of the action range);
+- ``away_back``: the expert's action negated for a random 15-40 steps (it moves away from the goal: on the lap
+  joint B rises and drifts off the seat, on the door the gripper backs away from the handle), then the expert,
+  restarted, brings it back.
+
+Rollout ``i`` of policy ``k`` resets with seed ``OFFDEMO_SEED_OFFSET + 1000 * k + i`` (the ``eval`` block; a
+``tune`` block 100,000 higher is for choosing settings): fixed, and disjoint from every other seed of the project
+(demos use small seeds, SAC training seeds and their resumes stay below 2**30, SAC evaluation starts at 10,000).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from tvr_rl.rewards.metrics import spearman
+from tvr_rl.rewards.progress import latent_distance, progress
+
+OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back")
+OFFDEMO_SEED_OFFSET = 2_000_000_000
+NOISE_SIGMA = 0.5
+AWAY_STEPS = (15, 40)
+FAR_PROGRESS = 0.3  # progress_gt below this is "far from the goal"
+HIGH_P = 0.5  # a learned p above this on a far state is a reward that points the wrong way
+DEFAULT_HORIZON = {"lap_joint": 100, "door": 150}
+
+
+@dataclass
+class Rollout:
+    """One off-demo rollout: the ``T + 1`` observations it visited (numpy), and where it came from."""
+
+    policy: str
+    seed: int
+    obs: dict[str, np.ndarray]  # key -> [T + 1, ...]: pixels / depth / position / goal_position / progress_gt
+
+
+SPLITS = {"eval": 0, "tune": 100_000}
+"""Seed blocks: ``eval`` is what ``tvr-rl evaluate --rollouts`` reports; ``tune`` is for choosing settings (such
+as the novelty weight) so that the reported states are never the ones tuned on."""
+
+
+def offdemo_seed(policy: str, index: int, split: str = "eval") -> int:
+    """The reset seed of rollout ``index`` of ``policy`` in ``split`` (fixed; see the module docstring)."""
+    return OFFDEMO_SEED_OFFSET + SPLITS[split] + 1000 * OFFDEMO_POLICIES.index(policy) + int(index)
+
+
+def _check_rollout_args(task: str, rollouts: int, policies: Sequence[str]) -> None:
+    from tvr_rl.envs import TASKS
+
+    if isinstance(rollouts, bool) or not isinstance(rollouts, (int, np.integer)) or rollouts < 1:
+        raise ValueError(f"rollouts must be an integer >= 1 (rollouts per off-demo policy), got {rollouts!r}")
+    if rollouts > 1000:
+        raise ValueError(f"rollouts must be <= 1000 (seeds of one policy are a block of 1000), got {rollouts}")
+    if task not in TASKS:
+        raise ValueError(
+            f"off-demo rollouts need a task with a reset distribution, one of {sorted(TASKS)}; got {task!r}"
+        )
+    bad = [name for name in policies if name not in OFFDEMO_POLICIES]
+    if bad or not policies:
+        raise ValueError(f"off-demo policies must be among {list(OFFDEMO_POLICIES)}, got {list(policies)}")
+
+
+class _OffDemoPolicy:
+    """``random`` / ``noisy_expert`` / ``away_back`` on top of the task's scripted expert."""
+
+    def __init__(self, name: str, task: str, env, seed: int, action_dim: int):
+        from tvr_rl.demos.policies import make_policy
+
+        self.name, self.action_dim = name, action_dim
+        self.rng = np.random.default_rng([seed, 7])
+        self.expert = make_policy(task, "expert", env, seed) if name != "random" else None
+        self.away = int(self.rng.integers(AWAY_STEPS[0], AWAY_STEPS[1] + 1))
+        self.t = 0
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        from tensordict import TensorDict
+
+        self.t += 1
+        if self.name == "random":
+            return self.rng.uniform(-1.0, 1.0, self.action_dim)
+        if self.name == "away_back" and self.t == self.away + 1:
+            self.expert.reset()  # come back: the expert starts over from wherever B (the gripper) is now
+        td = TensorDict({"observation": torch.from_numpy(np.asarray(obs["observation"]))}, batch_size=[])
+        action = self.expert(td).get("action").double().numpy()
+        if self.name == "noisy_expert":
+            action = action + self.rng.normal(0.0, NOISE_SIGMA, self.action_dim)
+        elif self.t <= self.away:
+            action = -action
+        return np.clip(action, -1.0, 1.0)
+
+
+KEEP = ("pixels", "depth", "position", "goal_position", "progress_gt")
+
+
+def offdemo_rollouts(
+    task: str,
+    rollouts: int,
+    *,
+    image_size: int,
+    horizon: int | None = None,
+    policies: Sequence[str] = OFFDEMO_POLICIES,
+    env_options: dict[str, Any] | None = None,
+    split: str = "eval",
+) -> list[Rollout]:
+    """Roll out each off-demo policy ``rollouts`` times from the task's reset distribution (camera on).
+
+    Args:
+        task: ``"lap_joint"`` or ``"door"``.
+        rollouts: rollouts per policy (>= 1).
+        image_size: camera size (the reward model's, so that nothing is resized).
+        horizon: steps per rollout (default ``DEFAULT_HORIZON[task]``); a rollout also ends when the env says done.
+        policies: a subset of :data:`OFFDEMO_POLICIES`.
+        env_options: more options of ``make_env`` (e.g. the demos' ``clearance``).
+        split: the seed block, ``"eval"`` (reported) or ``"tune"`` (for choosing settings), see :data:`SPLITS`.
+
+    Returns:
+        one :class:`Rollout` per (policy, index), policies in the order given.
+    """
+    from tvr_rl.envs import make_env, task_options
+
+    _check_rollout_args(task, rollouts, policies)
+    if split not in SPLITS:
+        raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
+    horizon = int(horizon or DEFAULT_HORIZON.get(task, 100))
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    options = {**(env_options or {}), "image_size": int(image_size), "camera": True, "sim_state": False}
+    options["horizon"] = max(horizon, int(options.get("horizon", horizon)))
+    options.pop("terminate_on_success", None)
+    valid = task_options(task)
+    env = make_env(task, **{key: value for key, value in options.items() if key in valid})
+    sim = env.sim
+    out = []
+    try:
+        for name in policies:
+            for i in range(rollouts):
+                seed = offdemo_seed(name, i, split)
+                env.set_seed(seed)
+                obs = sim.reset(env._rng)
+                policy = _OffDemoPolicy(name, task, env, seed, sim.action_dim)
+                frames = {key: [obs[key]] for key in KEEP}
+                for _ in range(horizon):
+                    result = sim.step(policy(obs))
+                    obs = result.obs
+                    for key in KEEP:
+                        frames[key].append(obs[key])
+                    if result.terminated or result.truncated:
+                        break
+                out.append(Rollout(name, seed, {key: np.stack(value) for key, value in frames.items()}))
+    finally:
+        env.close()
+    return out
+
+
+@torch.no_grad()
+def score_rollouts(
+    model: torch.nn.Module,
+    anchors: dict[str, torch.Tensor],
+    rollouts: Sequence[Rollout],
+    *,
+    distance: str = "l2",
+    novelty_weight: float = 0.0,
+    batch_size: int = 64,
+) -> dict[str, np.ndarray]:
+    """Every visited state of ``rollouts`` scored: one flat array per column, ``[sum of T_i + 1]``.
+
+    Columns: ``rollout`` (index), ``policy`` (index in :data:`OFFDEMO_POLICIES`), ``t``, ``p`` (the reward as
+    scored: Eq. (1), minus ``novelty_weight`` times the novelty), ``p_eq1`` (Eq. (1) alone), ``progress_gt``,
+    ``distance_reward`` (``1 - ||x_t - x_g|| / ||x_0 - x_g||`` with ``x_0`` the rollout's start), ``d_goal`` /
+    ``d_start`` (latent distance to ``h_g`` / ``h_0``), ``norm`` (``||h||``) and ``recon_error`` (the
+    autoencoder's per-image MSE).
+    """
+    device = next(model.parameters()).device
+    h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
+    names = ("rollout", "policy", "t", "p", "p_eq1", "progress_gt", "distance_reward", "d_goal", "d_start", "norm",
+             "recon_error")
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
+    was_training = model.training
+    model.eval()
+    try:
+        for index, ro in enumerate(rollouts):
+            n = len(ro.obs["progress_gt"])
+            out = [
+                model.embed_with_recon_error(
+                    **{k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
+                )
+                for i in range(0, n, batch_size)
+            ]
+            h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
+            p = progress(h, h_0, h_g, distance, recon_error=err, recon_ref=anchors.get("recon_ref"),
+                         novelty_weight=novelty_weight)
+            dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)
+            column = {
+                "rollout": np.full(n, index),
+                "policy": np.full(n, OFFDEMO_POLICIES.index(ro.policy)),
+                "t": np.arange(n),
+                "p": p,
+                "p_eq1": progress(h, h_0, h_g, distance),
+                "progress_gt": ro.obs["progress_gt"].reshape(-1),
+                "distance_reward": 1.0 - dist / max(float(dist[0]), 1e-8),
+                "d_goal": latent_distance(h, h_g, distance),
+                "d_start": latent_distance(h, h_0, distance),
+                "norm": h.norm(dim=-1),
+                "recon_error": err,
+            }
+            for key, value in column.items():
+                value = value.double().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
+                cols[key].append(value.astype(np.float64) if key not in ("rollout", "policy", "t") else value)
+    finally:
+        model.train(was_training)
+    return {key: np.concatenate(value) for key, value in cols.items()}
+
+
+def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -> dict[str, Any]:
+    """The off-demo numbers from :func:`score_rollouts`' columns (see the module docstring), overall and per policy.
+
+    Args:
+        scores: the columns.
+        scale: ``d(h_0, h_g)``, to report the latent distances in its units (optional).
+    """
+    def block(mask: np.ndarray) -> dict[str, Any]:
+        gt, p, dist = scores["progress_gt"][mask], scores["p"][mask], scores["distance_reward"][mask]
+        far = gt < FAR_PROGRESS
+        return {
+            "n_states": int(mask.sum()),
+            "spearman": spearman(p, gt),
+            "spearman_distance": spearman(dist, gt),
+            "far_high": float((p[far] > HIGH_P).mean()) if far.any() else math.nan,
+            "far_high_distance": float((dist[far] > HIGH_P).mean()) if far.any() else math.nan,
+            "n_far": int(far.sum()),
+        }
+
+    everything = block(np.ones_like(scores["p"], dtype=bool))
+    out: dict[str, Any] = {
+        "offdemo_spearman": everything["spearman"],
+        "offdemo_spearman_distance": everything["spearman_distance"],
+        "offdemo_far_high": everything["far_high"],
+        "offdemo_far_high_distance": everything["far_high_distance"],
+        "offdemo_n_states": everything["n_states"],
+        "offdemo_n_far": everything["n_far"],
+        "offdemo_per_policy": {
+            name: block(scores["policy"] == k)
+            for k, name in enumerate(OFFDEMO_POLICIES)
+            if (scores["policy"] == k).any()
+        },
+    }
+    far = scores["progress_gt"] < FAR_PROGRESS
+    near = scores["progress_gt"] > 1.0 - FAR_PROGRESS
+    units = float(scale) if scale else 1.0
+    for name, mask in (("far", far), ("near", near)):
+        if mask.any():
+            out[f"offdemo_{name}_latent"] = {
+                "d_goal": float(np.median(scores["d_goal"][mask]) / units),
+                "d_start": float(np.median(scores["d_start"][mask]) / units),
+                "norm": float(np.median(scores["norm"][mask]) / units),
+                "recon_error": float(np.median(scores["recon_error"][mask])),
+            }
+    return out
+
+
+def plot_reward_landscape(scores: dict[str, np.ndarray], path, title: str = "", novelty_weight: float = 0.0) -> None:
+    """``reward_landscape.png``: the learned reward against ``progress_gt`` (one colour per policy): Eq. (1), the
+    novelty-discounted reward when ``novelty_weight > 0``, and the normalised distance reward beside them."""
+    from tvr_rl.rewards.evaluate import _figure, _save_png
+
+    panels = [("p_eq1", "learned progress p, Eq. (1) alone")]
+    if novelty_weight:
+        panels.append(("p", f"p - {novelty_weight:g} * novelty (the reward used)"))
+    panels.append(("distance_reward", "1 - ||x - x_g|| / ||x_0 - x_g||"))
+    fig = _figure(4.0 * len(panels))
+    axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
+    colours = {"random": "tab:red", "noisy_expert": "tab:blue", "away_back": "tab:green"}
+    for ax, (column, label) in zip(axes, panels, strict=True):
+        for k, name in enumerate(OFFDEMO_POLICIES):
+            mask = scores["policy"] == k
+            if mask.any():
+                ax.scatter(scores["progress_gt"][mask], np.clip(scores[column][mask], -2.0, 1.5), s=4, alpha=0.35,
+                           color=colours[name], label=name, rasterized=True)
+        ax.axhline(HIGH_P, color="0.6", lw=0.8, ls=":")
+        ax.axvline(FAR_PROGRESS, color="0.6", lw=0.8, ls=":")
+        rho = spearman(scores[column], scores["progress_gt"])
+        ax.set_title(f"{label}\nSpearman with ground truth {rho:+.2f}", fontsize=9)
+        ax.set_xlabel("ground-truth progress (simulator)")
+    axes[0].set_ylim(-2.1, 1.6)
+    axes[0].set_ylabel("reward (clipped to [-2, 1.5] for display)")
+    axes[0].legend(fontsize=7, loc="lower right", markerscale=3)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    _save_png(fig, path)
