@@ -7,7 +7,7 @@ Stages (each one is skipped on a rerun when its output is complete, so a killed 
 1. demos      tvr-rl demo: 2 expert demos to learn from; held-out experts, an inexpert and failing ones to score
 2. tvfs       tvr-rl sample: the paper's TVFS (I=50, N=5, K=10) around the 2 demos
 3. train      tvr-rl train: the representation (``--train-preset``, smoke by default)
-4. evaluate   tvr-rl evaluate: VOC / AUROC and the paper's progress figures
+4. evaluate   tvr-rl evaluate: VOC / AUROC, the paper's progress figures, off-demo rollouts (reward landscape)
 5. sac        recipes/sac/sac.py: dense, distance and sparse rewards x ``--seeds`` seeds, short runs
 6. plot       tvr-rl plot: success rate vs env steps per reward, summary table
 7. report     <out>/report/index.md linking every figure and table
@@ -91,9 +91,14 @@ def main() -> int:
         (model / "done").write_text(f"{result.step}\n")
 
     reports = out / "report"
-    if stage("evaluate: held-out experts vs failing", (reports / "reward" / "metrics.json").exists()):
-        metrics = evaluate(model, demos["eval"], reports / "reward", failures=demos["failing"])
-        print(json.dumps({k: metrics[k] for k in ("voc", "corr_progress_gt", "auroc", "final_p_failure")}))
+    evaluated = reports / "reward" / "metrics.json"
+    if stage(
+        "evaluate: held-out experts vs failing, and off-demo rollouts",
+        evaluated.exists() and "offdemo_spearman" in json.loads(evaluated.read_text()),
+    ):
+        metrics = evaluate(model, demos["eval"], reports / "reward", failures=demos["failing"], rollouts=3)
+        keys = ("voc", "corr_progress_gt", "auroc", "final_p_failure", "offdemo_spearman", "offdemo_far_high")
+        print(json.dumps({k: metrics[k] for k in keys}))
     if stage("evaluate: the inexpert demo", (reports / "reward_inexpert" / "metrics.json").exists()):
         evaluate(model, demos["inexpert"], reports / "reward_inexpert", failures=demos["failing"])
 
@@ -139,6 +144,18 @@ def write_report(reports: Path, seconds: float) -> None:
         "![learned progress on a successful and a failed trajectory](reward/progress_success_vs_failure.png)",
         "",
         "![learned progress against the hand-crafted rewards, inexpert demo](reward_inexpert/progress_vs_handcrafted.png)",
+        "",
+        "## Reward quality off the demos' path (where RL explores)",
+        "",
+        f"{metrics['offdemo_n_states']} states visited by random, noisy-expert and away-and-back rollouts from the "
+        "reset distribution (fixed seeds), scored with the reward SAC uses "
+        f"(novelty weight {metrics['novelty_weight']:g}; 0 would be the paper's Eq. (1) alone):",
+        "",
+        f"- Spearman of the learned reward with ground-truth progress: {metrics['offdemo_spearman']:.3f} "
+        f"(the distance reward: {metrics['offdemo_spearman_distance']:.3f})",
+        f"- share of far states (ground truth < 0.3) with a learned reward > 0.5: {metrics['offdemo_far_high']:.3f}",
+        "",
+        "![the learned reward against ground-truth progress on off-demo states](reward/reward_landscape.png)",
         "",
         "## SAC: dense vs distance vs sparse rewards",
         "",

@@ -173,24 +173,31 @@ def _save_png(fig, path: Path) -> None:
     _write_atomic(path, buf.getvalue())
 
 
-def _plot_progress(ax, traj: Trajectory, title: str) -> None:
+def reward_label(novelty_weight: float = 0.0) -> str:
+    """The legend of the learned reward: Eq. (1), or Eq. (1) with the novelty discount (ours)."""
+    return "learned progress p (Eq. 1)" if not novelty_weight else f"learned p (Eq. 1) - {novelty_weight:g} x novelty"
+
+
+def _plot_progress(ax, traj: Trajectory, title: str, label: str = reward_label()) -> None:
     t = np.arange(len(traj.p))
     ax.axhline(0.0, color="0.7", lw=0.8, ls=":")
     ax.axhline(1.0, color="0.7", lw=0.8, ls=":")
     if traj.progress_gt is not None:
         ax.plot(t, traj.progress_gt, color="0.5", alpha=0.4, lw=1.5, label="ground-truth progress")
-    ax.plot(t, traj.p, color="tab:blue", lw=1.5, label="learned progress p (Eq. 1)")
+    ax.plot(t, traj.p, color="tab:blue", lw=1.5, label=label)
     ax.set_title(f"{title}\n{traj.name} ({traj.policy})", fontsize=9)
     ax.set_xlabel("step t")
 
 
-def plot_success_vs_failure(success: Trajectory | None, failure: Trajectory | None, path: Path) -> None:
+def plot_success_vs_failure(
+    success: Trajectory | None, failure: Trajectory | None, path: Path, label: str = reward_label()
+) -> None:
     """Fig. 4 of the paper: p along a successful (left) and a failed (right) trajectory."""
     panels = [(traj, title) for traj, title in ((success, "successful"), (failure, "failed")) if traj is not None]
     fig = _figure(4.0 * max(len(panels), 1))
     axes = fig.subplots(1, max(len(panels), 1), sharey=True, squeeze=False)[0]
     for ax, (traj, title) in zip(axes, panels, strict=False):
-        _plot_progress(ax, traj, f"{title} trajectory")
+        _plot_progress(ax, traj, f"{title} trajectory", label)
     if len(panels) < 2:
         missing = "failed" if success is not None else "successful"
         axes[-1].text(0.5, 0.05, f"no {missing} trajectory given", transform=axes[-1].transAxes, ha="center")
@@ -199,12 +206,12 @@ def plot_success_vs_failure(success: Trajectory | None, failure: Trajectory | No
     _save_png(fig, path)
 
 
-def plot_vs_handcrafted(traj: Trajectory, path: Path) -> None:
+def plot_vs_handcrafted(traj: Trajectory, path: Path, label: str = reward_label()) -> None:
     """Fig. 5 of the paper: learned p against the env's hand-crafted rewards along one demo."""
     fig = _figure(6.0)
     ax = fig.subplots()
     t = np.arange(len(traj.p))
-    ax.plot(t, traj.p, color="tab:blue", lw=1.5, label="learned progress p (Eq. 1)")
+    ax.plot(t, traj.p, color="tab:blue", lw=1.5, label=label)
     if traj.env_reward is not None:
         ax.plot(t, traj.env_reward, color="tab:orange", lw=1.2, label="env reward")
     if traj.distance_reward is not None:
@@ -362,9 +369,9 @@ def evaluate(
     first_success = next((t for t in trajectories if t.success), None)
     first_failure = next((t for t in trajectories if not t.success and t.source == "failures"), None)
     first_failure = first_failure or next((t for t in trajectories if not t.success), None)
-    plot_success_vs_failure(first_success, first_failure, out_dir / FIGURES[0])
+    plot_success_vs_failure(first_success, first_failure, out_dir / FIGURES[0], reward_label(novelty_weight))
     inexpert = next((t for t in ours if t.policy == "inexpert"), ours[0])
-    plot_vs_handcrafted(inexpert, out_dir / FIGURES[1])
+    plot_vs_handcrafted(inexpert, out_dir / FIGURES[1], reward_label(novelty_weight))
     _write_csv(trajectories, out_dir / "progress.csv")
     if rollouts is not None:
         metrics.update(
