@@ -17,3 +17,15 @@ def test_committed_default_model_separates_new_successes_from_failures(tmp_path)
     assert metrics["voc"] > 0.9
     assert metrics["auroc"] == 1.0
     assert max(metrics["final_p_failure"]) < 0.5 < min(metrics["final_p_success"])
+
+
+def test_committed_model_ranks_off_demo_states_like_the_distance_reward(tmp_path):
+    """Off the demos' path (rollouts from the reset distribution, fixed seeds): the reward as used (novelty
+    discount on, the default) ranks states with ground truth as docs/results/reward_quality.md reports; Eq. (1)
+    alone ranks them the wrong way."""
+    record_demos("lap_joint", "expert", tmp_path / "expert", episodes=1, seed=5000, env_options={"image_size": 64}, progress=False)
+    used = evaluate(MODEL, tmp_path / "expert", tmp_path / "used", rollouts=2)
+    assert used["novelty_weight"] == 1.0 and used["offdemo_n_states"] == 606
+    assert used["offdemo_spearman"] >= 0.8 and used["offdemo_far_high"] <= 0.05
+    paper = evaluate(MODEL, tmp_path / "expert", tmp_path / "paper", rollouts=2, novelty_weight=0)
+    assert paper["offdemo_spearman"] < 0.0 and paper["offdemo_far_high"] > 0.3
