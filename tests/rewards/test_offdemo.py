@@ -149,7 +149,10 @@ def test_bad_rollout_inputs_give_one_line_errors(smoke_checkpoint, lap_joint_dem
     for bad in (0, -3):
         with pytest.raises(ValueError, match="rollouts must be an integer >= 1"):
             evaluate(smoke_checkpoint, lap_joint_demos["expert"], tmp_path / "r", rollouts=bad)
-    with pytest.raises(ValueError, match="need a task with a reset distribution.*'synthetic'"):
+    with pytest.raises(ValueError, match="rollout horizon must be an integer >= 1.*got 0"):
+        evaluate(smoke_checkpoint, lap_joint_demos["expert"], tmp_path / "r", rollouts=1, rollout_horizon=0)
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(ValueError, match="need a task with a reset distribution.*got task 'synthetic'"):
         offdemo_rollouts("synthetic", 1, image_size=64)
     code = main(["evaluate", "--model", str(smoke_checkpoint), "--demos", str(lap_joint_demos["expert"]),
                  "--out", str(tmp_path / "c"), "--rollouts", "0"])
@@ -172,7 +175,7 @@ def test_model_of_a_task_without_reset_distribution_is_refused(lap_joint_demos, 
     demo_dir = lap_joint_demos["expert"]
     meta_task = json.loads(next(demo_dir.glob("demo_*/meta.json")).read_text())["task"]
     assert meta_task == "lap_joint"
-    with pytest.raises(ValueError, match="model's task is 'synthetic'"):
+    with pytest.raises(ValueError, match="reset distribution.*got task 'synthetic'"):
         evaluate(tmp_path / "m", demo_dir, tmp_path / "r", rollouts=1)
 
 

@@ -38,7 +38,7 @@ from tvr_rl.rewards.metrics import (
     progress_along_demo,
     value_order_correlation,
 )
-from tvr_rl.rewards.progress import DISTANCES, latent_distance
+from tvr_rl.rewards.progress import DISTANCES, latent_distance, resolve_novelty_weight
 
 FIGURES = ("progress_success_vs_failure.png", "progress_vs_handcrafted.png")
 CSV_COLUMNS = ("trajectory", "source", "policy", "success", "t", "p", "progress_gt", "env_reward", "distance_reward")
@@ -311,8 +311,6 @@ def evaluate(
 
     if distance not in DISTANCES:
         raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
-    if rollouts is not None and (isinstance(rollouts, bool) or int(rollouts) != rollouts or rollouts < 1):
-        raise ValueError(f"rollouts must be an integer >= 1 (rollouts per off-demo policy), got {rollouts!r}")
     ckpt_path = resolve_checkpoint(model)
     ckpt = load_checkpoint(ckpt_path, map_location="cpu")
     step = int(ckpt.get("step", 0))
@@ -326,7 +324,9 @@ def evaluate(
         check_demo_matches_model(net, demo, name, allow_resize)
     task = (ckpt["config"].get("data_meta") or {}).get("task") or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
-        _check_rollout_task(task)
+        from tvr_rl.rewards.offdemo import check_rollout_args
+
+        check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
     trajectories = [
         _trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight) for name, demo, meta, src in loaded
     ]
@@ -400,34 +400,6 @@ def evaluate(
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
-
-
-def resolve_novelty_weight(novelty_weight: float | None, anchors: dict[str, torch.Tensor], where: Any) -> float:
-    """``None`` -> the default for this checkpoint (``DEFAULT_NOVELTY_WEIGHT`` if it has ``recon_ref``, else 0);
-    a weight > 0 on a checkpoint without ``recon_ref`` is a one-line error."""
-    from tvr_rl.rewards.progress import DEFAULT_NOVELTY_WEIGHT
-
-    has_ref = "recon_ref" in anchors
-    if novelty_weight is None:
-        return DEFAULT_NOVELTY_WEIGHT if has_ref else 0.0
-    if not (novelty_weight >= 0 and math.isfinite(novelty_weight)):
-        raise ValueError(f"novelty_weight must be a finite number >= 0 (0: Eq. (1) alone), got {novelty_weight}")
-    if novelty_weight > 0 and not has_ref:
-        raise ValueError(
-            f"{where} has no anchors['recon_ref'] (trained before the novelty discount), so novelty_weight="
-            f"{novelty_weight} cannot be applied; retrain it with `tvr-rl train`, or pass novelty_weight=0"
-        )
-    return float(novelty_weight)
-
-
-def _check_rollout_task(task: str | None) -> None:
-    from tvr_rl.envs import TASKS
-
-    if task not in TASKS:
-        raise ValueError(
-            f"off-demo rollouts need the task's reset distribution, but the model's task is {task!r} (none of "
-            f"{sorted(TASKS)}); train on a TVFS dataset of one of them, or evaluate without rollouts"
-        )
 
 
 def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novelty_weight, out_dir: Path) -> dict:

@@ -63,17 +63,24 @@ def offdemo_seed(policy: str, index: int, split: str = "eval") -> int:
     return OFFDEMO_SEED_OFFSET + SPLITS[split] + 1000 * OFFDEMO_POLICIES.index(policy) + int(index)
 
 
-def _check_rollout_args(task: str, rollouts: int, policies: Sequence[str]) -> None:
+def check_rollout_args(
+    task: str | None, rollouts: int, policies: Sequence[str] = OFFDEMO_POLICIES, horizon: int | None = None
+) -> None:
+    """A one-line ``ValueError`` for a bad rollout count or horizon, a task without a reset distribution or an
+    unknown policy."""
     from tvr_rl.envs import TASKS
 
-    if isinstance(rollouts, bool) or not isinstance(rollouts, (int, np.integer)) or rollouts < 1:
-        raise ValueError(f"rollouts must be an integer >= 1 (rollouts per off-demo policy), got {rollouts!r}")
-    if rollouts > 1000:
-        raise ValueError(f"rollouts must be <= 1000 (seeds of one policy are a block of 1000), got {rollouts}")
+    if isinstance(rollouts, bool) or not isinstance(rollouts, (int, np.integer)) or not 1 <= rollouts <= 1000:
+        raise ValueError(
+            f"rollouts must be an integer >= 1 (rollouts per off-demo policy, at most 1000: one seed block), got {rollouts!r}"
+        )
     if task not in TASKS:
         raise ValueError(
-            f"off-demo rollouts need a task with a reset distribution, one of {sorted(TASKS)}; got {task!r}"
+            f"off-demo rollouts need a task with a reset distribution, one of {sorted(TASKS)}; got task {task!r} "
+            "(train on a TVFS dataset of one of them, or evaluate without rollouts)"
         )
+    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1):
+        raise ValueError(f"the rollout horizon must be an integer >= 1 (steps per rollout), got {horizon!r}")
     bad = [name for name in policies if name not in OFFDEMO_POLICIES]
     if bad or not policies:
         raise ValueError(f"off-demo policies must be among {list(OFFDEMO_POLICIES)}, got {list(policies)}")
@@ -137,12 +144,10 @@ def offdemo_rollouts(
     """
     from tvr_rl.envs import make_env, task_options
 
-    _check_rollout_args(task, rollouts, policies)
+    check_rollout_args(task, rollouts, policies, horizon)
     if split not in SPLITS:
         raise ValueError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
-    horizon = int(horizon or DEFAULT_HORIZON.get(task, 100))
-    if horizon < 1:
-        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    horizon = int(horizon if horizon is not None else DEFAULT_HORIZON[task])
     options = {**(env_options or {}), "image_size": int(image_size), "camera": True, "sim_state": False}
     options["horizon"] = max(horizon, int(options.get("horizon", horizon)))
     options.pop("terminate_on_success", None)

@@ -1,6 +1,9 @@
-"""Eq. (1) of the paper: task progress from distances in the learned latent space."""
+"""Eq. (1) of the paper: task progress from distances in the learned latent space; and its novelty discount (ours)."""
 
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import torch
 
@@ -8,6 +11,28 @@ DISTANCES = ("l2", "cosine")
 DEFAULT_NOVELTY_WEIGHT = 1.0
 """w of the novelty-discounted progress for checkpoints that carry ``recon_ref`` (ours; measured in
 ``docs/results/reward_quality.md``); 0 is the paper's Eq. (1) alone."""
+
+
+def check_novelty_weight(novelty_weight: float) -> float:
+    """``novelty_weight`` as a float, or a one-line ``ValueError`` unless it is a finite number >= 0."""
+    if not (float(novelty_weight) >= 0 and math.isfinite(float(novelty_weight))):
+        raise ValueError(f"novelty_weight must be a finite number >= 0 (0: Eq. (1) alone), got {novelty_weight}")
+    return float(novelty_weight)
+
+
+def resolve_novelty_weight(novelty_weight: float | None, anchors: dict[str, torch.Tensor], where: Any) -> float:
+    """``None`` -> the default for this checkpoint (``DEFAULT_NOVELTY_WEIGHT`` if it has ``recon_ref``, else 0);
+    a weight > 0 on a checkpoint without ``recon_ref`` is a one-line error."""
+    has_ref = "recon_ref" in anchors
+    if novelty_weight is None:
+        return DEFAULT_NOVELTY_WEIGHT if has_ref else 0.0
+    novelty_weight = check_novelty_weight(novelty_weight)
+    if novelty_weight > 0 and not has_ref:
+        raise ValueError(
+            f"{where} has no anchors['recon_ref'] (trained before the novelty discount), so novelty_weight="
+            f"{novelty_weight} cannot be applied; retrain it with `tvr-rl train`, or pass novelty_weight=0"
+        )
+    return float(novelty_weight)
 
 
 def latent_distance(a: torch.Tensor, b: torch.Tensor, distance: str = "l2") -> torch.Tensor:

@@ -17,7 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from tvr_rl.rewards.progress import DISTANCES, latent_distance, progress
+from tvr_rl.rewards.progress import DISTANCES, check_novelty_weight, latent_distance, progress, resolve_novelty_weight
 
 ENV_REWARD_KEY = "env_reward"
 # gamma of the distance baseline per task, so that the reward starts near -1 (recipes pass it).
@@ -156,8 +156,7 @@ class ProgressRewardTransform(_ObservationReward):
                 f"the anchors coincide: d(h(s_0), h(s_g)) = {span:.3g} under {distance!r}, so Eq. (1) is undefined; "
                 "retrain the model (or use demos whose first and last observations differ)"
             )
-        if not (novelty_weight >= 0 and novelty_weight < float("inf")):
-            raise ValueError(f"novelty_weight must be a finite number >= 0 (0: Eq. (1) alone), got {novelty_weight}")
+        novelty_weight = check_novelty_weight(novelty_weight)
         if novelty_weight > 0 and (recon_ref is None or "recon_error" not in embedding.out_keys):
             raise ValueError(
                 f"novelty_weight={novelty_weight} needs recon_ref and an embedding module that writes 'recon_error' "
@@ -179,10 +178,8 @@ class ProgressRewardTransform(_ObservationReward):
     def from_checkpoint(cls, path: str | os.PathLike, device=None, **options) -> ProgressRewardTransform:
         """Build the transform from a ``tvr-rl train`` checkpoint (file or directory)."""
         from tvr_rl.models import make_embedding_module, make_novelty_module
-        from tvr_rl.rewards.evaluate import resolve_checkpoint, resolve_novelty_weight
         from tvr_rl.training import load_checkpoint, load_model
 
-        path = resolve_checkpoint(path)
         model, anchors = load_model(path, device=device or "cpu")
         config = load_checkpoint(path)["config"]
         task = options.pop("task", None) or (config.get("data_meta") or {}).get("task")
