@@ -97,6 +97,7 @@ def test_transform_applies_the_novelty_discount(smoke_checkpoint):
     model, anchors = load_model(smoke_checkpoint)
     env = TransformedEnv(make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint))
     assert env.transform.novelty_weight == 1.0  # the default for checkpoints with recon_ref
+    assert env.transform.task == "lap_joint"  # read from the TVFS dataset's record in a real checkpoint
     td = env.rollout(4)
     h, err = model.embed_with_recon_error(pixels=td["next", "pixels"], depth=td["next", "depth"])
     expected = progress(h, anchors["h_0"], anchors["h_g"], recon_error=err, recon_ref=anchors["recon_ref"], novelty_weight=1.0)

@@ -307,7 +307,7 @@ def evaluate(
         ValueError: a bad ``distance``, ``rollouts`` < 1, a task without a reset distribution, or demos without the
             model's modalities / at another image size.
     """
-    from tvr_rl.training.checkpoint import load_checkpoint, load_model
+    from tvr_rl.training.checkpoint import checkpoint_task, load_checkpoint, load_model
 
     if distance not in DISTANCES:
         raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
@@ -322,7 +322,7 @@ def evaluate(
         loaded += [(*item, "failures") for item in _load_trajectories(failures)]
     for name, demo, _, _ in loaded:
         check_demo_matches_model(net, demo, name, allow_resize)
-    task = (ckpt["config"].get("data_meta") or {}).get("task") or (loaded[0][2].get("task") if loaded else None)
+    task = checkpoint_task(ckpt["config"]) or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
         from tvr_rl.rewards.offdemo import check_rollout_args
 

@@ -179,10 +179,10 @@ class ProgressRewardTransform(_ObservationReward):
         """Build the transform from a ``tvr-rl train`` checkpoint (file or directory)."""
         from tvr_rl.models import make_embedding_module, make_novelty_module
         from tvr_rl.training import load_checkpoint, load_model
+        from tvr_rl.training.checkpoint import checkpoint_task
 
         model, anchors = load_model(path, device=device or "cpu")
-        config = load_checkpoint(path)["config"]
-        task = options.pop("task", None) or (config.get("data_meta") or {}).get("task")
+        task = options.pop("task", None) or checkpoint_task(load_checkpoint(path)["config"])
         weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path)
         module = make_novelty_module(model) if weight > 0 else make_embedding_module(model)
         transform = cls(

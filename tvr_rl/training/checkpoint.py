@@ -149,6 +149,13 @@ def compute_anchors(model: TemporalVariantModel, demos: Sequence[TensorDictBase]
     return {"h_0": h0_all.mean(0), "h_g": hg_all.mean(0), "h_0_per_demo": h0_all, "h_g_per_demo": hg_all}
 
 
+def checkpoint_task(config: dict[str, Any]) -> str | None:
+    """The task a model was trained on, from its checkpoint's ``config``: the TVFS dataset's own record
+    (``data_meta["config"]["task"]``), else a top-level ``data_meta["task"]``; ``None`` when neither says."""
+    data_meta = config.get("data_meta") or {}
+    return (data_meta.get("config") or {}).get("task") or data_meta.get("task")
+
+
 RECON_REF_QUANTILE = 0.95
 RECON_REF_MAX_PAIRS = 1024
 
