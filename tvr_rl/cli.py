@@ -133,7 +133,7 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
     p.add_argument(
         "--novelty-weight", type=float,
-        help="w of the novelty-discounted progress p - w*max(0, ln(e/e_ref)) (ours; default 1 for models that carry "
+        help="w of the novelty-discounted progress p - w*max(0, ln(e/e_ref)) (ours; default 2 for models that carry "
         "recon_ref; 0 = the paper's Eq. (1) alone)",
     )
     p.add_argument(

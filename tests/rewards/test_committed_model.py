@@ -25,7 +25,7 @@ def test_committed_model_ranks_off_demo_states_like_the_distance_reward(tmp_path
     alone ranks them the wrong way."""
     record_demos("lap_joint", "expert", tmp_path / "expert", episodes=1, seed=5000, env_options={"image_size": 64}, progress=False)
     used = evaluate(MODEL, tmp_path / "expert", tmp_path / "used", rollouts=2)
-    assert used["novelty_weight"] == 1.0 and used["offdemo_n_states"] == 606
+    assert used["novelty_weight"] == 2.0 and used["offdemo_n_states"] == 808
     assert used["offdemo_spearman"] >= 0.8 and used["offdemo_far_high"] <= 0.05
     paper = evaluate(MODEL, tmp_path / "expert", tmp_path / "paper", rollouts=2, novelty_weight=0)
     assert paper["offdemo_spearman"] < 0.0 and paper["offdemo_far_high"] > 0.3

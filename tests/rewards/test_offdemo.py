@@ -23,7 +23,7 @@ from tvr_rl.rewards.offdemo import (
     offdemo_seed,
     score_rollouts,
 )
-from tvr_rl.rewards.progress import novelty, progress
+from tvr_rl.rewards.progress import DEFAULT_NOVELTY_WEIGHT, novelty, progress
 from tvr_rl.training import load_model
 from tvr_rl.training.checkpoint import reference_recon_error
 from tvr_rl.training.trainer import load_pairs
@@ -33,7 +33,7 @@ def test_rollouts_cover_every_policy_from_fixed_disjoint_seeds():
     runs = offdemo_rollouts("lap_joint", 2, image_size=32, horizon=6)
     assert [r.policy for r in runs] == [name for name in OFFDEMO_POLICIES for _ in range(2)]
     seeds = [r.seed for r in runs]
-    assert len(set(seeds)) == 6 and min(seeds) >= OFFDEMO_SEED_OFFSET > 2**30
+    assert len(set(seeds)) == 8 and min(seeds) >= OFFDEMO_SEED_OFFSET > 2**30
     assert offdemo_seed("away_back", 1, "tune") - offdemo_seed("away_back", 1) == 100_000
     for r in runs:
         assert r.obs["pixels"].shape == (7, 32, 32, 3) and r.obs["progress_gt"].shape == (7, 1)
@@ -48,11 +48,26 @@ def test_rollouts_cover_every_policy_from_fixed_disjoint_seeds():
     assert dist[-1] > dist[0]
 
 
+def test_drift_goes_to_the_workspace_edge_and_raw_progress_goes_below_zero():
+    from tvr_rl.envs.lap_joint import SEAT, WORKSPACE_HIGH, WORKSPACE_LOW
+
+    (run,) = offdemo_rollouts("lap_joint", 1, image_size=16, horizon=60, policies=["drift"])
+    offset = run.obs["position"].astype(np.float64) - SEAT
+    assert (offset >= WORKSPACE_LOW - 0.006).all() and (offset <= WORKSPACE_HIGH + 0.006).all()  # B stays in view
+    assert np.isclose(np.abs(offset[-1] - np.clip(offset[-1], WORKSPACE_LOW, WORKSPACE_HIGH)), 0, atol=0.006).all()
+    raw, gt = run.obs["progress_raw"][:, 0], run.obs["progress_gt"][:, 0]
+    assert raw[0] == pytest.approx(0.0, abs=1e-6) and raw.min() < -0.5  # farther from the seat than the start
+    np.testing.assert_allclose(gt, np.clip(raw, 0.0, 1.0), atol=1e-6)  # progress_gt is the clipped raw progress
+
+
 def test_metrics_on_known_columns():
     gt = np.array([0.0, 0.1, 0.2, 0.5, 0.9, 1.0])
     scores = {
         "policy": np.array([0, 0, 1, 1, 2, 2]),
+        "rollout": np.array([0, 0, 1, 1, 2, 2]),
+        "t": np.array([0, 1, 0, 1, 0, 1]),
         "progress_gt": gt,
+        "progress_raw": np.array([0.0, -0.2, 0.2, 0.5, 0.9, 1.0]),
         "p": np.array([0.9, -0.5, 0.0, 0.4, 0.8, 1.0]),  # one far state (gt 0) with p 0.9
         "distance_reward": gt * 0.5,
         "d_goal": np.ones(6), "d_start": np.ones(6), "norm": np.ones(6), "recon_error": np.ones(6),
@@ -63,7 +78,9 @@ def test_metrics_on_known_columns():
     assert m["offdemo_spearman_distance"] == pytest.approx(1.0)
     assert m["offdemo_spearman"] == pytest.approx(3 / 7)  # 1 - 6 * 20 / (6 * 35): one rank off by 4, four by 1
     assert m["offdemo_n_states"] == 6 and m["offdemo_n_far"] == 3
-    assert set(m["offdemo_per_policy"]) == set(OFFDEMO_POLICIES)
+    assert set(m["offdemo_per_policy"]) == set(OFFDEMO_POLICIES[:3])
+    # one state farther than its start (rollout 0, t=1: raw -0.2), rewarded -0.5 against the start's 0.9: not paid
+    assert m["offdemo_n_away"] == 1 and m["offdemo_away_rewarded"] == 0.0
 
 
 def test_novelty_discount_formula():
@@ -96,11 +113,11 @@ def test_checkpoint_carries_the_reference_error_of_its_training_pairs(smoke_chec
 def test_transform_applies_the_novelty_discount(smoke_checkpoint):
     model, anchors = load_model(smoke_checkpoint)
     env = TransformedEnv(make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint))
-    assert env.transform.novelty_weight == 1.0  # the default for checkpoints with recon_ref
+    assert env.transform.novelty_weight == DEFAULT_NOVELTY_WEIGHT == 2.0  # the default for checkpoints with recon_ref
     assert env.transform.task == "lap_joint"  # read from the TVFS dataset's record in a real checkpoint
     td = env.rollout(4)
     h, err = model.embed_with_recon_error(pixels=td["next", "pixels"], depth=td["next", "depth"])
-    expected = progress(h, anchors["h_0"], anchors["h_g"], recon_error=err, recon_ref=anchors["recon_ref"], novelty_weight=1.0)
+    expected = progress(h, anchors["h_0"], anchors["h_g"], recon_error=err, recon_ref=anchors["recon_ref"], novelty_weight=2.0)
     torch.testing.assert_close(td["next", "reward"][:, 0], expected, rtol=1e-4, atol=1e-5)
     plain = TransformedEnv(make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint, novelty_weight=0))
     plain.set_seed(0)
@@ -131,18 +148,19 @@ def test_evaluate_with_rollouts_writes_offdemo_metrics_and_landscape(smoke_check
     metrics = evaluate(smoke_checkpoint, lap_joint_demos["expert"], tmp_path / "r", rollouts=1, rollout_horizon=8)
     for key in ("offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high"):
         assert key in metrics
-    assert metrics["offdemo_n_states"] == 3 * 9 and metrics["offdemo_task"] == "lap_joint"
-    assert metrics["novelty_weight"] == 1.0
+    assert metrics["offdemo_n_states"] == 4 * 9 and metrics["offdemo_task"] == "lap_joint"
+    assert metrics["offdemo_away_rewarded"] is None or 0.0 <= metrics["offdemo_away_rewarded"] <= 1.0
+    assert metrics["novelty_weight"] == DEFAULT_NOVELTY_WEIGHT
     assert 0.0 <= metrics["offdemo_far_high"] <= 1.0
     assert (tmp_path / "r" / "reward_landscape.png").stat().st_size > 10_000
     rows = (tmp_path / "r" / "offdemo.csv").read_text().splitlines()
-    assert len(rows) == 1 + 27 and rows[0].startswith("policy_name,rollout,policy,t,p,p_eq1")
+    assert len(rows) == 1 + 36 and rows[0].startswith("policy_name,rollout,policy,t,p,p_eq1,progress_gt,progress_raw")
     on_disk = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert on_disk["offdemo_seeds"] == metrics["offdemo_seeds"]
     # The scores are those of the model on the same rollouts.
     model, anchors = load_model(smoke_checkpoint)
     runs = offdemo_rollouts("lap_joint", 1, image_size=64, horizon=8, env_options={"clearance": 0.002})
-    scores = score_rollouts(model, anchors, runs, novelty_weight=1.0)
+    scores = score_rollouts(model, anchors, runs, novelty_weight=DEFAULT_NOVELTY_WEIGHT)
     assert metrics["offdemo_spearman"] == pytest.approx(offdemo_metrics(scores)["offdemo_spearman"], nan_ok=True)
 
 

@@ -68,6 +68,12 @@ class TaskSim(abc.ABC):
     def set_state(self, sim_state: np.ndarray) -> dict[str, np.ndarray]:
         """Restore the step ``sim_state`` was recorded at and return the observation recorded with it."""
 
+    def progress_raw(self) -> float:
+        """Ground-truth progress of the current state *before* ``progress_gt``'s clipping to [0, 1]: below 0 when the
+        task is farther from done than at the episode's start. For evaluation only (off-demo reward quality),
+        never an input to a reward."""
+        raise NotImplementedError(f"{type(self).__name__} does not report an unclipped ground-truth progress")
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release simulator resources."""
 

@@ -357,6 +357,10 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self._copy_raw(row[0])
         return compensate_ft(row, self._hand_weight)[0]
 
+    def progress_raw(self) -> float:
+        """The hinge angle over the success angle, unclipped (``progress_gt`` clips it to [0, 1])."""
+        return float(self.data.qpos[self._hinge_adr] / SUCCESS_HINGE)
+
     def _observe(self) -> dict[str, np.ndarray]:
         m, d = self.model, self.data
         eef = d.site_xpos[self._eef_site]

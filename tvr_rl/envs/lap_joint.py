@@ -35,6 +35,11 @@ MAX_TRANSLATION = 0.01  # m per control step at |action| = 1 (20 cm/s)
 MAX_ROTATION = 0.05  # rad per control step at |action| = 1
 MAX_LEAD = 0.005  # how far the constraint target may run ahead of B (no wind-up when jammed)
 MAX_FORCE = 100.0  # N; far above the forces of seating (the weight is 3.9 N)
+# Where B's target may go, relative to the seat: B stays in the fixed camera's view (it leaves the top of the
+# frame ~0.18 m above the seat). Without it a policy can fly B out of the image, where an image-based reward
+# sees only beam A and cannot tell how far B went (docs/results/reward_quality.md).
+WORKSPACE_LOW = np.array([-0.10, -0.10, -0.03])
+WORKSPACE_HIGH = np.array([0.10, 0.10, 0.15])
 OBS_FT_SCALE = 0.1  # the policy observation carries the F/T mean in units of 10 N
 PROGRESS_ROT_WEIGHT = 0.05  # m per rad when pose error is folded into one progress distance
 SUCCESS_DZ = 0.002
@@ -219,6 +224,10 @@ class LapJointSim(TaskSim):
         pos, quat = self.pose()
         return self._seated(pos - SEAT, quat)
 
+    def progress_raw(self) -> float:
+        """``1 - pose error / the episode's initial pose error``, unclipped (``progress_gt`` clips it to [0, 1])."""
+        return 1.0 - self._progress_distance(*self.pose_error()) / self._initial_error
+
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         """RGB ``[H, W, 3]`` uint8 and metric depth ``[H, W, 1]`` float32 from the fixed camera."""
         s = self.image_size
@@ -290,7 +299,7 @@ class LapJointSim(TaskSim):
     def step(self, action: np.ndarray) -> StepResult:
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.action_dim), -1.0, 1.0)
         pos, _ = self.pose()
-        target = self._target_pos + MAX_TRANSLATION * a[:3]
+        target = np.clip(self._target_pos + MAX_TRANSLATION * a[:3], SEAT + WORKSPACE_LOW, SEAT + WORKSPACE_HIGH)
         self._target_pos = pos + np.clip(target - pos, -MAX_LEAD, MAX_LEAD)
         self._target_quat = _quat_mul(_rotvec_to_quat(MAX_ROTATION * a[3:]), self._target_quat)
         self._drive()

@@ -7,7 +7,12 @@ distance reward, and compares both with the simulator's ground-truth progress (n
 
 - ``offdemo_spearman``: Spearman of p against ``progress_gt`` over all visited states (pooled);
 - ``offdemo_spearman_distance``: the same for ``1 - ||x - x_g|| / ||x_0 - x_g||`` (the yardstick);
-- ``offdemo_far_high``: the share of far states (``progress_gt < 0.3``) with ``p > 0.5``.
+- ``offdemo_far_high``: the share of far states (``progress_gt < 0.3``) with ``p > 0.5``;
+- ``offdemo_spearman_raw``: Spearman of p against the *unclipped* ground truth (``TaskSim.progress_raw``: below 0
+  when the state is farther from done than the rollout's start, which ``progress_gt``'s clipping hides);
+- ``offdemo_away_rewarded``: the share of states farther from done than their rollout's start
+  (``progress_raw < 0``) whose reward is higher than the reward at that start — moving away pays, the exploit
+  RL finds first (0 is right; the distance reward's own share beside it).
 
 The policies (``OFFDEMO_POLICIES``), the same for every task:
 
@@ -15,7 +20,9 @@ The policies (``OFFDEMO_POLICIES``), the same for every task:
 - ``noisy_expert``: the task's scripted expert with Gaussian action noise (sigma 0.5 of the action range);
 - ``away_back``: the expert's action negated for a random 15-40 steps (it moves away from the goal: on the lap
   joint B rises and drifts off the seat, on the door the gripper backs away from the handle), then the expert,
-  restarted, brings it back.
+  restarted, brings it back;
+- ``drift``: one random action, drawn at the start, held for the whole rollout: it goes as far as the task's
+  workspace lets it in one direction, as an early SAC policy does (the states where a reward is exploited).
 
 Rollout ``i`` of policy ``k`` resets with seed ``OFFDEMO_SEED_OFFSET + 1000 * k + i`` (the ``eval`` block; a
 ``tune`` block 100,000 higher is for choosing settings): fixed, and disjoint from every other seed of the project
@@ -35,7 +42,7 @@ import torch
 from tvr_rl.rewards.metrics import spearman
 from tvr_rl.rewards.progress import latent_distance, progress
 
-OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back")
+OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back", "drift")
 OFFDEMO_SEED_OFFSET = 2_000_000_000
 NOISE_SIGMA = 0.5
 AWAY_STEPS = (15, 40)
@@ -50,7 +57,8 @@ class Rollout:
 
     policy: str
     seed: int
-    obs: dict[str, np.ndarray]  # key -> [T + 1, ...]: pixels / depth / position / goal_position / progress_gt
+    obs: dict[str, np.ndarray]  # key -> [T + 1, ...]: pixels / depth / position / goal_position / progress_gt /
+    # progress_raw (the unclipped ground truth, TaskSim.progress_raw)
 
 
 SPLITS = {"eval": 0, "tune": 100_000}
@@ -94,8 +102,9 @@ class _OffDemoPolicy:
 
         self.name, self.action_dim = name, action_dim
         self.rng = np.random.default_rng([seed, 7])
-        self.expert = make_policy(task, "expert", env, seed) if name != "random" else None
+        self.expert = make_policy(task, "expert", env, seed) if name in ("noisy_expert", "away_back") else None
         self.away = int(self.rng.integers(AWAY_STEPS[0], AWAY_STEPS[1] + 1))
+        self.held = self.rng.uniform(-1.0, 1.0, action_dim)
         self.t = 0
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -104,6 +113,8 @@ class _OffDemoPolicy:
         self.t += 1
         if self.name == "random":
             return self.rng.uniform(-1.0, 1.0, self.action_dim)
+        if self.name == "drift":
+            return self.held
         if self.name == "away_back" and self.t == self.away + 1:
             self.expert.reset()  # come back: the expert starts over from wherever B (the gripper) is now
         td = TensorDict({"observation": torch.from_numpy(np.asarray(obs["observation"]))}, batch_size=[])
@@ -163,11 +174,13 @@ def offdemo_rollouts(
                 obs = sim.reset(env._rng)
                 policy = _OffDemoPolicy(name, task, env, seed, sim.action_dim)
                 frames = {key: [obs[key]] for key in KEEP}
+                frames["progress_raw"] = [np.array([sim.progress_raw()])]
                 for _ in range(horizon):
                     result = sim.step(policy(obs))
                     obs = result.obs
                     for key in KEEP:
                         frames[key].append(obs[key])
+                    frames["progress_raw"].append(np.array([sim.progress_raw()]))
                     if result.terminated or result.truncated:
                         break
                 out.append(Rollout(name, seed, {key: np.stack(value) for key, value in frames.items()}))
@@ -190,14 +203,15 @@ def score_rollouts(
 
     Columns: ``rollout`` (index), ``policy`` (index in :data:`OFFDEMO_POLICIES`), ``t``, ``p`` (the reward as
     scored: Eq. (1), minus ``novelty_weight`` times the novelty), ``p_eq1`` (Eq. (1) alone), ``progress_gt``,
+    ``progress_raw`` (unclipped),
     ``distance_reward`` (``1 - ||x_t - x_g|| / ||x_0 - x_g||`` with ``x_0`` the rollout's start), ``d_goal`` /
     ``d_start`` (latent distance to ``h_g`` / ``h_0``), ``norm`` (``||h||``) and ``recon_error`` (the
     autoencoder's per-image MSE).
     """
     device = next(model.parameters()).device
     h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
-    names = ("rollout", "policy", "t", "p", "p_eq1", "progress_gt", "distance_reward", "d_goal", "d_start", "norm",
-             "recon_error")
+    names = ("rollout", "policy", "t", "p", "p_eq1", "progress_gt", "progress_raw", "distance_reward", "d_goal",
+             "d_start", "norm", "recon_error")
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
     was_training = model.training
     model.eval()
@@ -221,6 +235,7 @@ def score_rollouts(
                 "p": p,
                 "p_eq1": progress(h, h_0, h_g, distance),
                 "progress_gt": ro.obs["progress_gt"].reshape(-1),
+                "progress_raw": ro.obs["progress_raw"].reshape(-1),
                 "distance_reward": 1.0 - dist / max(float(dist[0]), 1e-8),
                 "d_goal": latent_distance(h, h_g, distance),
                 "d_start": latent_distance(h, h_0, distance),
@@ -242,10 +257,15 @@ def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -
         scores: the columns.
         scale: ``d(h_0, h_g)``, to report the latent distances in its units (optional).
     """
+    raw = scores.get("progress_raw")
+    start = scores["t"] == 0
+    start_p = dict(zip(scores["rollout"][start].tolist(), scores["p"][start].tolist(), strict=True))
+    start_dist = dict(zip(scores["rollout"][start].tolist(), scores["distance_reward"][start].tolist(), strict=True))
+
     def block(mask: np.ndarray) -> dict[str, Any]:
         gt, p, dist = scores["progress_gt"][mask], scores["p"][mask], scores["distance_reward"][mask]
         far = gt < FAR_PROGRESS
-        return {
+        out = {
             "n_states": int(mask.sum()),
             "spearman": spearman(p, gt),
             "spearman_distance": spearman(dist, gt),
@@ -253,6 +273,19 @@ def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -
             "far_high_distance": float((dist[far] > HIGH_P).mean()) if far.any() else math.nan,
             "n_far": int(far.sum()),
         }
+        if raw is not None:
+            r, ro = raw[mask], scores["rollout"][mask]
+            away = r < 0  # farther from done than where the rollout started
+            p0 = np.array([start_p[k] for k in ro.tolist()])
+            d0 = np.array([start_dist[k] for k in ro.tolist()])
+            out.update(
+                spearman_raw=spearman(p, r),
+                spearman_raw_distance=spearman(dist, r),
+                away_rewarded=float((p[away] > p0[away]).mean()) if away.any() else math.nan,
+                away_rewarded_distance=float((dist[away] > d0[away]).mean()) if away.any() else math.nan,
+                n_away=int(away.sum()),
+            )
+        return out
 
     everything = block(np.ones_like(scores["p"], dtype=bool))
     out: dict[str, Any] = {
@@ -262,6 +295,8 @@ def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -
         "offdemo_far_high_distance": everything["far_high_distance"],
         "offdemo_n_states": everything["n_states"],
         "offdemo_n_far": everything["n_far"],
+        **{f"offdemo_{key}": everything[key] for key in
+           ("spearman_raw", "spearman_raw_distance", "away_rewarded", "away_rewarded_distance", "n_away") if key in everything},
         "offdemo_per_policy": {
             name: block(scores["policy"] == k)
             for k, name in enumerate(OFFDEMO_POLICIES)
@@ -293,7 +328,7 @@ def plot_reward_landscape(scores: dict[str, np.ndarray], path, title: str = "", 
     panels.append(("distance_reward", "1 - ||x - x_g|| / ||x_0 - x_g||"))
     fig = _figure(4.0 * len(panels))
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
-    colours = {"random": "tab:red", "noisy_expert": "tab:blue", "away_back": "tab:green"}
+    colours = {"random": "tab:red", "noisy_expert": "tab:blue", "away_back": "tab:green", "drift": "tab:purple"}
     for ax, (column, label) in zip(axes, panels, strict=True):
         for k, name in enumerate(OFFDEMO_POLICIES):
             mask = scores["policy"] == k

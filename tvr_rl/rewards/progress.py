@@ -8,7 +8,7 @@ from typing import Any
 import torch
 
 DISTANCES = ("l2", "cosine")
-DEFAULT_NOVELTY_WEIGHT = 1.0
+DEFAULT_NOVELTY_WEIGHT = 2.0
 """w of the novelty-discounted progress for checkpoints that carry ``recon_ref`` (ours; measured in
 ``docs/results/reward_quality.md``); 0 is the paper's Eq. (1) alone."""
 

@@ -114,7 +114,7 @@ class ProgressRewardTransform(_ObservationReward):
             (``tvr_rl.models.make_novelty_module``) and ``recon_ref``. 0: Eq. (1) alone.
         recon_ref: the checkpoint's reference reconstruction error (``anchors["recon_ref"]``).
 
-    ``from_checkpoint`` takes ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (1) for checkpoints that carry
+    ``from_checkpoint`` takes ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (2) for checkpoints that carry
     ``recon_ref``: off the demos' path Eq. (1) alone ranks states the wrong way (docs/results/reward_quality.md).
 
     Every observation also carries ``"progress"`` ``[1]``, p of that state. The encoder runs in eval

@@ -63,7 +63,7 @@ def make_environment(
         task: a registered task (``"lap_joint"``, ``"door"``).
         reward: ``"dense"`` (learned, needs ``reward_model``), ``"distance"`` or ``"sparse"``.
         reward_model: checkpoint of ``tvr-rl train`` for ``dense``.
-        novelty_weight: ``dense`` only: w of the novelty-discounted progress (ours; ``None``: 1 for checkpoints
+        novelty_weight: ``dense`` only: w of the novelty-discounted progress (ours; ``None``: 2 for checkpoints
             with ``recon_ref``, see :class:`~tvr_rl.rewards.ProgressRewardTransform`); 0 is the paper's Eq. (1).
         image_size: camera resolution; the camera is on only for ``dense``.
         horizon: control steps per episode (the end is ``truncated``, so SAC bootstraps through it).
