@@ -329,17 +329,22 @@ def plot_reward_landscape(scores: dict[str, np.ndarray], path, title: str = "", 
     fig = _figure(4.0 * len(panels))
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
     colours = {"random": "tab:red", "noisy_expert": "tab:blue", "away_back": "tab:green", "drift": "tab:purple"}
+    raw = scores.get("progress_raw")
+    x = np.clip(raw if raw is not None else scores["progress_gt"], -1.5, 1.05)
     for ax, (column, label) in zip(axes, panels, strict=True):
         for k, name in enumerate(OFFDEMO_POLICIES):
             mask = scores["policy"] == k
             if mask.any():
-                ax.scatter(scores["progress_gt"][mask], np.clip(scores[column][mask], -2.0, 1.5), s=4, alpha=0.35,
+                ax.scatter(x[mask], np.clip(scores[column][mask], -2.0, 1.5), s=4, alpha=0.35,
                            color=colours[name], label=name, rasterized=True)
         ax.axhline(HIGH_P, color="0.6", lw=0.8, ls=":")
         ax.axvline(FAR_PROGRESS, color="0.6", lw=0.8, ls=":")
+        ax.axvline(0.0, color="0.6", lw=0.8)
         rho = spearman(scores[column], scores["progress_gt"])
-        ax.set_title(f"{label}\nSpearman with ground truth {rho:+.2f}", fontsize=9)
-        ax.set_xlabel("ground-truth progress (simulator)")
+        rho_raw = f", unclipped {spearman(scores[column], raw):+.2f}" if raw is not None else ""
+        ax.set_title(f"{label}\nSpearman with ground truth {rho:+.2f}{rho_raw}", fontsize=9)
+        ax.set_xlabel("ground-truth progress, unclipped (< 0: farther than at the start)" if raw is not None
+                      else "ground-truth progress (simulator)", fontsize=8)
     axes[0].set_ylim(-2.1, 1.6)
     axes[0].set_ylabel("reward (clipped to [-2, 1.5] for display)")
     axes[0].legend(fontsize=7, loc="lower right", markerscale=3)
