@@ -57,8 +57,9 @@ class Rollout:
 
     policy: str
     seed: int
-    obs: dict[str, np.ndarray]  # key -> [T + 1, ...]: pixels / depth / position / goal_position / progress_gt /
-    # progress_raw (the unclipped ground truth, TaskSim.progress_raw)
+    # key -> [T + 1, ...]: pixels, depth, position, goal_position, progress_gt and progress_raw (the unclipped
+    # ground truth, TaskSim.progress_raw)
+    obs: dict[str, np.ndarray]
 
 
 SPLITS = {"eval": 0, "tune": 100_000}
