@@ -147,13 +147,15 @@ def write_report(reports: Path, seconds: float) -> None:
         "",
         "## Reward quality off the demos' path (where RL explores)",
         "",
-        f"{metrics['offdemo_n_states']} states visited by random, noisy-expert and away-and-back rollouts from the "
+        f"{metrics['offdemo_n_states']} states visited by random, noisy-expert, away-and-back and drift rollouts from the "
         "reset distribution (fixed seeds), scored with the reward SAC uses "
         f"(novelty weight {metrics['novelty_weight']:g}; 0 would be the paper's Eq. (1) alone):",
         "",
         f"- Spearman of the learned reward with ground-truth progress: {metrics['offdemo_spearman']:.3f} "
         f"(the distance reward: {metrics['offdemo_spearman_distance']:.3f})",
         f"- share of far states (ground truth < 0.3) with a learned reward > 0.5: {metrics['offdemo_far_high']:.3f}",
+        f"- share of states farther from the seat than their start that are paid more than the start: "
+        f"{metrics['offdemo_away_rewarded']:.3f} (the distance reward: {metrics['offdemo_away_rewarded_distance']:.3f})",
         "",
         "![the learned reward against ground-truth progress on off-demo states](reward/reward_landscape.png)",
         "",
