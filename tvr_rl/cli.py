@@ -117,7 +117,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         rollout_horizon=args.rollout_horizon,
     )
     keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures",
-            "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_n_states")
+            "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_spearman_raw",
+            "offdemo_away_rewarded", "offdemo_n_states")
     print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
     return 0
 
