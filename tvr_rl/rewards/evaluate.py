@@ -297,8 +297,8 @@ def evaluate(
         ``final_p_failure``, ``n_demos``, ``n_failures`` (trajectories in the two folders), ``n_success``,
         ``n_failed`` (by label), ``trajectories`` (per-trajectory scores), ``model``, ``step``, ``model_config``,
         ``distance``, ``tolerance``, ``novelty_weight``, ``demos``, ``failures``, ``figures``, ``csv``; with
-        ``rollouts``: ``offdemo_spearman``, ``offdemo_spearman_distance``, ``offdemo_far_high`` (and the distance
-        reward's), ``offdemo_per_policy``, ``offdemo_far_latent`` / ``offdemo_near_latent`` (median latent
+        ``rollouts``: ``offdemo_spearman``, ``offdemo_spearman_distance``, ``offdemo_far_high``,
+        ``offdemo_spearman_raw``, ``offdemo_away_rewarded`` (each with the distance reward's), ``offdemo_per_policy``, ``offdemo_far_latent`` / ``offdemo_near_latent`` (median latent
         distances to the anchors in units of ``d(h_0, h_g)``, norms, reconstruction errors), ``offdemo_rollouts``,
         ``offdemo_seeds``, ``offdemo_task``.
 
