@@ -134,6 +134,13 @@ def main(cfg: DictConfig) -> None:
             raise ValueError(
                 f"{run_dir} was started with other values of {changed}; rerun with the same values or another experiment="
             )
+        finished = run_dir / "metrics" / "timing.json"
+        if ckpt_path is None and finished.is_file():
+            reached = int(json.loads(finished.read_text()).get("env_steps", 0))
+            if reached >= cfg.collector.total_frames:
+                # A finished run whose checkpoints are gone (a fresh clone of committed run metrics): keep it.
+                print(f"complete: {run_dir} already reached {reached} env steps (metrics/timing.json); nothing to do")
+                return
     OmegaConf.save(resolved, run_dir / "config.yaml")
     write_meta(run_dir, extra={"resumed_from": str(ckpt_path) if ckpt_path else None})
     reward_model = to_absolute_path(cfg.reward_model) if cfg.reward_model else None

@@ -70,3 +70,17 @@ def test_changed_config_refuses_to_resume(tmp_path):
     assert result.returncode != 0 and "optim.lr" in result.stderr
     result = run_recipe(*args, "resume=false", cwd=tmp_path)
     assert result.returncode != 0 and "resume=true" in result.stderr
+
+
+def test_a_finished_run_without_checkpoints_is_kept(tmp_path):
+    """Committed run metrics in a fresh clone (no checkpoints): rerunning the sweep's command keeps them."""
+    import shutil
+
+    args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100", f"runs_dir={tmp_path}")
+    assert run_recipe(*args, cwd=tmp_path).returncode == 0
+    (run_dir,) = list(tmp_path.glob("*/*/sparse/seed_0"))
+    before = (run_dir / "metrics" / "eval.csv").read_text()
+    shutil.rmtree(run_dir / "checkpoints")
+    again = run_recipe(*args, cwd=tmp_path)
+    assert again.returncode == 0 and "complete:" in again.stdout
+    assert (run_dir / "metrics" / "eval.csv").read_text() == before
