@@ -45,6 +45,7 @@ PROGRESS_ROT_WEIGHT = 0.05  # m per rad when pose error is folded into one progr
 SUCCESS_DZ = 0.002
 SUCCESS_LATERAL = 0.003
 SUCCESS_YAW = np.deg2rad(2.0)
+_TARGET_LOW, _TARGET_HIGH = SEAT + WORKSPACE_LOW, SEAT + WORKSPACE_HIGH  # in the world frame, for step()
 CAMERA_EYE = (0.27, -0.31, 0.33)
 CAMERA_TARGET = (0.0, 0.0, 0.13)
 CAMERA_NEAR, CAMERA_FAR = 0.05, 2.0
@@ -299,7 +300,7 @@ class LapJointSim(TaskSim):
     def step(self, action: np.ndarray) -> StepResult:
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.action_dim), -1.0, 1.0)
         pos, _ = self.pose()
-        target = np.clip(self._target_pos + MAX_TRANSLATION * a[:3], SEAT + WORKSPACE_LOW, SEAT + WORKSPACE_HIGH)
+        target = np.clip(self._target_pos + MAX_TRANSLATION * a[:3], _TARGET_LOW, _TARGET_HIGH)
         self._target_pos = pos + np.clip(target - pos, -MAX_LEAD, MAX_LEAD)
         self._target_quat = _quat_mul(_rotvec_to_quat(MAX_ROTATION * a[3:]), self._target_quat)
         self._drive()

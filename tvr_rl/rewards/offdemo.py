@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 
 from tvr_rl.rewards.metrics import spearman
 from tvr_rl.rewards.progress import latent_distance, progress
@@ -109,8 +110,6 @@ class _OffDemoPolicy:
         self.t = 0
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        from tensordict import TensorDict
-
         self.t += 1
         if self.name == "random":
             return self.rng.uniform(-1.0, 1.0, self.action_dim)
