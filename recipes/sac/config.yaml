@@ -12,6 +12,7 @@ preset: cpu              # name of the preset in use (each preset file sets it; 
 experiment: default      # runs go to <runs_dir>/<experiment>/<task>/<reward>/seed_<seed>/
 runs_dir: runs           # relative paths are relative to the directory the command ran in (no hydra.job.chdir)
 reward_model: null       # checkpoint (file or folder) of `tvr-rl train`, required for reward=dense
+reward_mode: batched     # reward=dense: batched (once per collected batch, images dropped after) | step (inside the env, every step)
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)
 logger: csv              # csv (always written) | wandb (CSV + wandb mirror) | tensorboard (CSV + event files)
 resume: true             # true: an existing run with a checkpoint continues; false: an existing run is an error

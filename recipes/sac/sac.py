@@ -30,11 +30,13 @@ from tvr_rl.logging import MetricLogger, run_directory, write_meta
 from tvr_rl.rewards.transforms import ENV_REWARD_KEY, REWARDS
 from tvr_rl.rl import (
     EVAL_METRICS,
+    check_reward_mode,
     environment_factory,
     evaluate,
     evaluation_seeds,
     latest_checkpoint,
     load_training_state,
+    make_batched_reward,
     make_collector,
     make_environment,
     make_loss_module,
@@ -53,7 +55,7 @@ EVAL_COLUMNS = ["env_steps", "epoch", "updates", *EVAL_METRICS, "episodes", "tim
 # Keys whose change between a run and its resumption is harmless (extending a run is allowed).
 RESUMABLE_CHANGES = set(
     "collector.total_frames collector.backend collector.num_workers logger wandb resume device num_threads runs_dir "
-    "reward_model checkpoint.keep".split()
+    "reward_model checkpoint.keep reward_mode".split()  # reward_mode: the same numbers, computed elsewhere
 )
 
 
@@ -63,6 +65,7 @@ def check_config(cfg: DictConfig) -> None:
         raise ValueError(f"task={cfg.task!r} is not a task; valid tasks: {sorted(TASKS)}")
     if cfg.reward not in REWARDS:
         raise ValueError(f"reward={cfg.reward!r} is not a reward; valid rewards: {list(REWARDS)}")
+    check_reward_mode(cfg.reward_mode)
     if cfg.reward == "dense":
         if not cfg.reward_model:
             raise ValueError(
@@ -154,6 +157,7 @@ def main(cfg: DictConfig) -> None:
     env_options = dict(
         reward_model=reward_model,
         novelty_weight=cfg.novelty_weight,
+        reward_mode=cfg.reward_mode,
         image_size=cfg.env.image_size,
         horizon=cfg.env.horizon,
         terminate_on_success=cfg.env.terminate_on_success,
@@ -161,6 +165,12 @@ def main(cfg: DictConfig) -> None:
     )
     train_env_fn = environment_factory(cfg.task, cfg.reward, num_envs=cfg.env.num_envs, **env_options)
     eval_env = make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
+    # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
+    batched_reward = (
+        make_batched_reward(cfg.task, reward_model, novelty_weight=cfg.novelty_weight, device=cfg.device)
+        if cfg.reward == "dense" and cfg.reward_mode == "batched"
+        else None
+    )
     action_spec = eval_env.action_spec
     observation_dim = eval_env.observation_spec["observation"].shape[-1]
 
@@ -255,7 +265,10 @@ def main(cfg: DictConfig) -> None:
     def run_evaluation() -> None:
         t0 = time.perf_counter()
         actor.eval()
-        metrics = evaluate(eval_env, actor, seeds=eval_seeds, max_steps=cfg.env.horizon)
+        metrics = evaluate(
+            eval_env, actor, seeds=eval_seeds, max_steps=cfg.env.horizon,
+            relabel=batched_reward.transform if batched_reward else None,
+        )
         actor.train()
         timers["eval"] += time.perf_counter() - t0
         steps = counters["env_steps"]
@@ -314,6 +327,8 @@ def main(cfg: DictConfig) -> None:
     window = new_window()
     t_collect = time.perf_counter()
     for data in collector:
+        if batched_reward is not None:
+            data = batched_reward(data)  # [..., T]: the learned reward of the whole batch, images dropped
         timers["collect"] += time.perf_counter() - t_collect
         data = data.reshape(-1).exclude("loc", "scale", "collector")
         frames = data.numel()

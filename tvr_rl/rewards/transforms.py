@@ -4,7 +4,8 @@ Each reads observations of ``("next", ...)`` and writes the reward under ``out_k
 ``"reward"``); when it overwrites ``"reward"`` it keeps the env's own reward as ``"env_reward"``, and
 ``progress_gt`` / ``success`` pass through untouched, so runs always compare on the same yardstick.
 ``forward(td)`` relabels stored transitions (``td`` with root and ``"next"`` observations) with the
-values the transform gives online.
+values the transform gives online; ``env_reward`` stays the env's own (a relabel of transitions that already
+carry it never overwrites it with an older reward).
 """
 
 from __future__ import annotations
@@ -57,8 +58,14 @@ class _ObservationReward(Transform):
         for key in self.in_keys:
             if key not in next_tensordict.keys():
                 raise KeyError(f"{type(self).__name__} reads {key!r}, which is missing; keys present: {sorted(next_tensordict.keys())}")
-        reward = self._reward(tensordict, next_tensordict)
-        if self.out_key == "reward" and "reward" in next_tensordict.keys():
+        return self.write_reward(next_tensordict, self._reward(tensordict, next_tensordict))
+
+    def write_reward(self, next_tensordict: TensorDictBase, reward: torch.Tensor) -> TensorDictBase:
+        """Write ``reward`` under ``out_key``; the env's own reward moves to ``env_reward`` once."""
+        keys = next_tensordict.keys()
+        if self.out_key == "reward" and "reward" in keys and ENV_REWARD_KEY not in keys:
+            # The env's own reward, kept once: a relabel of stored transitions finds it already there
+            # (and "reward" holding an older training reward).
             next_tensordict.set(ENV_REWARD_KEY, next_tensordict.get("reward"))
         next_tensordict.set(self.out_key, reward.to(torch.float32))
         return next_tensordict
@@ -113,12 +120,19 @@ class ProgressRewardTransform(_ObservationReward):
             paper's; :func:`tvr_rl.rewards.progress.progress`); needs ``embedding`` to write ``"recon_error"`` too
             (``tvr_rl.models.make_novelty_module``) and ``recon_ref``. 0: Eq. (1) alone.
         recon_ref: the checkpoint's reference reconstruction error (``anchors["recon_ref"]``).
+        chunk_size: most images per forward pass of the encoder (a relabel of a collected batch runs in
+            chunks of this size: batched inference at a bounded memory).
 
     ``from_checkpoint`` takes ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (2) for checkpoints that carry
     ``recon_ref``: off the demos' path Eq. (1) alone ranks states the wrong way (docs/results/reward_quality.md).
 
     Every observation also carries ``"progress"`` ``[1]``, p of that state. The encoder runs in eval
     mode under ``no_grad``; outside a ``ParallelEnv`` it encodes the whole batch in one forward pass.
+
+    Two ways to use it: in the env (``TransformedEnv(env, transform)``: the reward at every step, one image
+    per forward pass), or on collected transitions (``transform(batch)``, e.g. once per collector batch:
+    the same numbers up to float round-off, the encoder at its batched speed; ``tvr_rl.rl.BatchedReward``
+    is the SAC recipe's default, ``reward_mode=batched``).
 
     Examples:
         >>> from tvr_rl.envs import make_env
@@ -142,6 +156,7 @@ class ProgressRewardTransform(_ObservationReward):
         progress_key: str = "progress",
         novelty_weight: float = 0.0,
         recon_ref: torch.Tensor | float | None = None,
+        chunk_size: int = 256,
     ):
         if distance not in DISTANCES:
             raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
@@ -149,6 +164,8 @@ class ProgressRewardTransform(_ObservationReward):
             raise ValueError(f"mode must be 'progress' or 'delta', got {mode!r}")
         if clip is not None and not clip[0] < clip[1]:
             raise ValueError(f"clip must be (low, high) with low < high, got {clip}")
+        if not int(chunk_size) >= 1:
+            raise ValueError(f"chunk_size must be >= 1 images per forward pass, got {chunk_size}")
         h_0, h_g = torch.as_tensor(h_0, dtype=torch.float32), torch.as_tensor(h_g, dtype=torch.float32)
         span = float(latent_distance(h_0, h_g, distance))
         if not span > 1e-6:
@@ -172,6 +189,7 @@ class ProgressRewardTransform(_ObservationReward):
         self.task = task
         self.progress_key = progress_key
         self.novelty_weight = float(novelty_weight)
+        self.chunk_size = int(chunk_size)
         self.register_buffer("recon_ref", torch.as_tensor(1.0 if recon_ref is None else recon_ref, dtype=torch.float32))
 
     @classmethod
@@ -204,24 +222,34 @@ class ProgressRewardTransform(_ObservationReward):
 
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``."""
-        out = self.embedding(tensordict.select(*self.in_keys).to(self.h_0.device))
-        p = progress(
+        """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``, ``chunk_size`` images at a time."""
+        inputs = tensordict.select(*self.in_keys)
+        shape = inputs.batch_size
+        flat = inputs.reshape(-1)
+        chunks = [self._progress_flat(flat[i : i + self.chunk_size]) for i in range(0, flat.shape[0], self.chunk_size)]
+        p = torch.cat(chunks) if chunks else torch.zeros(0, device=self.h_0.device)
+        return p.reshape(*shape, 1).to(tensordict.device)
+
+    def _progress_flat(self, inputs: TensorDictBase) -> torch.Tensor:
+        out = self.embedding(inputs.to(self.h_0.device))
+        return progress(
             out["embedding"], self.h_0, self.h_g, self.distance, recon_error=out.get("recon_error", None),
             recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
         )
-        return p.unsqueeze(-1).to(tensordict.device)
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
         p_next = self.progress_of(next_tensordict)
         next_tensordict.set(self.progress_key, p_next)
-        if self.mode == "progress":
-            reward = p_next
-        else:
+        p_now = None
+        if self.mode == "delta":
             p_now = tensordict.get(self.progress_key, None) if tensordict is not None else None
             if p_now is None:
                 p_now = self.progress_of(tensordict)
-            reward = p_next - p_now
+        return self.reward_from(p_now, p_next)
+
+    def reward_from(self, p_now: torch.Tensor | None, p_next: torch.Tensor) -> torch.Tensor:
+        """The reward of a transition from p of s_t (used by ``mode="delta"`` only) and p of s_{t+1}."""
+        reward = p_next if self.mode == "progress" else p_next - p_now
         if self.clip is not None:
             reward = reward.clamp(*self.clip)
         return reward * self.scale

@@ -11,21 +11,34 @@ from __future__ import annotations
 from tvr_rl.rl.agent import make_loss_module, make_optimizers, make_sac_agent, sac_update
 from tvr_rl.rl.checkpoint import latest_checkpoint, load_training_state, save_training_state
 from tvr_rl.rl.collector import BACKENDS, make_collector
-from tvr_rl.rl.env import KEEP_KEYS, base_env_options, environment_factory, make_environment
+from tvr_rl.rl.env import (
+    KEEP_KEYS,
+    REWARD_MODES,
+    BatchedReward,
+    base_env_options,
+    check_reward_mode,
+    environment_factory,
+    make_batched_reward,
+    make_environment,
+)
 from tvr_rl.rl.evaluation import EVAL_METRICS, EVAL_SEED_OFFSET, evaluate, evaluation_seeds
 from tvr_rl.rl.replay import make_replay_buffer
 
 __all__ = [
     "BACKENDS",
+    "BatchedReward",
     "EVAL_METRICS",
     "EVAL_SEED_OFFSET",
     "KEEP_KEYS",
+    "REWARD_MODES",
     "base_env_options",
+    "check_reward_mode",
     "environment_factory",
     "evaluate",
     "evaluation_seeds",
     "latest_checkpoint",
     "load_training_state",
+    "make_batched_reward",
     "make_collector",
     "make_environment",
     "make_loss_module",

@@ -3,6 +3,11 @@
 Images are rendered only when the reward needs them (``dense``); every key the policy and the
 replay buffer do not need is dropped right after the reward is computed, so a transition in the
 buffer is a few hundred bytes instead of the images' tens of kilobytes.
+
+The learned reward runs in one of two places (``reward_mode``): ``"step"``, a
+:class:`~tvr_rl.rewards.ProgressRewardTransform` inside the env (one image per encoder pass, the reward
+there at every step), or ``"batched"``, the env keeps the images and :class:`BatchedReward` computes the
+reward of a whole collected batch at once and drops them (SAC needs the reward only when it samples).
 """
 
 from __future__ import annotations
@@ -10,14 +15,88 @@ from __future__ import annotations
 import os
 from functools import partial
 
+import torch
+from tensordict import TensorDictBase
 from torchrl.envs import Compose, EnvBase, ExcludeTransform, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 
 from tvr_rl.envs import make_env, task_options
-from tvr_rl.rewards.transforms import ENV_REWARD_KEY, REWARDS, make_reward_transform
+from tvr_rl.rewards.transforms import ENV_REWARD_KEY, REWARDS, ProgressRewardTransform, make_reward_transform
 
 # What survives into the collector's output (and so the replay buffer) besides the step flags:
 # the policy input, the ground truth used by evaluation, and the rewards.
 KEEP_KEYS = ("observation", "progress_gt", "success", ENV_REWARD_KEY, "progress")
+REWARD_MODES = ("step", "batched")
+
+
+def check_reward_mode(reward_mode: str) -> str:
+    if reward_mode not in REWARD_MODES:
+        raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)} (batched: once per collected batch), got {reward_mode!r}")
+    return reward_mode
+
+
+class BatchedReward:
+    """The learned reward of collected transitions, computed once per batch (``reward_mode="batched"``).
+
+    Applied to a collector's batch ``[..., T]`` (time last) from an env of ``make_environment(...,
+    reward_mode="batched")``: writes ``("next", "reward")`` and ``"progress"`` with ``transform`` (chunks of
+    ``transform.chunk_size`` images), moves the env's own reward to ``env_reward``, rewrites
+    ``("next", "episode_reward")`` as the learned reward's running return (carried across batches: a
+    collector's batches continue each other's episodes), and drops the images. The numbers are those of
+    ``transform`` inside the env, up to float round-off.
+
+    Args:
+        transform: the learned reward (``ProgressRewardTransform``); its ``in_keys`` are the image keys dropped.
+    """
+
+    def __init__(self, transform: ProgressRewardTransform):
+        self.transform = transform
+        self.image_keys = list(transform.in_keys)
+        self._return: torch.Tensor | None = None
+
+    def __call__(self, data: TensorDictBase) -> TensorDictBase:
+        t = self.transform
+        nxt = data.get("next")
+        p_next = t.progress_of(nxt)  # [..., T, 1]
+        # p of s_t is p of the previous step's s_{t+1} inside an episode: encoded only at the batch's first
+        # step and after each episode end (reset observations), not once more per transition.
+        p_now = torch.empty_like(p_next)
+        p_now[..., 1:, :] = p_next[..., :-1, :]
+        fresh = torch.zeros(p_next.shape[:-1], dtype=torch.bool, device=p_next.device)
+        fresh[..., 0] = True
+        fresh[..., 1:] = nxt.get("done")[..., :-1, 0]
+        p_now[fresh] = t.progress_of(data[fresh])
+        data.set(t.progress_key, p_now)
+        nxt.set(t.progress_key, p_next)
+        t.write_reward(nxt, t.reward_from(p_now, p_next))
+        self._episode_returns(data)
+        return data.exclude(*self.image_keys, *(("next", key) for key in self.image_keys))
+
+    def _episode_returns(self, data: TensorDictBase) -> None:
+        if ("next", "episode_reward") not in data.keys(True):
+            return
+        reward, done = data.get(("next", "reward")), data.get(("next", "done"))
+        running = self._return
+        if running is None or running.shape != reward[..., 0, :].shape:
+            running = torch.zeros_like(reward[..., 0, :])
+        out = torch.empty_like(reward)
+        for t in range(reward.shape[-2]):
+            running = running + reward[..., t, :]
+            out[..., t, :] = running
+            running = torch.where(done[..., t, :], torch.zeros_like(running), running)
+        self._return = running
+        data.set(("next", "episode_reward"), out)
+
+    def reset(self) -> None:
+        """Forget the running returns (a new collector starts new episodes)."""
+        self._return = None
+
+
+def make_batched_reward(
+    task: str, reward_model: str | os.PathLike, *, novelty_weight: float | None = None, device: str = "cpu"
+) -> BatchedReward:
+    """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
+    return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
+                                               novelty_weight=novelty_weight))
 
 
 def base_env_options(
@@ -50,6 +129,7 @@ def make_environment(
     *,
     reward_model: str | os.PathLike | None = None,
     novelty_weight: float | None = None,
+    reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
     terminate_on_success: bool = False,
@@ -65,6 +145,8 @@ def make_environment(
         reward_model: checkpoint of ``tvr-rl train`` for ``dense``.
         novelty_weight: ``dense`` only: w of the novelty-discounted progress (ours; ``None``: 2 for checkpoints
             with ``recon_ref``, see :class:`~tvr_rl.rewards.ProgressRewardTransform`); 0 is the paper's Eq. (1).
+        reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
+            keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
         horizon: control steps per episode (the end is ``truncated``, so SAC bootstraps through it).
         terminate_on_success: end episodes at the first successful step.
@@ -87,6 +169,7 @@ def make_environment(
         raise ValueError(f"unknown reward {reward!r}; valid rewards: {list(REWARDS)}")
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    check_reward_mode(reward_mode)
     options = base_env_options(
         task,
         camera=reward == "dense",
@@ -100,9 +183,11 @@ def make_environment(
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
     dense_options = {"novelty_weight": novelty_weight} if reward == "dense" else {}
     reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
+    batched = reward == "dense" and reward_mode == "batched"
+    keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS
     emitted = list(base.observation_spec.keys())
-    dropped = [key for key in emitted if key not in KEEP_KEYS]
-    transforms = [reward_transform]
+    dropped = [key for key in emitted if key not in keep]
+    transforms = [] if batched else [reward_transform]
     if dropped:
         transforms.append(ExcludeTransform(*dropped))
     transforms += [StepCounter(), RewardSum()]

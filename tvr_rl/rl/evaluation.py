@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict.nn import TensorDictModuleBase
@@ -24,8 +24,18 @@ def evaluation_seeds(episodes: int, offset: int = EVAL_SEED_OFFSET) -> list[int]
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy: TensorDictModuleBase, *, seeds: Sequence[int], max_steps: int) -> dict[str, float]:
+def evaluate(
+    env: EnvBase,
+    policy: TensorDictModuleBase,
+    *,
+    seeds: Sequence[int],
+    max_steps: int,
+    relabel: Callable | None = None,
+) -> dict[str, float]:
     """Run one deterministic episode per seed in ``env`` (a single, unbatched env) and average.
+
+    ``relabel``: a reward transform applied to each finished episode (the learned reward of an env built with
+    ``reward_mode="batched"``, which keeps the images and emits its own reward); ``None``: the env's reward.
 
     Each episode runs to its own ``done`` (or ``max_steps``): episodes are never cut short by
     another finishing, because there is no other in the batch.
@@ -46,6 +56,8 @@ def evaluate(env: EnvBase, policy: TensorDictModuleBase, *, seeds: Sequence[int]
         for seed in seeds:
             env.set_seed(int(seed))
             td = env.rollout(max_steps, policy, break_when_any_done=True, auto_reset=True)
+            if relabel is not None:
+                td = relabel(td)
             nxt = td["next"]
             totals["success_rate"] += float(nxt["success"].any())
             totals["progress_gt_final"] += nxt["progress_gt"][-1].item()

@@ -1,0 +1,83 @@
+"""The learned reward once per collected batch (``reward_mode="batched"``) against the same reward inside the env."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
+from torchrl.envs import Compose, ExcludeTransform, RewardSum, StepCounter, TransformedEnv
+
+from tvr_rl.envs import make_env
+from tvr_rl.rewards import DistanceRewardTransform, ProgressRewardTransform
+from tvr_rl.rl import KEEP_KEYS, BatchedReward, evaluate, make_batched_reward, make_environment, make_sac_agent
+
+HORIZON = 5  # episodes of 5 steps: a batch of 12 crosses two episode ends and holds two resets
+
+
+def _step_env(checkpoint, mode):
+    base = make_env("lap_joint", image_size=64, horizon=HORIZON, sim_state=False, seed=7)
+    dropped = [k for k in base.observation_spec.keys() if k not in KEEP_KEYS]
+    reward = ProgressRewardTransform.from_checkpoint(checkpoint, mode=mode)
+    return TransformedEnv(base, Compose(reward, ExcludeTransform(*dropped), StepCounter(), RewardSum()))
+
+
+def _policy():
+    """A deterministic policy of the observation (the same actions on both sides)."""
+    torch.manual_seed(0)
+    return TensorDictModule(torch.nn.Sequential(torch.nn.Linear(18, 6), torch.nn.Tanh()), ["observation"], ["action"])
+
+
+def _collect(env_fn, batches=2, postproc=None):
+    collector = Collector(env_fn, _policy(), frames_per_batch=12, total_frames=12 * batches)
+    out = [postproc(b) if postproc else b for b in collector]
+    collector.shutdown()
+    return torch.cat(out)
+
+
+@pytest.mark.parametrize("mode", ["progress", "delta"])
+def test_batched_reward_equals_the_per_step_transform_across_episode_ends(smoke_checkpoint, mode):
+    online = _collect(partial(_step_env, smoke_checkpoint, mode))
+    batched_env = partial(make_environment, "lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched",
+                          horizon=HORIZON, seed=7)
+    labeller = BatchedReward(ProgressRewardTransform.from_checkpoint(smoke_checkpoint, mode=mode))
+    offline = _collect(batched_env, postproc=labeller)
+    assert int(online["next", "done"].sum()) == 4  # episode ends inside batches, and resets after them
+    assert not {"pixels", "depth"} & (set(offline.keys()) | set(offline["next"].keys()))
+    torch.testing.assert_close(offline["observation"], online["observation"])  # the same transitions
+    for key in ("reward", "progress", "episode_reward"):
+        torch.testing.assert_close(offline["next", key], online["next", key], atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(offline["progress"], online["progress"], atol=1e-4, rtol=1e-4)
+    assert torch.equal(offline["next", "env_reward"], online["next", "env_reward"])  # the env's own: success
+
+
+def test_relabelling_in_a_replay_buffer_keeps_the_envs_own_reward(smoke_checkpoint):
+    # Stored transitions carry a training reward (distance) and the env's own one (success, 0/1).
+    env = TransformedEnv(make_env("lap_joint", image_size=64, horizon=HORIZON, sim_state=False), DistanceRewardTransform())
+    env.set_seed(3)
+    data = env.rollout(8, break_when_any_done=False)
+    assert (data["next", "reward"] < 0).all() and set(data["next", "env_reward"].unique().tolist()) <= {0.0, 1.0}
+    rb = ReplayBuffer(storage=LazyTensorStorage(16), sampler=SamplerWithoutReplacement(), batch_size=8)
+    rb.append_transform(ProgressRewardTransform.from_checkpoint(smoke_checkpoint))
+    rb.extend(data)
+    sample = rb.sample()
+    assert torch.equal(sample["next", "env_reward"].sort(0).values, data["next", "env_reward"].sort(0).values)
+    torch.testing.assert_close(sample["next", "reward"], sample["next", "progress"])  # relabelled: the learned reward
+
+
+def test_evaluation_of_a_batched_env_scores_the_learned_reward(smoke_checkpoint):
+    options = dict(reward_model=smoke_checkpoint, horizon=HORIZON, seed=0)
+    step_env = make_environment("lap_joint", "dense", **options)
+    batched_env = make_environment("lap_joint", "dense", reward_mode="batched", **options)
+    actor, _ = make_sac_agent(18, step_env.action_spec, hidden_sizes=(8, 8))
+    labeller = make_batched_reward("lap_joint", smoke_checkpoint)
+    a = evaluate(step_env, actor, seeds=[10_000, 10_001], max_steps=HORIZON)
+    b = evaluate(batched_env, actor, seeds=[10_000, 10_001], max_steps=HORIZON, relabel=labeller.transform)
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key] == pytest.approx(b[key], abs=1e-3), key
+    with pytest.raises(ValueError, match="reward_mode must be one of"):
+        make_environment("lap_joint", "dense", reward_mode="later", **options)
