@@ -1,96 +1,132 @@
-"""Env steps/s with and without ProgressRewardTransform, and the encoder's batched images/s.
+"""The learned reward at the env's speed: the SAC recipe's collection with the dense reward, per step and batched,
+against the same collection with the camera on and no reward, in one run.
 
-The reward model is a ``TemporalVariantModel`` at the env's image size (untrained: speed does not
-depend on the weights). Each row times the same env with and without the transform in one run
-(target >= 0.85x on CPU at 128 px), as a single env and as a ``ParallelEnv(2)`` with the transform
-outside it (one forward pass for both envs' images).
+Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random actions) from the recipe's own env
+(``tvr_rl.rl.make_environment``) three ways:
 
-    python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --steps 100] [--device cuda]
+- ``camera``: the env of ``reward=dense`` with its images and no reward at all (the baseline: rendering included);
+- ``step``: ``reward_mode="step"``, :class:`~tvr_rl.rewards.ProgressRewardTransform` inside the env (one image per
+  encoder pass);
+- ``batched``: ``reward_mode="batched"``, :class:`~tvr_rl.rl.BatchedReward` labels each collected batch of
+  ``--batch`` steps (the recipe's default).
 
-``--device`` puts the reward model there (the env stays on the CPU), as
-``ProgressRewardTransform.from_checkpoint(path, device=...)`` does.
+The reward model is an untrained ``TemporalVariantModel`` at the env's image size (speed does not depend on the
+weights), saved as a checkpoint so the env loads it the way the recipe does; ``--novelty-weight`` (default 2, the
+recipe's default reward) runs the decoder too. The targets (issue "The learned reward at the env's speed"): lap
+joint batched >= 0.85x of camera at 128 px, >= 0.80x at 64 px.
+
+    python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000] [--device cuda]
+
+The last line is ``lap_joint 128px batched ratio=<x>`` when that row runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
-from functools import partial
+from pathlib import Path
 
 import torch
-from torchrl.envs import ParallelEnv, TransformedEnv
+from torchrl.collectors import Collector
 
-from tvr_rl.envs import make_env, task_options
-from tvr_rl.models import TemporalVariantModel, make_embedding_module
+from tvr_rl.envs import make_env
+from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
+from tvr_rl.rl import BatchedReward, make_environment
 from tvr_rl.rewards import ProgressRewardTransform
+from tvr_rl.training.checkpoint import FORMAT_VERSION, save_checkpoint
 
 
-def env_fn(task: str, size: int):
-    options = {"image_size": size}
-    if "sim_state" in task_options(task):
-        options["sim_state"] = False  # RL does not record states
-    return make_env(task, **options)
-
-
-def steps_per_s(env, steps: int) -> float:
-    env.set_seed(0)
-    td = env.reset()
-    action = env.action_spec.zero()
-    env.rand_step(td)  # warm-up
-    start = time.perf_counter()
-    for _ in range(steps):
-        td["action"] = action
-        td = env.step(td).get("next").clone()
-        td.update({"done": torch.zeros_like(td["done"])})
-    return steps * env.batch_size.numel() / (time.perf_counter() - start)
-
-
-def reward_for(size: int, device: str = "cpu") -> ProgressRewardTransform:
+def write_model(task: str, size: int, folder: Path) -> Path:
+    """An untrained reward model at ``size`` px, written as a ``tvr-rl train`` checkpoint of ``task``."""
+    torch.manual_seed(0)
     model = TemporalVariantModel("rgbd", image_size=size)
     g = torch.Generator().manual_seed(0)
-    h_0, h_g = torch.randn(64, generator=g), torch.randn(64, generator=g)
-    return ProgressRewardTransform(make_embedding_module(model), h_0, h_g).to(device)
+    anchors = {"h_0": torch.randn(model.config["latent_dim"], generator=g),
+               "h_g": torch.randn(model.config["latent_dim"], generator=g), "recon_ref": torch.tensor(1.0)}
+    path = folder / f"{task}_{size}" / "checkpoint.pt"
+    path.parent.mkdir(parents=True)
+    save_checkpoint(path, {"format_version": FORMAT_VERSION, "config": {"data_meta": {"config": {"task": task}}},
+                           "model_config": model.config, "model": model.state_dict(), "anchors": anchors})
+    return path
 
 
-def _sync(device: str) -> None:
-    if torch.device(device).type == "cuda":
-        torch.cuda.synchronize()
+def collect_steps_per_s(env_fn, frames: int, batch: int, label=None) -> float:
+    """Env steps/s of a Collector over ``env_fn`` (random actions), ``label`` applied to each batch."""
+    collector = Collector(env_fn, None, frames_per_batch=batch, total_frames=frames + batch)
+    it = iter(collector)
+    first = next(it)  # warm-up batch: env start, first renders
+    if label is not None:
+        label(first)
+    start = time.perf_counter()
+    for data in it:
+        if label is not None:
+            data = label(data)
+    elapsed = time.perf_counter() - start
+    collector.shutdown()
+    return frames / elapsed
+
+
+def encoder_images_per_s(size: int, novelty: bool, batch: int, device: str) -> float:
+    model = TemporalVariantModel("rgbd", image_size=size).to(device).eval()
+    module = make_novelty_module(model) if novelty else make_embedding_module(model)
+    td = make_env("lap_joint", image_size=size, sim_state=False).reset()
+    td = td.select("pixels", "depth").expand(batch).clone().to(device)
+    with torch.no_grad():
+        module(td)
+        if torch.device(device).type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        for _ in range(5):
+            module(td)
+        if torch.device(device).type == "cuda":
+            torch.cuda.synchronize()
+    return 5 * batch / (time.perf_counter() - start)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=["lap_joint", "door"])
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
-    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--frames", type=int, default=2000, help="timed env steps per row (lap joint)")
+    parser.add_argument("--door-frames", type=int, default=200, help="timed env steps per row (door: ~50 ms a step)")
+    parser.add_argument("--batch", type=int, default=1000, help="collector frames_per_batch (the recipe's: 1000)")
+    parser.add_argument("--novelty-weight", type=float, default=2.0, help="0: Eq. (1) alone, no decoder")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="cpu", help="where the reward model runs (cpu, cuda)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s)")
-    print(f"{'task':<10}{'px':>5}{'envs':>6}{'plain steps/s':>15}{'+reward steps/s':>17}{'ratio':>8}")
-    for task in args.tasks:
-        for size in args.sizes:
-            for n in (1, 2):
-                make = partial(env_fn, task, size)
-                plain = make() if n == 1 else ParallelEnv(n, make)
-                base = steps_per_s(plain, args.steps)
-                with_reward = TransformedEnv(plain, reward_for(size, args.device))
-                rewarded = steps_per_s(with_reward, args.steps)
-                print(f"{task:<10}{size:>5}{n:>6}{base:>15.1f}{rewarded:>17.1f}{rewarded / base:>8.2f}", flush=True)
-                with_reward.close()
-    print("\nencoder alone (batched, no_grad):")
+    print(f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}")
+    print(f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'step ratio':>12}{'batched ratio':>15}")
+    last = None
+    with tempfile.TemporaryDirectory() as tmp:
+        for task in args.tasks:
+            frames = args.frames if task == "lap_joint" else args.door_frames
+            batch = min(args.batch, frames)
+            for size in args.sizes:
+                model = write_model(task, size, Path(tmp))
+                common = dict(reward_model=model, novelty_weight=args.novelty_weight, image_size=size, horizon=200,
+                              seed=0, device=args.device)
+
+                def env(mode, common=common, task=task):
+                    return make_environment(task, "dense", reward_mode=mode, **common)
+
+                camera = collect_steps_per_s(lambda: env("batched"), frames, batch)  # images kept, no reward
+                step = collect_steps_per_s(lambda: env("step"), frames, batch)
+                label = BatchedReward(ProgressRewardTransform.from_checkpoint(
+                    model, device=args.device, novelty_weight=args.novelty_weight))
+                batched = collect_steps_per_s(lambda: env("batched"), frames, batch, label)
+                print(f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{step / camera:>12.2f}"
+                      f"{batched / camera:>15.2f}", flush=True)
+                if task == "lap_joint" and size == 128:
+                    last = batched / camera
+    print("\nencoder alone (no_grad), images/s:")
     for size in args.sizes:
-        embed = reward_for(size, args.device).embedding
-        for batch in (1, 16, 64):
-            td = make_env("lap_joint", image_size=size).reset().expand(batch).clone().to(args.device)
-            with torch.no_grad():
-                embed(td)
-                _sync(args.device)
-                start = time.perf_counter()
-                for _ in range(5):
-                    embed(td)
-                _sync(args.device)
-            print(f"  {size:>4} px batch {batch:>3}: {5 * batch / (time.perf_counter() - start):8.1f} images/s")
+        for novelty in (False, True):
+            row = "  ".join(f"batch {b:>3}: {encoder_images_per_s(size, novelty, b, args.device):7.1f}" for b in (1, 64, 256))
+            print(f"  {size:>4} px {'+decoder' if novelty else 'encoder ':<8}  {row}")
+    if last is not None:
+        print(f"lap_joint 128px batched ratio={last:.2f}")
 
 
 if __name__ == "__main__":

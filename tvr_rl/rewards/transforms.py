@@ -301,13 +301,26 @@ class SparseRewardTransform(_ObservationReward):
         return next_tensordict.get(self.success_key).to(torch.float32) * self.scale
 
 
-REWARDS = ("dense", "distance", "sparse")
+class EnvRewardTransform(_ObservationReward):
+    """The task's own reward, kept as the training reward (a reference row: the door's is robosuite's shaped
+    reward; the lap joint's is 1 on success, like ``sparse``). Also copied to ``env_reward`` like the others."""
+
+    def __init__(self, out_key: str = "reward"):
+        super().__init__([], out_key)
+
+    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
+        return next_tensordict.get("reward")
+
+
+REWARDS = ("dense", "distance", "sparse", "env")
+"""The paper's three rewards, and ``env``: the task's own reward (a reference, e.g. robosuite's shaped door reward)."""
 
 
 def make_reward_transform(
     kind: str, *, task: str | None = None, reward_model: str | os.PathLike | None = None, device=None, **options
 ) -> Transform:
-    """The reward transform of the comparison by name: ``dense`` (needs ``reward_model``), ``distance``, ``sparse``.
+    """The reward transform of the comparison by name: ``dense`` (needs ``reward_model``), ``distance``, ``sparse``,
+    or ``env`` (the task's own reward, a reference).
 
     ``task`` picks the distance baseline's ``gamma`` (``DISTANCE_GAMMA``) and is checked against the
     reward model's task for ``dense``.
@@ -326,4 +339,6 @@ def make_reward_transform(
         return DistanceRewardTransform(**options)
     if kind == "sparse":
         return SparseRewardTransform(**options)
+    if kind == "env":
+        return EnvRewardTransform(**options)
     raise ValueError(f"unknown reward {kind!r}; valid rewards: {list(REWARDS)}")
