@@ -320,8 +320,8 @@ def main(cfg: DictConfig) -> None:
         backend=cfg.collector.backend,
         num_workers=cfg.collector.num_workers,
         device=cfg.device,
+        seed=train_env_seed,  # at construction: the collector's first reset is seeded too (same seed, same run)
     )
-    collector.set_seed(train_env_seed)
 
     # ---- the loop
     window = new_window()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.envs import EnvBase, ExplorationType
@@ -20,6 +21,7 @@ def make_collector(
     backend: str = "single",
     num_workers: int = 2,
     device: str = "cpu",
+    seed: int | None = None,
 ) -> BaseCollector:
     """A collector that runs ``policy`` (stochastic) in envs built by ``env_fn``.
 
@@ -33,6 +35,9 @@ def make_collector(
             ``MultiSyncCollector`` / ``MultiAsyncCollector``), ``ray`` (``num_workers`` Ray actors,
             needs ``pip install ray``).
         device: where the policy acts and the batches land (the envs stay on the CPU).
+        seed: seed of the envs' resets, given to ``env_fn(seed=...)`` so that an env's very first reset (which a
+            collector does when it builds it, before any ``set_seed``) is seeded too; process workers get
+            ``seed + 2**24 * i`` (far from the evaluation seeds). ``None``: unseeded envs (call ``collector.set_seed``).
 
     The caller calls ``collector.update_policy_weights_()`` after each update round so process
     and Ray workers act with the current policy.
@@ -52,15 +57,19 @@ def make_collector(
         auto_register_policy_transforms=False,  # the policy needs no env transform
     )
     if backend == "single":
-        return Collector(env_fn, policy, **common)
+        return Collector(env_fn if seed is None else partial(env_fn, seed=seed), policy, **common)
     if num_workers < 1:
         raise ValueError(f"collector.num_workers must be >= 1 for backend {backend!r}, got {num_workers}")
+    fns = [env_fn if seed is None else partial(env_fn, seed=seed + 2**24 * i) for i in range(num_workers)]
     if backend == "multisync":
-        return MultiSyncCollector([env_fn] * num_workers, policy, **common)
+        return MultiSyncCollector(fns, policy, **common)
     if backend == "multiasync":
-        return MultiAsyncCollector([env_fn] * num_workers, policy, **common)
+        return MultiAsyncCollector(fns, policy, **common)
     try:
         import ray  # noqa: F401
     except ImportError as err:
         raise ImportError("collector.backend=ray needs Ray: pip install ray (or use multisync)") from err
-    return Collector(env_fn, policy, backend="ray", num_collectors=num_workers, sync=True, **common)
+    collector = Collector(env_fn, policy, backend="ray", num_collectors=num_workers, sync=True, **common)
+    if seed is not None:
+        collector.set_seed(seed)
+    return collector
