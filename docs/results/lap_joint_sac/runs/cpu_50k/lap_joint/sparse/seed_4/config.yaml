@@ -4,7 +4,7 @@ seed: 4
 preset: cpu
 experiment: cpu_50k
 runs_dir: docs/results/lap_joint_sac/runs
-reward_model: docs/results/models/lap_joint
+reward_model: null
 novelty_weight: null
 logger: csv
 resume: true
