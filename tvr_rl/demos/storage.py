@@ -16,6 +16,7 @@ only once complete, so a killed run never leaves anything that loads as a valid 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -23,6 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 
 FORMAT_VERSION = 1
@@ -111,21 +113,75 @@ def load_demo_meta(path: str | os.PathLike) -> dict[str, Any]:
     return meta
 
 
+def check_memmap_files(td_dir: str | os.PathLike, fix: str) -> None:
+    """Check every ``*.memmap`` file of the TensorDict memmap ``td_dir`` against the shape and dtype its
+    ``meta.json`` records, before anything maps it (mapping a short file writable grows it back, zero-filled).
+
+    Raises:
+        ValueError: a file is missing, shorter or longer than recorded, or a ``meta.json`` is unreadable;
+            the message names the file and ends with ``fix``.
+    """
+    td_dir = Path(td_dir)
+    for meta_file in sorted(td_dir.rglob("meta.json")):
+        try:
+            entries = json.loads(meta_file.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{meta_file} is corrupted: not valid JSON ({err}); {fix}") from None
+        for key, entry in entries.items():
+            if not isinstance(entry, dict) or "shape" not in entry or "dtype" not in entry or entry.get("is_nested"):
+                continue
+            file = meta_file.parent / f"{key}.memmap"
+            dtype = getattr(torch, str(entry["dtype"]).removeprefix("torch."), None)
+            if not isinstance(dtype, torch.dtype):
+                raise ValueError(f"{meta_file} is corrupted: unknown dtype {entry['dtype']!r} of {key!r}; {fix}")
+            expected = math.prod(entry["shape"]) * dtype.itemsize
+            size = file.stat().st_size if file.is_file() else None
+            if size is None:
+                raise ValueError(f"{file} is missing ({meta_file} lists it); {fix}")
+            if size != expected:
+                how = "truncated" if size < expected else "longer than recorded"
+                raise ValueError(
+                    f"{file} is {how}: {size} bytes, {meta_file} says {expected} "
+                    f"({entry['dtype']} {list(entry['shape'])}); {fix}"
+                )
+
+
+def check_finite(td: TensorDictBase, where: str | os.PathLike, fix: str, chunk: int = 4096) -> None:
+    """Raise ``ValueError`` naming the memmap file (or key) of the first floating leaf of ``td`` holding NaN or inf."""
+    for key in sorted(td.keys(True, True), key=lambda k: k if isinstance(k, tuple) else (k,)):
+        value = td.get(key)
+        if not value.is_floating_point():
+            continue
+        for start in range(0, value.shape[0], chunk):
+            bad = ~torch.isfinite(value[start : start + chunk])
+            if bool(bad.any()):
+                row = start + int(bad.reshape(bad.shape[0], -1).any(1).nonzero()[0, 0])
+                name = getattr(value, "filename", None) or f"{where} {key!r}"
+                raise ValueError(f"{name} holds non-finite values (NaN or inf, first at row {row}); {fix}")
+
+
 def load_demo(path: str | os.PathLike) -> TensorDict:
-    """Load one demo directory as a memory-mapped TensorDict ``[T]`` (metadata: :func:`load_demo_meta`)."""
+    """Load one demo directory as a memory-mapped TensorDict ``[T]`` (metadata: :func:`load_demo_meta`).
+
+    The memmap files are mapped read-only (copy-on-write), after their sizes are checked against the
+    TensorDict's ``meta.json``; every floating value must be finite.
+    """
     path = Path(path)
     meta = load_demo_meta(path)
     td_dir = path / "td"
     if not td_dir.is_dir():
         raise FileNotFoundError(f"{path} is not a complete demo: {td_dir} is missing")
+    fix = f"the demo {path} is corrupted, record it again (tvr-rl demo) or remove it"
+    check_memmap_files(td_dir, fix)
     try:
-        td = TensorDict.load_memmap(td_dir)
+        td = TensorDict.load_memmap(td_dir, mode="r")
     except Exception as err:  # noqa: BLE001 - report any decoding failure with the path
         raise ValueError(f"{td_dir} is corrupted: could not load the TensorDict memmap ({err})") from err
     if td.shape[0] != meta["length"] or "action" not in td.keys():
         raise ValueError(
             f"{td_dir} is corrupted: expected a TensorDict [{meta['length']}] with 'action', got shape {tuple(td.shape)}"
         )
+    check_finite(td, td_dir, fix)
     return td
 
 

@@ -42,7 +42,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from tvr_rl.demos.storage import write_json_atomic
+from tvr_rl.demos.storage import check_finite, check_memmap_files, write_json_atomic
 
 PAIRS_FORMAT_VERSION = 2
 STORE_NAME = "pairs.partial"
@@ -195,7 +195,7 @@ def finish_store(store: PairStore, units: Sequence[tuple[str, int, int]]) -> tup
     if pairs_dir.exists():
         shutil.rmtree(pairs_dir)
     os.rename(store.path, pairs_dir)
-    return TensorDict.load_memmap(pairs_dir), combine_digests(digests)
+    return TensorDict.load_memmap(pairs_dir, mode="r"), combine_digests(digests)
 
 
 def pairs_checksum(td: TensorDictBase, chunk: int = 4096) -> str:
@@ -235,13 +235,30 @@ def load_pairs_meta(directory: str | os.PathLike) -> dict[str, Any]:
         if not hint:
             hint = f"; create one with `tvr-rl sample --demos DEMOS --out {directory}`"
         raise FileNotFoundError(f"{directory} is not a complete TVFS dataset: {meta_file} is missing{hint}")
-    meta = json.loads(meta_file.read_text())
+    try:
+        meta = json.loads(meta_file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{meta_file} is corrupted: not valid JSON ({err}); {_resample(directory)}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{meta_file} is corrupted: not a JSON object; {_resample(directory)}")
     if meta.get("format_version") != PAIRS_FORMAT_VERSION:
         raise ValueError(
             f"{meta_file} has format_version {meta.get('format_version')}, this tvr_rl reads {PAIRS_FORMAT_VERSION}; "
             "resample the demos with this version"
         )
+    missing = [key for key in META_FIELDS if key not in meta]
+    if not missing and "pairs" not in meta["counts"]:
+        missing = ["counts.pairs"]
+    if missing:
+        raise ValueError(f"{meta_file} is corrupted: it lacks {missing}; {_resample(directory)}")
     return meta
+
+
+META_FIELDS = ("format_version", "counts")  # what every reader needs; `tvr-rl sample` also records units, checksum
+
+
+def _resample(directory: str | os.PathLike) -> str:
+    return f"resample it with `tvr-rl sample --demos DEMOS --out {directory} --overwrite`"
 
 
 def load_pairs(directory: str | os.PathLike) -> TensorDict:
@@ -255,13 +272,44 @@ def load_pairs(directory: str | os.PathLike) -> TensorDict:
     """
     directory = Path(directory)
     meta = load_pairs_meta(directory)
-    td = TensorDict.load_memmap(directory / "pairs")
+    pairs_dir = directory / "pairs"
+    fix = f"the dataset is corrupted, {_resample(directory)}"
+    if not pairs_dir.is_dir():
+        raise ValueError(f"{pairs_dir} is missing though {directory / 'meta.json'} exists; {fix}")
+    # Sizes first, then a read-only (copy-on-write) mapping: a writable one grows a short file back, zero-filled.
+    check_memmap_files(pairs_dir, fix)
+    try:
+        td = TensorDict.load_memmap(pairs_dir, mode="r")
+    except Exception as err:  # noqa: BLE001 - report any decoding failure with the path
+        raise ValueError(f"{pairs_dir} could not be loaded as a TensorDict memmap ({err}); {fix}") from err
     if td.ndim != 1 or td.shape[0] != meta["counts"]["pairs"]:
         raise ValueError(
-            f"{directory / 'pairs'} holds {td.shape[0]} pairs but meta.json says {meta['counts']['pairs']}; "
-            "the dataset is corrupted, resample with overwrite=True"
+            f"{pairs_dir} holds {td.shape[0]} pairs but meta.json says {meta['counts']['pairs']}; {fix}"
         )
     return td
+
+
+def verify_dataset(directory: str | os.PathLike) -> None:
+    """Check a complete dataset against the checksum its ``meta.json`` records (reads every byte once);
+    a dataset without one (e.g. :func:`tvr_rl.training.synthetic.write_square_pairs`) for sizes and finite values.
+
+    Raises:
+        ValueError: a file is truncated, holds NaN/inf, or the data differ from the recorded checksum;
+            the message names the file (or ``pairs/``) and how to resample.
+    """
+    directory = Path(directory)
+    meta = load_pairs_meta(directory)
+    fix = f"the dataset is corrupted, {_resample(directory)}"
+    if "checksum" not in meta or "units" not in meta:  # not written by `tvr-rl sample`: sizes and finiteness only
+        check_finite(load_pairs(directory), directory / "pairs", fix)
+        return
+    actual = dataset_checksum(directory)
+    if actual != meta["checksum"]:
+        check_finite(load_pairs(directory), directory / "pairs", fix)  # names the file when it can
+        raise ValueError(
+            f"{directory / 'pairs'} does not match the checksum in {directory / 'meta.json'} "
+            f"({meta['checksum'][:12]}..., the files give {actual[:12]}...): modified or corrupted; {fix}"
+        )
 
 
 def pair_loader(

@@ -93,7 +93,21 @@ def resolve_device(device: str | torch.device) -> torch.device:
     """``"auto"`` -> CUDA when present, else CPU; anything else as ``torch.device`` reads it."""
     if str(device) == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError, TypeError):
+        raise ValueError(f"device {device!r} is not a torch device; pass auto, cpu, cuda or cuda:<index>") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {str(device)!r} needs CUDA, which this torch does not see; pass --device cpu or auto")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"device {str(device)!r}: there are {torch.cuda.device_count()} CUDA device(s); pass cuda:0 .. "
+                f"cuda:{torch.cuda.device_count() - 1}"
+            )
+    elif dev.type != "cpu" and dev.type != "mps":
+        raise ValueError(f"device {str(device)!r} is not supported; pass auto, cpu, cuda or cuda:<index>")
+    return dev
 
 
 def batch_indices(seed: int, step: int, n: int, batch_size: int) -> torch.Tensor:
@@ -111,12 +125,16 @@ def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[Tensor
     """The TVFS dataset in ``data_dir`` (:func:`tvr_rl.sampling.load_pairs`, a memmap: nothing is read yet),
     narrowed to what a model reading ``keys`` trains on, and its ``meta.json``.
 
+    The dataset is first checked against the checksum its ``meta.json`` records.
+
     Raises:
         KeyError: the dataset lacks one of ``keys`` (at ``s_t``, or at ``s_{t+1}`` for a static key).
+        ValueError: the dataset's files are truncated, garbled or differ from its checksum.
     """
     from tvr_rl.sampling.dataset import load_pairs as load_dataset
-    from tvr_rl.sampling.dataset import load_pairs_meta
+    from tvr_rl.sampling.dataset import load_pairs_meta, verify_dataset
 
+    verify_dataset(data_dir)  # a truncated or garbled file must not train a model on zeros
     pairs, meta = load_dataset(data_dir), load_pairs_meta(data_dir)
     have = set(pairs.keys(True, True))
     need = [*keys, *(("next", key) for key in keys if key not in DYNAMIC_KEYS)]
@@ -246,7 +264,8 @@ def train(
     )
     dev = resolve_device(config["device"])
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"out_dir {out_dir} is a file; pass a folder for checkpoint.pt, train.csv and config.json")
     ckpt_path, csv_path = out_dir / "checkpoint.pt", out_dir / "train.csv"
 
     torch.manual_seed(config["seed"])  # the only randomness: the initial weights
@@ -259,8 +278,14 @@ def train(
     loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
     pairs, meta = load_pairs(data_dir, model.in_keys)
+    if config["batch_size"] > pairs.shape[0]:
+        raise ValueError(
+            f"batch_size {config['batch_size']} is larger than the dataset {data_dir} ({pairs.shape[0]} pairs); "
+            f"pass a batch size <= {pairs.shape[0]} or sample more pairs"
+        )
     demo_list = _load_demos(demos)
     config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
+    out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
 
     step, elapsed = 0, 0.0
     metrics: dict[str, float | None] = {}
