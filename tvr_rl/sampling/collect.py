@@ -12,8 +12,10 @@ import dataclasses
 import itertools
 import json
 import multiprocessing as mp
+import os
 import sys
 import threading
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -199,8 +201,31 @@ def _collect_in_process(
 _WORKER_STATE: dict[str, Any] = {}
 
 
-def _pool_init() -> None:
+PARENT_POLL_S = 0.5
+
+
+def _pool_init(parent: int) -> None:
     torch.set_num_threads(1)
+    _exit_with_parent(parent)
+
+
+def _exit_with_parent(parent: int, every: float = PARENT_POLL_S) -> None:
+    """End this worker as soon as process ``parent`` is gone (a ``kill -9`` of ``tvr-rl sample``).
+
+    A pool worker otherwise outlives its parent, blocked on its task queue forever, with its env and the
+    resource tracker it holds open. Polled with ``os.getppid()`` (the worker is re-parented when its
+    parent dies), not ``PR_SET_PDEATHSIG``: that signal follows the *thread* that started the worker,
+    and the executor may start one from a feeder thread that ends before the run does.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(1)
+
+    if os.getppid() != parent:  # the parent died before this worker got here
+        os._exit(1)
+    threading.Thread(target=watch, name="tvfs-parent-watch", daemon=True).start()
 
 
 def _pool_unit(unit: _Unit, ctx: _UnitContext, out_dir: str, total: int) -> tuple[str, int]:
@@ -273,7 +298,9 @@ def _collect_in_pool(
             errors.append(err)
             queue.stopped.set()
 
-    pool = ProcessPoolExecutor(workers - 1, mp_context=mp.get_context(ctx.start_method), initializer=_pool_init)
+    pool = ProcessPoolExecutor(
+        workers - 1, mp_context=mp.get_context(ctx.start_method), initializer=_pool_init, initargs=(os.getpid(),)
+    )
     feeders: list[threading.Thread] = []
     try:
         # The first units are submitted from this thread, before any other starts: a forked worker

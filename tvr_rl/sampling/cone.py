@@ -60,6 +60,15 @@ def normalize_groups(dims: Sequence[Sequence[int]] | Sequence[int] | None, actio
     return groups
 
 
+def _check_finite(action: torch.Tensor) -> None:
+    if action.is_floating_point() and not bool(torch.isfinite(action).all()):
+        bad = (~torch.isfinite(action)).nonzero()[0].tolist()
+        raise ValueError(
+            f"demo actions must be finite, got {float(action[tuple(bad)])} at index {bad}; "
+            "the demo is corrupted, record it again"
+        )
+
+
 def _rand(shape, generator, dtype=torch.float64) -> torch.Tensor:
     return torch.rand(shape, generator=generator, dtype=dtype)
 
@@ -101,6 +110,8 @@ def sample_cap_cosine(n: int, theta: torch.Tensor, generator: torch.Generator | 
 
 def _unit_orthogonal(u: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
     """A uniformly random unit vector orthogonal to each unit row of ``u`` ``[*B, n]`` (``n >= 2``)."""
+    if not bool(torch.isfinite(u).all()):  # NaN never passes the norm test below: the loop would never end
+        raise ValueError("_unit_orthogonal got non-finite directions (NaN/inf demo actions); check the demo")
     while True:
         g = torch.randn(u.shape, generator=generator, dtype=torch.float64)
         v = g - (g * u).sum(-1, keepdim=True) * u
@@ -215,6 +226,7 @@ def cone_perturb(
         raise ValueError(
             f"theta must lie in [0, pi] radians, got values in [{float(theta_t.min())}, {float(theta_t.max())}]"
         )
+    _check_finite(action)
     demo = action.detach().to(torch.float64).clamp(bounds[0], bounds[1])
     out, cos_min = _perturb_branches(demo.unsqueeze(0), theta_t.unsqueeze(0), [generator], groups, norm, bounds)
     return out[0].to(action.dtype), cos_min[0].to(action.dtype if action.is_floating_point() else torch.float32)
@@ -448,6 +460,7 @@ class ConePolicy(TensorDictModuleBase):
         ``theta`` comes from :class:`TemporalVariance`, so it is inside ``(0, pi]`` and not checked again.
         """
         groups, bounds = _cone_options(self.dims, self.norm, self.low, self.high, demo_actions.shape[-1])
+        _check_finite(demo_actions)
         demo = demo_actions.detach().to(torch.float64).clamp(bounds[0], bounds[1])
         out, cos = _perturb_branches(demo, theta.to(torch.float64), generators, groups, self.norm, bounds)
         dtype = demo_actions.dtype
