@@ -83,16 +83,60 @@ def save_training_state(
     return final
 
 
+def _read_state(path: Path) -> tuple[dict[str, Any] | None, str]:
+    """``(payload, "")`` of ``path/state.pt``, or ``(None, why)`` when it cannot be read (truncated, garbled)."""
+    try:
+        # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
+        payload = torch.load(path / "state.pt", map_location="cpu", weights_only=False)
+    except Exception as err:  # noqa: BLE001 - zip, pickle, EOF or OS errors of a damaged file
+        text = str(err).strip().splitlines()
+        return None, f"{type(err).__name__}: {text[0][:160] if text else 'no message'}"
+    if not isinstance(payload, dict):
+        return None, f"it holds a {type(payload).__name__}, not a checkpoint dict"
+    return payload, ""
+
+
+def _older_checkpoints(root: Path, than: str | None) -> list[Path]:
+    """The complete checkpoint folders under ``root`` older than the one named ``than`` (all if None), newest first."""
+    kept = sorted((p for p in root.glob("frames_*") if p.is_dir() and (p / "state.pt").is_file()), reverse=True)
+    return [p for p in kept if than is None or p.name < than]
+
+
+def _fall_back(root: Path, than: str | None, problem: str) -> tuple[Path, dict[str, Any]]:
+    """The newest readable checkpoint older than ``than``, announced with a printed line; else a one-line error."""
+    for older in _older_checkpoints(root, than):
+        payload, _ = _read_state(older)
+        if payload is not None:
+            print(f"checkpoint: {problem}; resuming from the older kept checkpoint {older}", flush=True)
+            return older, payload
+    raise ValueError(f"{problem}, and {root} holds no older readable checkpoint; delete {root} to start over")
+
+
 def latest_checkpoint(checkpoint_dir: str | os.PathLike) -> Path | None:
-    """The folder ``latest.json`` names, or None when there is no complete checkpoint."""
+    """The folder ``latest.json`` names, or None when there is no complete checkpoint.
+
+    When ``latest.json`` is unreadable, or names a checkpoint that is missing or whose ``state.pt`` does
+    not load, the newest older kept checkpoint is returned instead, with a printed line saying so.
+
+    Raises:
+        ValueError: ``latest.json`` or its checkpoint is damaged and no older checkpoint is readable.
+    """
     root = Path(checkpoint_dir)
     pointer = root / LATEST
     if not pointer.is_file():
         return None
-    name = json.loads(pointer.read_text())["name"]
+    try:
+        name = json.loads(pointer.read_text())["name"]
+        if not isinstance(name, str) or not name.startswith("frames_"):
+            raise TypeError(f"'name' is {name!r}")
+    except (OSError, ValueError, KeyError, TypeError) as err:  # ValueError: JSONDecodeError, UnicodeDecodeError
+        return _fall_back(root, None, f"{pointer} is unreadable ({type(err).__name__}: {err})")[0]
     path = root / name
     if not (path / "state.pt").is_file():
-        raise FileNotFoundError(f"{pointer} names {name}, which is missing; delete {pointer} to start over")
+        return _fall_back(root, name, f"{pointer} names {name}, which is missing")[0]
+    payload, why = _read_state(path)
+    if payload is None:
+        return _fall_back(root, name, f"{path / 'state.pt'} is unreadable ({why})")[0]
     return path
 
 
@@ -104,10 +148,15 @@ def load_training_state(
     replay_buffer: ReplayBuffer | None,
     restore_rng: bool = True,
 ) -> dict[str, Any]:
-    """Load a checkpoint folder into ``modules``, ``optimizers`` and ``replay_buffer``; return its payload."""
+    """Load a checkpoint folder into ``modules``, ``optimizers`` and ``replay_buffer``; return its payload.
+
+    If ``path/state.pt`` cannot be read (truncated, garbled), the newest older checkpoint beside it is
+    loaded instead, with a printed line saying so; ``payload["path"]`` is the folder actually loaded.
+    """
     path = Path(path)
-    # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
-    payload = torch.load(path / "state.pt", map_location="cpu", weights_only=False)
+    payload, why = _read_state(path)
+    if payload is None:
+        path, payload = _fall_back(path.parent, path.name, f"{path / 'state.pt'} is unreadable ({why})")
     if payload.get("format_version") != FORMAT_VERSION:
         raise ValueError(
             f"checkpoint {path} has format {payload.get('format_version')}, this code reads {FORMAT_VERSION}"
@@ -120,4 +169,5 @@ def load_training_state(
         replay_buffer.loads(path / "replay_buffer")
     if restore_rng:
         set_rng_state(payload["rng"])
+    payload["path"] = str(path)
     return payload

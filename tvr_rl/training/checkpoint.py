@@ -57,12 +57,27 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         path = path / "checkpoint.pt"
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}; pass the checkpoint.pt written by tvr_rl.training.train")
+    if torch.device(map_location).type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"cannot load {path} onto {str(map_location)!r}: this torch sees no CUDA; pass device cpu")
     # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as err:  # noqa: BLE001 - zip, pickle or EOF errors of a truncated or garbled file
+        raise ValueError(
+            f"{path} is corrupted, torch.load failed ({type(err).__name__}: {_first_line(err)}); "
+            "retrain it (tvr-rl train --restart) or restore the file"
+        ) from err
+    if not isinstance(ckpt, dict):
+        raise ValueError(f"{path} is not a tvr_rl checkpoint (it holds a {type(ckpt).__name__}); pass a tvr-rl train output")
     version = ckpt.get("format_version")
     if version != FORMAT_VERSION:
         raise ValueError(f"{path} has checkpoint format_version {version!r}; this code reads {FORMAT_VERSION}")
     return ckpt
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0][:200] if text else "no message"
 
 
 def load_model(
