@@ -5,14 +5,79 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
 import sys
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
+
+IMAGE_SIZES = (16, 512)  # the lap joint's bounds; `sample` checks the same
+
+
+def _check_image_size(value: int | None, flag: str = "--image-size") -> None:
+    lo, hi = IMAGE_SIZES
+    if value is not None and not lo <= value <= hi:
+        raise ValueError(f"{flag} must be in [{lo}, {hi}] pixels, got {value}; pass e.g. {flag} 128")
+
+
+def _check_out(out: str | os.PathLike, *, folder: bool = True, flag: str = "--out") -> Path:
+    """Check that ``out`` can be written (a folder, or a file with ``folder=False``) before any work starts."""
+    out = Path(out)
+    if folder and out.exists() and not out.is_dir():
+        raise ValueError(f"{flag} {out} is a file; pass a folder (or a new path)")
+    if not folder and out.is_dir():
+        raise ValueError(f"{flag} {out} is a folder; pass the path of the file to write")
+    target = out if folder and out.is_dir() else out.parent
+    while not target.exists() and target != target.parent:
+        target = target.parent
+    if not target.is_dir():
+        raise ValueError(f"{flag} {out}: {target} is a file, not a folder; pass a path under a folder")
+    try:  # the only reliable test (permissions, read-only mounts, immutable folders): write something
+        fd, probe = tempfile.mkstemp(prefix=".tvr-rl-write-test-", dir=target)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ValueError(
+            f"{flag} {out}: cannot write in {target} ({err.strerror or err}); choose a writable folder or fix its permissions"
+        ) from None
+    return out
+
+
+def _refuse_existing(out: Path, overwrite: bool) -> None:
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to replace it")
+
+
+def _write_staged(out: Path, write: Callable[[Path], object]):
+    """``write(staging)`` into a fresh folder beside ``out``, then put it in ``out``'s place: a failed run
+    leaves ``out`` as it was, and an old ``out`` is removed only once the new one is complete."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        result = write(staging)
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.rename(out, old)
+            os.rename(staging, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return result, staging
 
 
 def _demo(args: argparse.Namespace) -> int:
     from tvr_rl.demos.collect import record_demos
 
-    options = {"horizon": args.horizon} if args.horizon else {}
+    if args.horizon is not None and args.horizon < 1:
+        raise ValueError(f"--horizon must be >= 1 control steps, got {args.horizon}; leave it out for the task's own")
+    if not args.no_camera:
+        _check_image_size(args.image_size)
+    _check_out(args.out)
+    options = {"horizon": args.horizon} if args.horizon is not None else {}
     options["camera"] = not args.no_camera
     if not args.no_camera:
         options["image_size"] = args.image_size
@@ -42,6 +107,7 @@ def _add_demo(sub) -> None:
 def _sample(args: argparse.Namespace) -> int:
     from tvr_rl.sampling import sample
 
+    _check_out(args.out)
     summary = sample(
         args.demos, args.out, interval=args.interval, branches=args.branches, steps_per_branch=args.steps,
         theta_min=args.theta_min, theta_max=args.theta_max, kernel=args.kernel, workers=args.workers, seed=args.seed,
@@ -76,8 +142,11 @@ def _add_sample(sub) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from tvr_rl.training import train
+    from tvr_rl.training import resolve_device, train
 
+    if args.device is not None:
+        resolve_device(args.device)
+    _check_out(args.out)
     options = {
         key: getattr(args, key)
         for key in ("iterations", "batch_size", "lr", "lambda_temporal", "latent_dim", "modalities", "image_size", "device", "seed", "eval_every")
@@ -110,12 +179,16 @@ def _add_train(sub) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from tvr_rl.rewards.evaluate import evaluate
+    from tvr_rl.training import resolve_device
 
-    metrics = evaluate(
-        args.model, args.demos, args.out, failures=args.failures, device=args.device, distance=args.distance,
+    resolve_device(args.device)
+    out = _check_out(args.out)
+    _refuse_existing(out, args.overwrite)
+    metrics, _ = _write_staged(out, lambda staging: evaluate(
+        args.model, args.demos, staging, failures=args.failures, device=args.device, distance=args.distance,
         allow_resize=args.allow_resize, novelty_weight=args.novelty_weight, rollouts=args.rollouts,
         rollout_horizon=args.rollout_horizon,
-    )
+    ))
     keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures",
             "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_spearman_raw",
             "offdemo_away_rewarded", "offdemo_n_states")
@@ -128,7 +201,7 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--model", required=True, help="a tvr-rl train output (directory or checkpoint.pt)")
     p.add_argument("--demos", required=True, help="demos to score (held-out experts, inexpert)")
     p.add_argument("--failures", help="failed trajectories (e.g. tvr-rl demo --policy failing)")
-    p.add_argument("--out", required=True, help="report directory (metrics.json, progress.csv, PNGs)")
+    p.add_argument("--out", required=True, help="report directory (metrics.json, progress.csv, PNGs); must not exist, or pass --overwrite")
     p.add_argument("--device", default="cpu")
     p.add_argument("--distance", default="l2", choices=["l2", "cosine"])
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
@@ -143,13 +216,36 @@ def _add_evaluate(sub) -> None:
         "distribution and score the states they visit (offdemo_* metrics, reward_landscape.png)",
     )
     p.add_argument("--rollout-horizon", type=int, help="steps per off-demo rollout (default: 100 lap joint, 150 door)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the new report is complete)")
     p.set_defaults(func=_evaluate)
 
 
 def _import_robosuite(args: argparse.Namespace) -> int:
     from tvr_rl.demos.robosuite_hdf5 import import_robosuite
 
-    paths = import_robosuite(args.file, args.out, image_size=args.image_size, overwrite=args.overwrite)
+    if not Path(args.file).is_file():
+        raise FileNotFoundError(f"{args.file} is not a file; pass the demo.hdf5 robosuite wrote")
+    _check_image_size(args.image_size)
+    out = _check_out(args.out)
+    existing = sorted(p.name for p in out.glob("demo_*")) if out.is_dir() else []
+    if existing and not args.overwrite:
+        raise FileExistsError(f"{out} already holds {existing[0]}; pass --overwrite to replace its demos or choose another --out")
+    # Imported beside --out, then moved in demo by demo: a failed import leaves the old demos as they were.
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out))
+    try:
+        paths = import_robosuite(args.file, staging, image_size=args.image_size)
+        for path in paths:
+            target = out / path.name
+            if target.exists():
+                old = out / f".{path.name}.old-{os.getpid()}"
+                os.rename(target, old)
+                os.rename(path, target)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.rename(path, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     print(json.dumps({"demos": len(paths), "out": str(args.out)}, indent=2))
     return 0
 
@@ -159,13 +255,14 @@ def _add_import_robosuite(sub) -> None:
     p.add_argument("file", help="demo.hdf5 written by robosuite's gather_demonstrations_as_hdf5")
     p.add_argument("--out", required=True)
     p.add_argument("--image-size", type=int, default=128)
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace existing demo_XXXX/ in --out (once the import is complete)")
     p.set_defaults(func=_import_robosuite)
 
 
 def _export_robosuite(args: argparse.Namespace) -> int:
     from tvr_rl.demos.robosuite_hdf5 import export_robosuite
 
+    _check_out(args.out, folder=False)
     print(json.dumps({"hdf5": str(export_robosuite(args.demos, args.out))}, indent=2))
     return 0
 
@@ -180,18 +277,24 @@ def _add_export_robosuite(sub) -> None:
 def _plot(args: argparse.Namespace) -> int:
     from tvr_rl.analysis import plot_runs
 
-    result = plot_runs(args.experiment, args.out, metric=args.metric, aggregate=args.aggregate, seed=args.seed)
-    print(json.dumps({key: str(value) for key, value in result.items() if key in ("curves_png", "summary_md", "summary_csv")}, indent=2))
+    out = _check_out(args.out)
+    _refuse_existing(out, args.overwrite)
+    result, staging = _write_staged(
+        out, lambda staging: plot_runs(args.experiment, staging, metric=args.metric, aggregate=args.aggregate, seed=args.seed)
+    )
+    names = ("curves_png", "summary_md", "summary_csv")
+    print(json.dumps({key: str(out / Path(value).relative_to(staging)) for key, value in result.items() if key in names}, indent=2))
     return 0
 
 
 def _add_plot(sub) -> None:
     p = sub.add_parser("plot", help="learning curves and a summary table from SAC runs", description="Success rate vs env steps per reward (IQM or mean over seeds, 95%% bootstrap CIs), final performance, steps to 50%%/80%%, probability of improvement.")
     p.add_argument("experiment", help="RUNS_DIR/EXPERIMENT (holds <task>/<reward>/seed_<k>/metrics/eval.csv)")
-    p.add_argument("--out", required=True, help="where curves.png, summary.md and summary.csv go")
+    p.add_argument("--out", required=True, help="where curves.png, summary.md and summary.csv go; must not exist, or pass --overwrite")
     p.add_argument("--metric", default="success_rate")
     p.add_argument("--aggregate", default="iqm", choices=["iqm", "mean"])
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the new one is complete)")
     p.set_defaults(func=_plot)
 
 
@@ -212,9 +315,20 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError) as err:
-        print(f"tvr-rl {args.command}: error: {err}", file=sys.stderr)
+    except (ValueError, FileNotFoundError, FileExistsError, KeyError, OSError) as err:
+        print(f"tvr-rl {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 2
+
+
+def _one_line(err: BaseException) -> str:
+    """The message of ``err`` on one line: a KeyError's text without its quotes, an OS error with its path."""
+    if isinstance(err, KeyError) and len(err.args) == 1 and isinstance(err.args[0], str):
+        text = err.args[0]
+    elif isinstance(err, OSError) and err.strerror and err.filename:
+        text = f"{err.filename}: {err.strerror} (errno {err.errno}); check the path and its permissions"
+    else:
+        text = str(err)
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":

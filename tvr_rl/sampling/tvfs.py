@@ -57,7 +57,7 @@ from tvr_rl.sampling.collect import (
     _UnitContext,
     resolve_start_method,
 )
-from tvr_rl.sampling.cone import normalize_groups
+from tvr_rl.sampling.cone import _cone_options, normalize_groups
 from tvr_rl.sampling.variance import TemporalVariance, check_theta_range
 
 # Action-dimension groups perturbed independently, per task: translation and rotation each keep
@@ -94,6 +94,7 @@ def _check_count(name: str, value: Any, flag: str) -> int:
         )
     return int(value)
 
+MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 16, 512  # the lap joint's own bounds; the models read 64, 128 or 256
 _PAPER = {"interval": 50, "branches": 5, "steps_per_branch": 10, "workers": 1}
 
 
@@ -163,13 +164,25 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def _prepare_out_dir(out_dir: Path, config: dict[str, Any], overwrite: bool) -> bool:
-    """Make ``out_dir`` ready; return whether an unfinished run of the same config is resumed."""
-    ours = ("config.json", "chunks", ds.STORE_NAME, "pairs", "meta.json", "summary.json")
-    if overwrite and out_dir.exists():
-        for name in ours:
-            path = out_dir / name
-            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+OUTPUTS = ("config.json", "chunks", ds.STORE_NAME, "pairs", "meta.json", "summary.json")
+"""What a sampling run writes into its ``out_dir`` (anything else there is left alone)."""
+
+
+def _prepare_out_dir(out_dir: Path, config: dict[str, Any], overwrite: bool) -> tuple[bool, Path | None]:
+    """Make ``out_dir`` ready; return whether an unfinished run of the same config is resumed, and where
+    an overwritten dataset was moved aside (``out_dir/.old-<pid>``; restored if this run fails)."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"{out_dir} is a file; pass a folder (or a new path) for the dataset")
+    backup = None
+    present = [name for name in OUTPUTS if (out_dir / name).exists()] if out_dir.is_dir() else []
+    if overwrite and present:
+        # The old dataset is kept aside until the new one is complete: a failed or interrupted run gives it back.
+        backup = out_dir / f".old-{os.getpid()}"
+        if backup.exists():
+            shutil.rmtree(backup)
+        backup.mkdir()
+        for name in present:
+            os.rename(out_dir / name, backup / name)
     if (out_dir / "meta.json").exists():
         raise FileExistsError(
             f"{out_dir} already holds a complete TVFS dataset; pass overwrite=True (--overwrite) to replace it "
@@ -178,7 +191,10 @@ def _prepare_out_dir(out_dir: Path, config: dict[str, Any], overwrite: bool) -> 
     out_dir.mkdir(parents=True, exist_ok=True)
     config_file = out_dir / "config.json"
     if config_file.exists():
-        previous = json.loads(config_file.read_text())
+        try:
+            previous = json.loads(config_file.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            previous = {"config.json": "unreadable"}
         if previous != config:
             diff = sorted(k for k in set(previous) | set(config) if previous.get(k) != config.get(k))
             raise ValueError(
@@ -186,9 +202,27 @@ def _prepare_out_dir(out_dir: Path, config: dict[str, Any], overwrite: bool) -> 
                 f"(was {[previous.get(k) for k in diff]}, now {[config.get(k) for k in diff]}); rerun with the "
                 "same options to resume, or pass overwrite=True to start over"
             )
-        return True
+        return True, backup
     ds.write_json_atomic(config_file, config)
-    return False
+    return False, backup
+
+
+def _remove_outputs(out_dir: Path) -> None:
+    for name in OUTPUTS:
+        path = out_dir / name
+        shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
+
+
+def _undo(out_dir: Path, backup: Path | None, resumed: bool) -> None:
+    """After a failed run: give an overwritten dataset back, or drop a fresh run that wrote no unit yet
+    (so that a corrected rerun is not taken for a resume of it); a resumable run is kept."""
+    if backup is not None:
+        _remove_outputs(out_dir)
+        for path in backup.iterdir():
+            os.rename(path, out_dir / path.name)
+        backup.rmdir()
+    elif not resumed and not ds.completed_chunks(out_dir / "chunks"):
+        _remove_outputs(out_dir)
 
 
 def sample(
@@ -293,9 +327,13 @@ def _sample(
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     if image_size is not None and (
-        isinstance(image_size, bool) or not isinstance(image_size, int | np.integer) or image_size < 1
+        isinstance(image_size, bool) or not isinstance(image_size, int | np.integer)
+        or not MIN_IMAGE_SIZE <= image_size <= MAX_IMAGE_SIZE
     ):
-        raise ValueError(f"image_size must be a positive number of pixels or None (as recorded), got {image_size!r}")
+        raise ValueError(
+            f"image_size must be in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}] pixels or None (as recorded), got "
+            f"{image_size!r}; pass e.g. --image-size 128"
+        )
     variance = TemporalVariance(kernel, theta_min, theta_max, points=points)
     task, demos = _load_demos(demos_dir, task, steps_per_branch, image_size)
     start_method = resolve_start_method(task, start_method)
@@ -305,6 +343,7 @@ def _sample(
         if action_groups is not None
         else default_action_groups(task, action_dim)
     )
+    _cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
     config = {
         "format_version": ds.PAIRS_FORMAT_VERSION,
         "task": task,
@@ -328,7 +367,23 @@ def _sample(
         ],
     }
     out_dir = Path(out_dir)
-    resumed = _prepare_out_dir(out_dir, config, overwrite)
+    resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
+    try:
+        summary = _run(out_dir, config, resumed, demos, task, interval, branches, steps_per_branch, kernel,
+                       theta_min, theta_max, points, groups, norm, seed, start_method, workers, backend, action_dim,
+                       progress, t0)
+    except BaseException:
+        _undo(out_dir, backup, resumed)
+        raise
+    for stale in [backup, *out_dir.glob(".old-*")]:  # this run's, and any a killed --overwrite run left
+        if stale is not None:
+            shutil.rmtree(stale, ignore_errors=True)
+    return summary
+
+
+def _run(out_dir, config, resumed, demos, task, interval, branches, steps_per_branch, kernel, theta_min, theta_max,
+         points, groups, norm, seed, start_method, workers, backend, action_dim, progress, t0) -> dict[str, Any]:
+    """Plan the units, run those not yet marked, publish the dataset (the checks are done)."""
     chunks_dir = out_dir / "chunks"
     chunks_dir.mkdir(exist_ok=True)
     ds.clean_partial_chunks(chunks_dir)
