@@ -64,6 +64,20 @@ def test_sample_bad_option_leaves_nothing_that_blocks_a_corrected_rerun(lap_join
     assert (out / "meta.json").is_file()
 
 
+def test_sample_overwrite_failing_late_gives_the_old_dataset_back(lap_joint_demos, lap_joint_pairs, tmp_path, capsys):
+    data = _copy(lap_joint_pairs, tmp_path / "data")
+    before = json.loads((data / "meta.json").read_text())["checksum"]
+    demos = _demo_copy(lap_joint_demos, tmp_path)
+    meta_file = demos / "demo_0000" / "meta.json"
+    meta = json.loads(meta_file.read_text())
+    meta["env_options"]["clearance"] = 0.5  # refused only when the env is built, after sampling started
+    meta_file.write_text(json.dumps(meta))
+    assert main(["sample", "--demos", str(demos), "--out", str(data), *SMALL, "--overwrite"]) == 2
+    assert "clearance must be in [0, 0.01]" in _err(capsys)
+    assert ds.dataset_checksum(data) == before
+    assert sorted(p.name for p in data.iterdir()) == ["config.json", "meta.json", "pairs", "summary.json"]
+
+
 def test_sample_overwrite_replaces_and_cleans_up(lap_joint_demos, lap_joint_pairs, tmp_path):
     data = _copy(lap_joint_pairs, tmp_path / "data")
     assert main(["sample", "--demos", str(lap_joint_demos["expert"]), "--out", str(data), *SMALL[:4], "--steps", "4",
@@ -177,11 +191,14 @@ def test_non_finite_demo_actions_are_rejected_with_the_file(lap_joint_demos, tmp
 
 
 def test_cone_rejects_nan_actions_instead_of_looping():
-    from tvr_rl.sampling.cone import cone_perturb
-
-    action = torch.tensor([[0.1, float("nan"), 0.2, 0.0, 0.0, 0.1]])
-    with pytest.raises(ValueError, match="demo actions must be finite"):
-        cone_perturb(action, 0.3, torch.Generator().manual_seed(0), dims=[[0, 1, 2], [3, 4, 5]])
+    code = (
+        "import torch\n"
+        "from tvr_rl.sampling.cone import cone_perturb\n"
+        "action = torch.tensor([[0.1, float('nan'), 0.2, 0.0, 0.0, 0.1]])\n"
+        "cone_perturb(action, 0.3, torch.Generator().manual_seed(0), dims=[[0, 1, 2], [3, 4, 5]])\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)  # looped forever
+    assert result.returncode != 0 and "ValueError: demo actions must be finite" in result.stderr
 
 
 # ----------------------------------------------------------------------------- item 7: workers die with their parent

@@ -230,11 +230,18 @@ def _import_robosuite(args: argparse.Namespace) -> int:
     existing = sorted(p.name for p in out.glob("demo_*")) if out.is_dir() else []
     if existing and not args.overwrite:
         raise FileExistsError(f"{out} already holds {existing[0]}; pass --overwrite to replace its demos or choose another --out")
-    # Imported beside --out, then moved in demo by demo: a failed import leaves the old demos as they were.
+    # Imported into a hidden folder in --out, then moved in demo by demo: a failed import leaves the old demos.
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out))
     try:
-        paths = import_robosuite(args.file, staging, image_size=args.image_size)
+        try:
+            paths = import_robosuite(args.file, staging, image_size=args.image_size)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            if created and not any(out.iterdir()):
+                out.rmdir()
+            raise
         for path in paths:
             target = out / path.name
             if target.exists():
