@@ -27,6 +27,15 @@ def env64():
 
 
 @pytest.fixture(scope="module")
+def env64_full():
+    from tvr_rl.envs.door import DoorEnv
+
+    env = DoorEnv(image_size=64, seed=0, camera_quality="full")
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
 def env_nocam():
     from tvr_rl.envs.door import DoorEnv
 
@@ -43,6 +52,19 @@ def expert_rollout(env64):
 
     env64.set_seed(4)
     return record_demo(env64, POLICIES["expert"](env64, 4), max_steps=70)
+
+
+@pytest.fixture(scope="module")
+def expert_rollout_full(env64_full):
+    """The same rollout with ``camera_quality="full"`` (robosuite's own rendering)."""
+    from tvr_rl.demos.door_policies import POLICIES
+    from tvr_rl.demos.storage import record_demo
+
+    env64_full.set_seed(4)
+    return record_demo(env64_full, POLICIES["expert"](env64_full, 4), max_steps=70)
+
+
+ROLLOUTS = {"fast": ("env64", "expert_rollout"), "full": ("env64_full", "expert_rollout_full")}
 
 
 def _assert_equal_step(out: TensorDict, demo: TensorDict, t: int) -> None:
@@ -93,8 +115,10 @@ def test_same_seed_same_rollout(env_nocam):
     assert not torch.equal(a["goal_position"], c["goal_position"])  # another seed places the door elsewhere
 
 
-def test_restore_replays_bitwise(env64, expert_rollout):
-    demo = expert_rollout
+@pytest.mark.parametrize("quality", ["fast", "full"])
+def test_restore_replays_bitwise(quality, request):
+    env64, demo = (request.getfixturevalue(name) for name in ROLLOUTS[quality])
+    assert env64.sim.options["camera_quality"] == quality
     assert demo["handle_angle"][RESTORE_POINTS[-1]] > 0.8, "the restore points should include unlatching"
     env64.set_seed(99)
     env64.reset()  # another episode (door elsewhere) in between
@@ -116,7 +140,7 @@ _CHILD = textwrap.dedent(
     from tensordict import TensorDict
     from tvr_rl.envs.door import DoorEnv
     data = torch.load(sys.argv[1])
-    env = DoorEnv(image_size=64, seed=123)
+    env = DoorEnv(image_size=64, seed=123, camera_quality=sys.argv[3])
     env.reset()
     outs = []
     for state, actions in zip(data["states"], data["actions"]):
@@ -135,8 +159,9 @@ _CHILD = textwrap.dedent(
 
 
 @pytest.mark.slow
-def test_restore_in_another_process(expert_rollout, tmp_path):
-    demo = expert_rollout
+@pytest.mark.parametrize("quality", ["fast", "full"])
+def test_restore_in_another_process(quality, request, tmp_path):
+    demo = request.getfixturevalue(ROLLOUTS[quality][1])
     points = (0, 50, 62)
     torch.save(
         {"states": [demo["sim_state"][t] for t in points], "actions": [demo["action"][t:t + 3] for t in points]},
@@ -145,7 +170,7 @@ def test_restore_in_another_process(expert_rollout, tmp_path):
     script = tmp_path / "child.py"
     script.write_text(_CHILD)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    subprocess.run([sys.executable, str(script), str(tmp_path / "in.pt"), str(tmp_path / "out.pt")],
+    subprocess.run([sys.executable, str(script), str(tmp_path / "in.pt"), str(tmp_path / "out.pt"), quality],
                    check=True, env=env, timeout=240, capture_output=True)
     outs = torch.load(tmp_path / "out.pt")
     for t0, out in zip(points, outs, strict=True):
@@ -257,3 +282,70 @@ def test_random_actions_through_many_resets():
         assert torch.isfinite(td["next", "force_torque"]).all()
         td = env.step_mdp(td) if not td["next", "done"].item() else env.reset()
     env.close()
+
+
+def _hidden(sim, prefix: str):
+    """A render of ``sim`` with the visual geoms of the bodies named ``prefix...`` left out."""
+    m = sim.model
+    geoms = [g for g in range(m.ngeom) if m.geom_group[g] == 1 and m.body(m.geom_bodyid[g]).name.startswith(prefix)]
+    assert geoms, prefix
+    m.geom_group[geoms] = 3
+    try:
+        return sim.render()[0]
+    finally:
+        m.geom_group[geoms] = 1
+
+
+def test_fast_camera_images(env64, env64_full, expert_rollout):
+    """The default camera is "fast"; its images show the scene, and door, handle and gripper are visible in them.
+
+    "Visible": leaving the gripper, the door's latch (handle) or the door panel out of the render changes about
+    as many pixels as with the full camera (the arm's low-poly collision hulls must not hide them). At reset the
+    gripper faces the camera; later the wrist hides it from ``sideview`` in both settings.
+    """
+    from tvr_rl.envs.door import DoorEnv
+
+    assert env64.sim.options["camera_quality"] == "fast" == DoorEnv.__init__.__kwdefaults__["camera_quality"]
+    images = {}
+    for name, env in (("fast", env64), ("full", env64_full)):
+        images[name] = env.reset(TensorDict({"sim_state": expert_rollout["sim_state"][0]}, []), set_state=True)
+    pixels, depth = images["fast"]["pixels"], images["fast"]["depth"]
+    assert pixels.shape == (64, 64, 3) and pixels.dtype == torch.uint8
+    assert depth.shape == (64, 64, 1) and depth.dtype == torch.float32
+    assert 0.5 < depth.min() and depth.max() < 10.0
+    assert pixels.float().std() > 20 and len(torch.unique(pixels.reshape(-1, 3), dim=0)) > 200, "a blank frame"
+    assert not torch.equal(pixels, images["full"]["pixels"]), "fast should render differently from full"
+    # the same scene: only the arm's outline and anti-aliased edges differ
+    assert (pixels.int() - images["full"]["pixels"].int()).abs().amax(-1).gt(30).float().mean() < 0.2
+    for prefix, at_least in (("gripper0_", 12), ("Door_latch", 6), ("Door_door", 200)):
+        changed = {}
+        for name, env in (("fast", env64), ("full", env64_full)):
+            without = torch.from_numpy(_hidden(env.sim, prefix))
+            changed[name] = int((without.int() - images[name]["pixels"].int()).abs().amax(-1).gt(30).sum())
+        assert changed["fast"] >= at_least and changed["fast"] >= 0.6 * changed["full"], (prefix, changed)
+    # moving the arm changes the image
+    td, before = images["fast"], pixels
+    for _ in range(3):
+        td["action"] = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0])
+        td = env64.step_mdp(env64.step(td))
+    assert (td["pixels"].int() - before.int()).abs().amax(-1).gt(30).sum() > 40
+
+
+def test_camera_quality_settings(env64, env64_full):
+    """ "full" leaves robosuite's rendering as it is; "fast" changes only visual settings; bad values raise."""
+    from tvr_rl.envs.door import DoorEnv, DoorSim
+
+    full, fast = env64_full.sim.model, env64.sim.model
+    ctx_full = env64_full.sim.env.sim._render_context_offscreen
+    ctx_fast = env64.sim.env.sim._render_context_offscreen
+    assert full.vis.quality.offsamples == 4 and ctx_full.con.offWidth == 640 and ctx_full.scn.flags[2] == 1
+    assert set(np.unique(full.geom_group)) == {0, 1, 2}
+    assert fast.vis.quality.offsamples == 0 and ctx_fast.con.offWidth == 64 and ctx_fast.scn.flags[2] == 0
+    assert set(np.unique(fast.geom_group)) == {0, 1, 2, 3, 4} and ctx_fast.vopt.geomgroup[4] == 1
+    for field in ("geom_contype", "geom_conaffinity", "geom_size", "body_mass", "dof_damping"):
+        assert np.array_equal(getattr(full, field), getattr(fast, field)), field
+    with pytest.raises(ValueError, match="camera_quality"):
+        DoorSim(camera_quality="low")
+    sim = DoorEnv(camera=False, camera_quality="full").sim
+    assert sim.options["camera_quality"] == "full" and "pixels" not in sim.key_specs()
+    sim.close()

@@ -42,6 +42,18 @@ from tvr_rl.envs.door_state import (  # noqa: E402
 INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 CAMERA = "sideview"
+# ``camera_quality``: "full" is robosuite's own rendering; "fast" draws most of the arm and its pedestal with
+# their low-poly collision geoms (the visual meshes are ~160k of the scene's ~182k triangles, and Mesa's
+# software rasteriser is geometry-bound), without multisampling, into an offscreen buffer of the image's size
+# and without the mirrored pass of the floor's reflection (see ``DoorSim._setup_fast_camera``).
+CAMERA_QUALITIES = ("fast", "full")
+_HIDDEN_GROUP = 3  # geom group of the arm's visual meshes in "fast" (not drawn: vopt.geomgroup[3] is off)
+_PROXY_GROUP = 4  # geom group of the arm's collision geoms in "fast" (drawn)
+# Links that keep their visual meshes in "fast": the wrist (link6, link7) holding the gripper, whose
+# convex collision hulls would hide the hand and fingers (the gripper's own geoms are never swapped).
+_KEEP_VISUAL = ("link6", "link7")
+_ARM_RGBA = (0.9, 0.9, 0.9, 1.0)  # the Panda's white links
+_MOUNT_RGBA = (0.2, 0.2, 0.2, 1.0)  # the pedestal's dark grey
 SUCCESS_HINGE = 0.3  # rad, robosuite's Door._check_success
 CONTROL_FREQ = 20
 # The low-dimensional ``observation`` vector, in order: (name, size).
@@ -81,6 +93,9 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         horizon: steps before an episode is ``truncated``.
         terminate_on_success: end the episode as ``terminated`` when the door opens.
         reflections: keep the floor's reflection (off: ``mat_reflectance = 0``, cheaper software rendering).
+        camera_quality: ``"fast"`` (most of the arm drawn with its low-poly collision geoms, no multisampling,
+            no reflection pass, an offscreen buffer of the image's size: ~7x cheaper renders on a CPU) or
+            ``"full"`` (robosuite's own rendering: the images of the task before ``camera_quality`` existed).
     """
 
     task = "door"
@@ -94,7 +109,10 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         horizon: int = 300,
         terminate_on_success: bool = False,
         reflections: bool = True,
+        camera_quality: str = "fast",
     ):
+        if camera_quality not in CAMERA_QUALITIES:
+            raise ValueError(f"camera_quality must be one of {CAMERA_QUALITIES}, got {camera_quality!r}")
         if int(image_size) < 8:
             raise ValueError(f"image_size must be >= 8 pixels, got {image_size}")
         if int(horizon) < 1:
@@ -104,9 +122,11 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self.horizon = int(horizon)
         self.terminate_on_success = bool(terminate_on_success)
         self.reflections = bool(reflections)
+        self.camera_quality = str(camera_quality)
         self.options: dict[str, Any] = {
             "image_size": self.image_size, "camera": self.camera, "horizon": self.horizon,
             "terminate_on_success": self.terminate_on_success, "reflections": self.reflections,
+            "camera_quality": self.camera_quality,
         }
         # The first model is only there to be saved and reloaded (below), so it gets no render context
         # (~0.5 s of EGL set-up saved); the reloaded one does.
@@ -162,6 +182,46 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self._n_grip = len(self._grip_qpos)
         self.layout = DoorStateLayout.for_model(m, self._n_grip, len(self._arm_qpos))
         self._vel = np.zeros(6)
+        if self.camera and self.camera_quality == "fast":
+            self._setup_fast_camera()
+
+    def _setup_fast_camera(self) -> None:
+        """Cheaper rendering (``camera_quality="fast"``); only visual fields of the model change, not physics.
+
+        Measured alone on the 64 px render (CPU time, Mesa's software EGL; ``docs/tasks/door.md``):
+
+        - the arm below the wrist (links 0-5) and the pedestal are drawn with their collision geoms
+          (convex hulls of 200-300 triangles, link1's of 12.5k; the pedestal a cylinder and two boxes) instead
+          of their visual meshes (~125k triangles); the wrist (links 6, 7) and the gripper keep theirs, or
+          link6's hull would hide the hand. Geom groups: those visual meshes move to group 3 (not drawn),
+          those collision geoms to group 4 (drawn, Panda white / pedestal grey); contacts do not use groups.
+        - no multisampling (robosuite's framebuffer has 4x MSAA) and a framebuffer of the image's size
+          (robosuite's is 640x480): MuJoCo's ``vis.quality.offsamples`` and ``vis.global_.off*``.
+        - no mirrored reflection pass (``mjRND_REFLECTION`` off: the floor's reflectance is 0.01).
+        """
+        m = self.model
+        context = self.env.sim._render_context_offscreen
+        arm = (self.robot.robot_model.naming_prefix, self.robot.robot_model.base.naming_prefix)
+        keep = tuple(self.robot.robot_model.naming_prefix + link for link in _KEEP_VISUAL)
+        for g in range(m.ngeom):
+            name = m.geom(g).name
+            body = m.body(m.geom_bodyid[g]).name
+            if not name.startswith(arm) or body in keep:
+                continue
+            if m.geom_group[g] == 1 and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                m.geom_group[g] = _HIDDEN_GROUP
+            elif m.geom_group[g] == 0:
+                m.geom_group[g] = _PROXY_GROUP
+                m.geom_rgba[g] = _ARM_RGBA if name.startswith(arm[0]) else _MOUNT_RGBA
+        context.vopt.geomgroup[_HIDDEN_GROUP] = 0
+        context.vopt.geomgroup[_PROXY_GROUP] = 1  # robosuite's resets only set groups 0 and 1
+        context.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0  # robosuite only touches the segmentation flags
+        m.vis.quality.offsamples = 0
+        m.vis.global_.offwidth = m.vis.global_.offheight = self.image_size
+        context.gl_ctx.make_current()
+        context.con.free()  # rebuild the MuJoCo render context with the new framebuffer (as robosuite resizes it)
+        context.con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, context.con)
 
     @property
     def arm_controller(self):
@@ -442,10 +502,11 @@ class DoorEnv(SimEnv):
         terminate_on_success: bool = False,
         seed: int | None = None,
         reflections: bool = True,
+        camera_quality: str = "fast",
         device=None,
     ):
         sim = DoorSim(
             image_size=image_size, camera=camera, horizon=horizon, terminate_on_success=terminate_on_success,
-            reflections=reflections,
+            reflections=reflections, camera_quality=camera_quality,
         )
         super().__init__(sim, seed=seed, device=device)
