@@ -186,11 +186,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     _refuse_existing(out, args.overwrite)
     metrics, _ = _write_staged(out, lambda staging: evaluate(
         args.model, args.demos, staging, failures=args.failures, device=args.device, distance=args.distance,
-        allow_resize=args.allow_resize, novelty_weight=args.novelty_weight, rollouts=args.rollouts,
+        allow_resize=args.allow_resize, novelty_weight=args.novelty_weight, novelty=args.novelty, rollouts=args.rollouts,
         rollout_horizon=args.rollout_horizon,
     ))
     keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures",
-            "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_spearman_raw",
+            "novelty", "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_spearman_raw",
             "offdemo_away_rewarded", "offdemo_n_states")
     print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
     return 0
@@ -207,8 +207,13 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
     p.add_argument(
         "--novelty-weight", type=float,
-        help="w of the novelty-discounted progress p - w*max(0, ln(e/e_ref)) (ours; default 2 for models that carry "
-        "recon_ref; 0 = the paper's Eq. (1) alone)",
+        help="w of the novelty-discounted progress p - w*max(0, ln(e/e_ref)) (ours; default 2 for --novelty recon, "
+        "1 for demo; 0 = the paper's Eq. (1) alone)",
+    )
+    p.add_argument(
+        "--novelty", default="recon", choices=["recon", "demo"],
+        help="how novelty e is measured (ours): recon = the autoencoder's reconstruction error, demo = the image "
+        "distance to the nearest demo frame",
     )
     p.add_argument(
         "--rollouts", type=int,

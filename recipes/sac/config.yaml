@@ -13,6 +13,7 @@ experiment: default      # runs go to <runs_dir>/<experiment>/<task>/<reward>/se
 runs_dir: runs           # relative paths are relative to the directory the command ran in (no hydra.job.chdir)
 reward_model: null       # checkpoint (file or folder) of `tvr-rl train`, required for reward=dense
 reward_mode: batched     # reward=dense: batched (once per collected batch, images dropped after) | step (inside the env, every step)
+novelty: null            # reward=dense: the novelty measure (ours): null/recon (reconstruction error) | demo (distance to the demo frames)
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)
 logger: csv              # csv (always written) | wandb (CSV + wandb mirror) | tensorboard (CSV + event files)
 resume: true             # true: an existing run with a checkpoint continues; false: an existing run is an error

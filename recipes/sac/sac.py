@@ -104,6 +104,8 @@ def config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
     for key in keys:
         name = f"{prefix}{key}"
         a, b = old.get(key), new.get(key)
+        if key not in old and b is None:
+            continue  # a key added since the run started, at its neutral default (null)
         if isinstance(a, dict) and isinstance(b, dict):
             out += config_changes(a, b, f"{name}.")
         elif a != b:
@@ -157,6 +159,7 @@ def main(cfg: DictConfig) -> None:
     env_options = dict(
         reward_model=reward_model,
         novelty_weight=cfg.novelty_weight,
+        novelty=cfg.novelty,
         reward_mode=cfg.reward_mode,
         image_size=cfg.env.image_size,
         horizon=cfg.env.horizon,
@@ -167,7 +170,8 @@ def main(cfg: DictConfig) -> None:
     eval_env = make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched_reward = (
-        make_batched_reward(cfg.task, reward_model, novelty_weight=cfg.novelty_weight, device=cfg.device)
+        make_batched_reward(cfg.task, reward_model, novelty_weight=cfg.novelty_weight, novelty=cfg.novelty,
+                            device=cfg.device)
         if cfg.reward == "dense" and cfg.reward_mode == "batched"
         else None
     )

@@ -135,9 +135,11 @@ def _trajectory(
     source: str,
     distance: str,
     novelty_weight: float = 0.0,
+    novelty: str = "recon",
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    p = progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight).double().numpy()
+    p = progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight,
+                            novelty=novelty).double().numpy()
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
@@ -262,6 +264,7 @@ def evaluate(
     tolerance: float = 0.0,
     allow_resize: bool = False,
     novelty_weight: float | None = None,
+    novelty: str = "recon",
     rollouts: int | None = None,
     rollout_horizon: int | None = None,
 ) -> dict[str, Any]:
@@ -280,6 +283,8 @@ def evaluate(
         distance: ``d`` of Eq. (1), ``"l2"`` or ``"cosine"``.
         tolerance: a drop of p by at most this much still counts as monotone (``monotonicity``).
         allow_resize: evaluate on demos whose images differ in size from the model's (it resizes them).
+        novelty: the novelty measure (ours): ``"recon"`` (reconstruction error) or ``"demo"`` (image distance to
+            the nearest demo frame, :mod:`tvr_rl.rewards.demo_distance`).
         novelty_weight: w of the novelty-discounted progress (ours; :func:`tvr_rl.rewards.progress.progress`);
             ``None`` takes :data:`~tvr_rl.rewards.progress.DEFAULT_NOVELTY_WEIGHT` for checkpoints that carry
             ``recon_ref`` and 0 (Eq. (1) alone) for older ones; 0 scores the paper's reward.
@@ -315,7 +320,7 @@ def evaluate(
     ckpt = load_checkpoint(ckpt_path, map_location="cpu")
     step = int(ckpt.get("step", 0))
     net, anchors = load_model(ckpt_path, device=device)
-    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path)
+    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
 
     loaded = [(*item, "demos") for item in _load_trajectories(demos)]
     if failures is not None:
@@ -328,7 +333,8 @@ def evaluate(
 
         check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
     trajectories = [
-        _trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight) for name, demo, meta, src in loaded
+        _trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight, novelty)
+        for name, demo, meta, src in loaded
     ]
 
     ours = [traj for traj in trajectories if traj.source == "demos"]
@@ -376,7 +382,7 @@ def evaluate(
     if rollouts is not None:
         metrics.update(
             _offdemo(net, anchors, task, int(rollouts), rollout_horizon, loaded[0][2].get("env_options", {}),
-                     distance, novelty_weight, out_dir)
+                     distance, novelty_weight, out_dir, novelty)
         )
 
     metrics.update(
@@ -387,6 +393,7 @@ def evaluate(
             "distance": distance,
             "tolerance": tolerance,
             "novelty_weight": novelty_weight,
+            "novelty": novelty,
             "demos": str(demos),
             "failures": None if failures is None else str(failures),
             "figures": {
@@ -402,7 +409,8 @@ def evaluate(
     return metrics
 
 
-def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novelty_weight, out_dir: Path) -> dict:
+def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novelty_weight, out_dir: Path,
+             novelty: str = "recon") -> dict:
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
     from tvr_rl.rewards import offdemo
 
@@ -410,7 +418,7 @@ def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novel
     runs = offdemo.offdemo_rollouts(
         task, rollouts, image_size=int(net.config["image_size"]), horizon=horizon, env_options=options
     )
-    scores = offdemo.score_rollouts(net, anchors, runs, distance=distance, novelty_weight=novelty_weight)
+    scores = offdemo.score_rollouts(net, anchors, runs, distance=distance, novelty_weight=novelty_weight, novelty=novelty)
     scale = float(latent_distance(anchors["h_0"], anchors["h_g"], distance))
     result = offdemo.offdemo_metrics(scores, scale)
     result.update(

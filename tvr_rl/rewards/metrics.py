@@ -179,6 +179,7 @@ def progress_along_demo(
     distance: str = "l2",
     batch_size: int = 64,
     novelty_weight: float = 0.0,
+    novelty: str = "recon",
 ) -> torch.Tensor:
     """Learned progress p (Eq. (1)) of every observation of a demo: ``[T + 1]`` on the CPU.
 
@@ -190,7 +191,8 @@ def progress_along_demo(
         distance: ``"l2"`` or ``"cosine"``.
         batch_size: observations embedded per forward pass.
         novelty_weight: w of the novelty-discounted progress (:func:`tvr_rl.rewards.progress.progress`; needs
-            ``anchors["recon_ref"]``); 0 is Eq. (1) alone.
+            ``anchors["recon_ref"]``, or ``["demo_ref"]`` with ``novelty="demo"``); 0 is Eq. (1) alone.
+        novelty: the novelty measure, ``"recon"`` or ``"demo"`` (:func:`tvr_rl.rewards.demo_distance.novelty_embedder`).
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -199,7 +201,9 @@ def progress_along_demo(
     frames = demo_observations(demo, model.static_keys)
     was_training = model.training
     model.eval()
-    embed = model.embed_with_recon_error if novelty_weight else model.embed
+    from tvr_rl.rewards.demo_distance import novelty_embedder
+
+    embed, ref = novelty_embedder(model, anchors, novelty) if novelty_weight else (model.embed, None)
     try:
         out = [embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(batch_size)]
     finally:
@@ -208,5 +212,5 @@ def progress_along_demo(
         return progress(torch.cat(out), h_0, h_g, distance).cpu()  # Eq. (1)
     h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
     return progress(
-        h, h_0, h_g, distance, recon_error=err, recon_ref=anchors.get("recon_ref"), novelty_weight=novelty_weight
+        h, h_0, h_g, distance, recon_error=err, recon_ref=ref, novelty_weight=novelty_weight
     ).cpu()

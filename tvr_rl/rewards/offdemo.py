@@ -197,6 +197,7 @@ def score_rollouts(
     *,
     distance: str = "l2",
     novelty_weight: float = 0.0,
+    novelty: str = "recon",
     batch_size: int = 64,
 ) -> dict[str, np.ndarray]:
     """Every visited state of ``rollouts`` scored: one flat array per column, ``[sum of T_i + 1]``.
@@ -205,7 +206,8 @@ def score_rollouts(
     scored: Eq. (1), minus ``novelty_weight`` times the novelty), ``p_eq1`` (Eq. (1) alone), ``progress_gt``,
     ``progress_raw`` (unclipped),
     ``distance_reward`` (``1 - ||x_t - x_g|| / ||x_0 - x_g||`` with ``x_0`` the rollout's start), ``d_goal`` /
-    ``d_start`` (latent distance to ``h_g`` / ``h_0``), ``norm`` (``||h||``) and ``recon_error`` (the
+    ``d_start`` (latent distance to ``h_g`` / ``h_0``), ``norm`` (``||h||``) and ``recon_error`` (the novelty
+    measure's error: with ``novelty="demo"`` the distance to the nearest demo frame, else
     autoencoder's per-image MSE).
     """
     device = next(model.parameters()).device
@@ -213,20 +215,22 @@ def score_rollouts(
     names = ("rollout", "policy", "t", "p", "p_eq1", "progress_gt", "progress_raw", "distance_reward", "d_goal",
              "d_start", "norm", "recon_error")
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
+    from tvr_rl.rewards.demo_distance import novelty_embedder
+
+    embed, ref = novelty_embedder(model, anchors, novelty if "demo_ref" in anchors else "recon")
     was_training = model.training
     model.eval()
     try:
         for index, ro in enumerate(rollouts):
             n = len(ro.obs["progress_gt"])
             out = [
-                model.embed_with_recon_error(
+                embed(
                     **{k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
                 )
                 for i in range(0, n, batch_size)
             ]
             h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
-            p = progress(h, h_0, h_g, distance, recon_error=err, recon_ref=anchors.get("recon_ref"),
-                         novelty_weight=novelty_weight)
+            p = progress(h, h_0, h_g, distance, recon_error=err, recon_ref=ref, novelty_weight=novelty_weight)
             dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)
             column = {
                 "rollout": np.full(n, index),

@@ -11,6 +11,12 @@ DISTANCES = ("l2", "cosine")
 DEFAULT_NOVELTY_WEIGHT = 2.0
 """w of the novelty-discounted progress for checkpoints that carry ``recon_ref`` (ours; measured in
 ``docs/results/reward_quality.md``); 0 is the paper's Eq. (1) alone."""
+NOVELTIES = ("recon", "demo")
+"""How novelty is measured (ours): ``recon``, the autoencoder's reconstruction error (reference
+``anchors["recon_ref"]``); ``demo``, the image distance to the nearest demo frame (``anchors["demo_ref"]``,
+:mod:`tvr_rl.rewards.demo_distance`)."""
+NOVELTY_REF_KEY = {"recon": "recon_ref", "demo": "demo_ref"}
+DEFAULT_WEIGHTS = {"recon": DEFAULT_NOVELTY_WEIGHT, "demo": 1.0}
 
 
 def check_novelty_weight(novelty_weight: float) -> float:
@@ -20,17 +26,30 @@ def check_novelty_weight(novelty_weight: float) -> float:
     return float(novelty_weight)
 
 
-def resolve_novelty_weight(novelty_weight: float | None, anchors: dict[str, torch.Tensor], where: Any) -> float:
-    """``None`` -> the default for this checkpoint (``DEFAULT_NOVELTY_WEIGHT`` if it has ``recon_ref``, else 0);
-    a weight > 0 on a checkpoint without ``recon_ref`` is a one-line error."""
-    has_ref = "recon_ref" in anchors
-    if novelty_weight is None:
-        return DEFAULT_NOVELTY_WEIGHT if has_ref else 0.0
+def check_novelty(novelty: str) -> str:
+    if novelty not in NOVELTIES:
+        raise ValueError(f"novelty must be one of {list(NOVELTIES)} (recon: reconstruction error, demo: distance to "
+                         f"the demo frames), got {novelty!r}")
+    return novelty
+
+
+def resolve_novelty_weight(
+    novelty_weight: float | None, anchors: dict[str, torch.Tensor], where: Any, novelty: str = "recon"
+) -> float:
+    """``None`` -> the default for this checkpoint (``DEFAULT_WEIGHTS[novelty]`` if it has the measure's reference,
+    else 0); a weight > 0 on a checkpoint without it is a one-line error."""
+    ref_key = NOVELTY_REF_KEY[check_novelty(novelty)]
+    has_ref = ref_key in anchors
+    if novelty_weight is None and (has_ref or novelty == "recon"):
+        return DEFAULT_WEIGHTS[novelty] if has_ref else 0.0  # checkpoints from before the discount: Eq. (1)
+    novelty_weight = DEFAULT_WEIGHTS[novelty] if novelty_weight is None else novelty_weight
     novelty_weight = check_novelty_weight(novelty_weight)
     if novelty_weight > 0 and not has_ref:
+        fix = ("add it with tvr_rl.rewards.demo_distance.demo_anchors or retrain with `tvr-rl train`" if novelty == "demo"
+               else "retrain it with `tvr-rl train`")
         raise ValueError(
-            f"{where} has no anchors['recon_ref'] (trained before the novelty discount), so novelty_weight="
-            f"{novelty_weight} cannot be applied; retrain it with `tvr-rl train`, or pass novelty_weight=0"
+            f"{where} has no anchors[{ref_key!r}], so novelty={novelty!r} with novelty_weight={novelty_weight} cannot be "
+            f"applied; {fix}, or pass novelty_weight=0"
         )
     return float(novelty_weight)
 

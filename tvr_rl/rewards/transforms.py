@@ -18,7 +18,15 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from tvr_rl.rewards.progress import DISTANCES, check_novelty_weight, latent_distance, progress, resolve_novelty_weight
+from tvr_rl.rewards.progress import (
+    DISTANCES,
+    NOVELTY_REF_KEY,
+    check_novelty,
+    check_novelty_weight,
+    latent_distance,
+    progress,
+    resolve_novelty_weight,
+)
 
 ENV_REWARD_KEY = "env_reward"
 # gamma of the distance baseline per task, so that the reward starts near -1 (recipes pass it).
@@ -119,11 +127,14 @@ class ProgressRewardTransform(_ObservationReward):
         novelty_weight: w of the novelty-discounted progress ``p - w * max(0, ln(e / recon_ref))`` (ours, not the
             paper's; :func:`tvr_rl.rewards.progress.progress`); needs ``embedding`` to write ``"recon_error"`` too
             (``tvr_rl.models.make_novelty_module``) and ``recon_ref``. 0: Eq. (1) alone.
-        recon_ref: the checkpoint's reference reconstruction error (``anchors["recon_ref"]``).
+        recon_ref: the novelty's reference error ``e_ref`` (``anchors["recon_ref"]``, or ``anchors["demo_ref"]`` for
+            the demo-distance novelty, whose module writes ``"demo_error"``).
         chunk_size: most images per forward pass of the encoder (a relabel of a collected batch runs in
             chunks of this size: batched inference at a bounded memory).
 
-    ``from_checkpoint`` takes ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (2) for checkpoints that carry
+    ``from_checkpoint(path, novelty="recon" | "demo", novelty_weight=None)`` picks the novelty measure (ours:
+    ``demo`` is the image distance to the nearest demo frame, :mod:`tvr_rl.rewards.demo_distance`) and takes
+    ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (2) for checkpoints that carry
     ``recon_ref``: off the demos' path Eq. (1) alone ranks states the wrong way (docs/results/reward_quality.md).
 
     Every observation also carries ``"progress"`` ``[1]``, p of that state. The encoder runs in eval
@@ -174,11 +185,14 @@ class ProgressRewardTransform(_ObservationReward):
                 "retrain the model (or use demos whose first and last observations differ)"
             )
         novelty_weight = check_novelty_weight(novelty_weight)
-        if novelty_weight > 0 and (recon_ref is None or "recon_error" not in embedding.out_keys):
+        error_keys = [key for key in ("recon_error", "demo_error") if key in embedding.out_keys]
+        if novelty_weight > 0 and (recon_ref is None or not error_keys):
             raise ValueError(
                 f"novelty_weight={novelty_weight} needs recon_ref and an embedding module that writes 'recon_error' "
-                f"(tvr_rl.models.make_novelty_module); got recon_ref={recon_ref}, out_keys={embedding.out_keys}"
+                "(tvr_rl.models.make_novelty_module) or 'demo_error' (tvr_rl.rewards.demo_distance."
+                f"make_demo_novelty_module); got recon_ref={recon_ref}, out_keys={embedding.out_keys}"
             )
+        self.error_key = error_keys[0] if error_keys else None
         in_keys = [k if isinstance(k, str) else k[0] for k in embedding.in_keys]
         super().__init__(in_keys, out_key)
         self.embedding = embedding.eval()
@@ -189,6 +203,7 @@ class ProgressRewardTransform(_ObservationReward):
         self.task = task
         self.progress_key = progress_key
         self.novelty_weight = float(novelty_weight)
+        self.novelty = "demo" if self.error_key == "demo_error" else "recon"
         self.chunk_size = int(chunk_size)
         self.register_buffer("recon_ref", torch.as_tensor(1.0 if recon_ref is None else recon_ref, dtype=torch.float32))
 
@@ -196,16 +211,23 @@ class ProgressRewardTransform(_ObservationReward):
     def from_checkpoint(cls, path: str | os.PathLike, device=None, **options) -> ProgressRewardTransform:
         """Build the transform from a ``tvr-rl train`` checkpoint (file or directory)."""
         from tvr_rl.models import make_embedding_module, make_novelty_module
+        from tvr_rl.rewards.demo_distance import frames_from_anchors, make_demo_novelty_module
         from tvr_rl.training import load_checkpoint, load_model
         from tvr_rl.training.checkpoint import checkpoint_task
 
         model, anchors = load_model(path, device=device or "cpu")
         task = options.pop("task", None) or checkpoint_task(load_checkpoint(path)["config"])
-        weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path)
-        module = make_novelty_module(model) if weight > 0 else make_embedding_module(model)
+        novelty = check_novelty(options.pop("novelty", None) or "recon")
+        weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path, novelty)
+        if weight == 0:
+            module = make_embedding_module(model)
+        elif novelty == "recon":
+            module = make_novelty_module(model)
+        else:
+            module = make_demo_novelty_module(model, frames_from_anchors(anchors))
         transform = cls(
             module, anchors["h_0"], anchors["h_g"], task=task, novelty_weight=weight,
-            recon_ref=anchors.get("recon_ref"), **options,
+            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]), **options,
         )
         return transform if device is None else transform.to(device)
 
@@ -233,7 +255,8 @@ class ProgressRewardTransform(_ObservationReward):
     def _progress_flat(self, inputs: TensorDictBase) -> torch.Tensor:
         out = self.embedding(inputs.to(self.h_0.device))
         return progress(
-            out["embedding"], self.h_0, self.h_g, self.distance, recon_error=out.get("recon_error", None),
+            out["embedding"], self.h_0, self.h_g, self.distance,
+            recon_error=out.get(self.error_key, None) if self.error_key else None,
             recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
         )
 

@@ -92,11 +92,16 @@ class BatchedReward:
 
 
 def make_batched_reward(
-    task: str, reward_model: str | os.PathLike, *, novelty_weight: float | None = None, device: str = "cpu"
+    task: str,
+    reward_model: str | os.PathLike,
+    *,
+    novelty_weight: float | None = None,
+    novelty: str | None = None,
+    device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
     return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
-                                               novelty_weight=novelty_weight))
+                                               novelty_weight=novelty_weight, novelty=novelty))
 
 
 def base_env_options(
@@ -129,6 +134,7 @@ def make_environment(
     *,
     reward_model: str | os.PathLike | None = None,
     novelty_weight: float | None = None,
+    novelty: str | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -145,6 +151,8 @@ def make_environment(
         reward_model: checkpoint of ``tvr-rl train`` for ``dense``.
         novelty_weight: ``dense`` only: w of the novelty-discounted progress (ours; ``None``: 2 for checkpoints
             with ``recon_ref``, see :class:`~tvr_rl.rewards.ProgressRewardTransform`); 0 is the paper's Eq. (1).
+        novelty: ``dense`` only: how novelty is measured (ours): ``"recon"`` (``None``, the autoencoder's
+            reconstruction error) or ``"demo"`` (the image distance to the nearest demo frame).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -181,7 +189,7 @@ def make_environment(
         base: EnvBase = make_env(task, **options)
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
-    dense_options = {"novelty_weight": novelty_weight} if reward == "dense" else {}
+    dense_options = {"novelty_weight": novelty_weight, "novelty": novelty} if reward == "dense" else {}
     reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
     batched = reward == "dense" and reward_mode == "batched"
     keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS

@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.objectives.temporal import TemporalVariantLoss
+from tvr_rl.rewards.demo_distance import demo_anchors
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
@@ -319,7 +320,11 @@ def train(
                 "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(),
                 "rng": rng_state(),
-                "anchors": {**compute_anchors(model, demo_list), "recon_ref": reference_recon_error(model, pairs)},
+                "anchors": {
+                    **compute_anchors(model, demo_list),
+                    "recon_ref": reference_recon_error(model, pairs),
+                    **demo_anchors(model, demo_list, pairs),  # the demo-distance novelty (ours)
+                },
                 "metrics": metrics,
                 "elapsed_s": elapsed,
             },

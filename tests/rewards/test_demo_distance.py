@@ -1,0 +1,79 @@
+"""The demo-distance novelty (ours): image distance to the nearest demo frame, in the checkpoint and the reward."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs import TransformedEnv
+
+from tvr_rl.demos import load_demos
+from tvr_rl.envs import make_env
+from tvr_rl.rewards import ProgressRewardTransform, progress
+from tvr_rl.rewards.demo_distance import DemoDistance, demo_anchors, demo_frames, frames_from_anchors
+from tvr_rl.sampling import load_pairs
+from tvr_rl.training import load_checkpoint, load_model
+from tvr_rl.training.checkpoint import save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def demo_checkpoint(smoke_checkpoint, lap_joint_demos, lap_joint_pairs):
+    """A `tvr-rl train` checkpoint: it carries the demo-distance anchors, the same as demo_anchors computes."""
+    ckpt = load_checkpoint(smoke_checkpoint)
+    model, _ = load_model(smoke_checkpoint)
+    again = demo_anchors(model, load_demos(lap_joint_demos["expert"]), load_pairs(lap_joint_pairs))
+    for key, value in again.items():
+        assert torch.equal(ckpt["anchors"][key], value), key
+    return smoke_checkpoint
+
+
+@pytest.fixture(scope="module")
+def checkpoint_without_demo_anchors(smoke_checkpoint, tmp_path_factory):
+    """A checkpoint from before the demo-distance novelty (its anchors lack the frames and demo_ref)."""
+    ckpt = load_checkpoint(smoke_checkpoint)
+    for key in ("demo_pixels", "demo_depth", "demo_ref"):
+        ckpt["anchors"].pop(key)
+    path = tmp_path_factory.mktemp("old_model") / "checkpoint.pt"
+    save_checkpoint(path, ckpt)
+    return path
+
+
+def test_the_distance_is_zero_on_demo_frames_and_grows_off_them(smoke_checkpoint, lap_joint_demos):
+    model, _ = load_model(smoke_checkpoint)
+    demo = load_demos(lap_joint_demos["expert"])[0]
+    frames = demo_frames([demo], model.static_keys)
+    assert frames["pixels"].shape[0] == demo.shape[0] + 1  # s_0 and every s_{t+1}
+    distance = DemoDistance(model.static_encoder, frames)
+    on = distance(pixels=demo["next", "pixels"], depth=demo["next", "depth"])
+    assert on.shape == demo.shape and torch.equal(on, torch.zeros_like(on))
+    shifted = torch.roll(demo["next", "pixels"][-1], shifts=3, dims=1)  # the seated image moved by 3 pixels
+    off = distance(pixels=shifted, depth=demo["next", "depth"][-1])
+    assert off.shape == () and off > 1e-4
+
+
+def test_anchors_and_the_reward_they_give(demo_checkpoint, lap_joint_pairs):
+    anchors = load_checkpoint(demo_checkpoint)["anchors"]
+    assert {"demo_pixels", "demo_depth", "demo_ref"} <= set(anchors) and anchors["demo_ref"] > 0
+    assert set(frames_from_anchors(anchors)) == {"pixels", "depth"}
+    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty="demo")
+    assert reward.novelty == "demo" and reward.novelty_weight == 1.0 and reward.error_key == "demo_error"
+    env = TransformedEnv(make_env("lap_joint", image_size=64), reward)
+    env.set_seed(0)
+    td = env.rollout(4)
+    # p = Eq. (1) - w * max(0, ln(e / e_ref)), recomputed by hand from the model and the frames
+    model, _ = load_model(demo_checkpoint)
+    nxt = td["next"]
+    with torch.no_grad():
+        h = model.embed(pixels=nxt["pixels"], depth=nxt["depth"])
+    e = DemoDistance(model.static_encoder, frames_from_anchors(anchors))(pixels=nxt["pixels"], depth=nxt["depth"])
+    expected = progress(h, anchors["h_0"], anchors["h_g"]) - torch.log(e / anchors["demo_ref"]).clamp_min(0)
+    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=1e-4, rtol=1e-4)
+
+
+def test_a_checkpoint_without_demo_anchors_is_explained(checkpoint_without_demo_anchors):
+    old = checkpoint_without_demo_anchors
+    with pytest.raises(ValueError, match=r"no anchors\['demo_ref'\].*demo_anchors"):
+        ProgressRewardTransform.from_checkpoint(old, novelty="demo")
+    with pytest.raises(ValueError, match="novelty must be one of"):
+        ProgressRewardTransform.from_checkpoint(old, novelty="pixels")
+    plain = ProgressRewardTransform.from_checkpoint(old, novelty="demo", novelty_weight=0)
+    assert plain.novelty_weight == 0.0  # the paper's Eq. (1): no frames needed
