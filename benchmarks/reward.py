@@ -32,8 +32,8 @@ from torchrl.collectors import Collector
 
 from tvr_rl.envs import make_env
 from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
-from tvr_rl.rl import BatchedReward, make_environment
 from tvr_rl.rewards import ProgressRewardTransform
+from tvr_rl.rl import BatchedReward, make_environment
 from tvr_rl.training.checkpoint import FORMAT_VERSION, save_checkpoint
 
 

@@ -1,6 +1,6 @@
 """The whole pipeline on the lap joint at small scale, on a CPU: the README's main command.
 
-    python recipes/quickstart.py [--out quickstart] [--seeds 2] [--sac-frames 4000]
+    python recipes/quickstart.py [--out quickstart] [--seeds 1] [--sac-frames 10000] [--jobs 2]
 
 Stages (each one is skipped on a rerun when its output is complete, so a killed quickstart resumes):
 
@@ -8,8 +8,8 @@ Stages (each one is skipped on a rerun when its output is complete, so a killed 
 2. tvfs       tvr-rl sample: the paper's TVFS (I=50, N=5, K=10) around the 2 demos
 3. train      tvr-rl train: the representation (``--train-preset``, smoke by default)
 4. evaluate   tvr-rl evaluate: VOC / AUROC, the paper's progress figures, off-demo rollouts (reward landscape)
-5. sac        recipes/sac/sac.py: dense, distance and sparse rewards x ``--seeds`` seeds, short runs
-6. plot       tvr-rl plot: success rate vs env steps per reward, summary table
+5. sac        recipes/sac/sac.py: dense, distance and sparse rewards x ``--seeds`` seeds, short runs, ``--jobs`` at a time
+6. plot       tvr-rl plot: final ground-truth progress and success rate vs env steps per reward, summary tables
 7. report     <out>/report/index.md linking every figure and table
 
 Everything goes under ``--out``; the SAC runs under ``<out>/runs/quickstart/``.
@@ -58,6 +58,27 @@ def demos_stage(out: Path) -> dict[str, Path]:
     return paths
 
 
+def run_parallel(jobs: list[tuple[list[str], Path]], n: int) -> None:
+    """Run the SAC commands ``n`` at a time (one torch thread each); a job's ``done`` marker once it succeeds."""
+    pending, running = list(jobs), []
+    while pending or running:
+        while pending and len(running) < n:
+            cmd, run_dir = pending.pop(0)
+            running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL), cmd, run_dir))
+        time.sleep(0.5)
+        for job in list(running):
+            proc, cmd, run_dir = job
+            if proc.poll() is None:
+                continue
+            running.remove(job)
+            if proc.returncode != 0:
+                for other, *_ in running:
+                    other.wait()
+                raise subprocess.CalledProcessError(proc.returncode, cmd)
+            (run_dir / "done").write_text("ok\n")
+            print(f"sac done: {run_dir.relative_to(run_dir.parents[3])}", flush=True)
+
+
 def dataset_done(path: Path) -> bool:
     """A complete TVFS dataset of this tvr_rl's format (an older format is resampled)."""
     try:
@@ -70,10 +91,11 @@ def dataset_done(path: Path) -> bool:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="quickstart", help="where everything goes")
-    parser.add_argument("--seeds", type=int, default=2, help="SAC seeds per reward")
-    parser.add_argument("--sac-frames", type=int, default=4000, help="env steps per SAC run")
+    parser.add_argument("--seeds", type=int, default=1, help="SAC seeds per reward")
+    parser.add_argument("--sac-frames", type=int, default=10000, help="env steps per SAC run")
     parser.add_argument("--train-preset", default="smoke", choices=["smoke", "default"], help="representation budget")
     parser.add_argument("--workers", type=int, default=1, help="TVFS worker processes")
+    parser.add_argument("--jobs", type=int, default=2, help="SAC runs at a time (one core each)")
     args = parser.parse_args()
     out = Path(args.out).resolve()
     start = time.perf_counter()
@@ -103,6 +125,7 @@ def main() -> int:
         evaluate(model, demos["inexpert"], reports / "reward_inexpert", failures=demos["failing"])
 
     runs = out / "runs"
+    jobs = []
     for reward in REWARDS:
         for seed in range(args.seeds):
             run_dir = runs / "quickstart" / TASK / reward / f"seed_{seed}"
@@ -114,13 +137,15 @@ def main() -> int:
             ]
             if reward == "dense":
                 cmd.append(f"reward_model={model}")
-            subprocess.run(cmd, check=True)
-            (run_dir / "done").write_text("ok\n")
+            jobs.append((cmd, run_dir))
+    run_parallel(jobs, args.jobs)
 
-    if stage("plot: success rate vs env steps", False):
+    if stage("plot: success rate and final ground-truth progress vs env steps", False):
         from tvr_rl.analysis import plot_runs
 
         plot_runs(runs / "quickstart", reports / "sac")
+        plot_runs(runs / "quickstart", reports / "sac_progress", metric="progress_gt_final")
+        plot_runs(runs / "quickstart", reports / "sac_progress_max", metric="progress_gt_max")
 
     write_report(reports, time.perf_counter() - start)
     print(f"\nreport: {reports / 'index.md'}  ({(time.perf_counter() - start) / 60:.1f} min)")
@@ -160,6 +185,19 @@ def write_report(reports: Path, seconds: float) -> None:
         "![the learned reward against ground-truth progress on off-demo states](reward/reward_landscape.png)",
         "",
         "## SAC: dense vs distance vs sparse rewards",
+        "",
+        "Short runs (`--sac-frames` env steps each; the comparison itself is `preset=cpu`, 50k steps, "
+        "docs/results/lap_joint_sac.md). Ground truth moves long before the success rate does: the best progress "
+        "reached in an evaluation episode (1 = seated, 0 = no closer than the start, rotation counted), then the "
+        "progress at the episode's end.",
+        "",
+        "![best ground-truth progress in an episode against env steps](sac_progress_max/curves.png)",
+        "",
+        _embedded_summary(reports / "sac_progress_max" / "summary.md"),
+        "",
+        "![final ground-truth progress against env steps](sac_progress/curves.png)",
+        "",
+        _embedded_summary(reports / "sac_progress" / "summary.md"),
         "",
         "![success rate against env steps](sac/curves.png)",
         "",
