@@ -188,7 +188,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
     def _setup_fast_camera(self) -> None:
         """Cheaper rendering (``camera_quality="fast"``); only visual fields of the model change, not physics.
 
-        Measured alone on the 64 px render (CPU time, Mesa's software EGL; ``docs/tasks/door.md``):
+        CPU time of one 64 px render with Mesa's software EGL (``docs/tasks/door.md``): 52.7 ms ("full"); each
+        change below alone 28.1, 28.7 (no MSAA), 49.3 (buffer size), 40.7 ms (no reflection); all of them 8.1 ms.
 
         - the arm below the wrist (links 0-5) and the pedestal are drawn with their collision geoms
           (convex hulls of 200-300 triangles, link1's of 12.5k; the pedestal a cylinder and two boxes) instead
