@@ -414,7 +414,8 @@ def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novel
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
     from tvr_rl.rewards import offdemo
 
-    options = {k: v for k, v in env_options.items() if k in ("clearance",)}
+    # The task's settings that change what the camera sees or the physics, as the demos were recorded.
+    options = {k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections")}
     runs = offdemo.offdemo_rollouts(
         task, rollouts, image_size=int(net.config["image_size"]), horizon=horizon, env_options=options
     )

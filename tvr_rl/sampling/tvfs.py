@@ -136,6 +136,9 @@ def _load_demos(
     demos = []
     for i, (path, meta) in enumerate(zip(paths, metas, strict=True)):
         options = dict(meta["env_options"])
+        if meta.get("task") == "door" and options.get("camera", True):
+            # Door demos recorded before camera_quality existed were rendered the "full" way: branch them alike.
+            options.setdefault("camera_quality", "full")
         replay = False
         if image_size is not None and (options.get("image_size") != image_size or not options.get("camera", True)):
             options["image_size"] = int(image_size)
