@@ -59,8 +59,30 @@ RESUMABLE_CHANGES = set(
 )
 
 
+def _dotted_keys(node: dict, prefix: str = "") -> set[str]:
+    out = set()
+    for key, value in node.items():
+        out.add(f"{prefix}{key}")
+        if isinstance(value, dict):
+            out |= _dotted_keys(value, f"{prefix}{key}.")
+    return out
+
+
+def check_known_keys(cfg: DictConfig) -> None:
+    """Every key is one that config.yaml declares: ``+optim.learning_rate=0.1`` would add a key nothing reads."""
+    known = _dotted_keys(OmegaConf.to_container(OmegaConf.load(Path(__file__).with_name("config.yaml"))))
+    given = _dotted_keys({k: v for k, v in OmegaConf.to_container(cfg).items() if k != "hydra"})
+    unknown = sorted(k for k in given - known if not any(k.startswith(f"{w}.") for w in ("wandb",)))
+    if unknown:
+        raise ValueError(
+            f"unknown config keys {unknown}: nothing reads them (a '+' override adds a key); see recipes/sac/config.yaml "
+            "for the keys and fix the spelling"
+        )
+
+
 def check_config(cfg: DictConfig) -> None:
     """Fail early, naming the bad value and the fix."""
+    check_known_keys(cfg)
     if cfg.task not in TASKS:
         raise ValueError(f"task={cfg.task!r} is not a task; valid tasks: {sorted(TASKS)}")
     if cfg.reward not in REWARDS:

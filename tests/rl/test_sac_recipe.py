@@ -51,6 +51,10 @@ def test_unknown_key_fails(tmp_path):
     result = run_recipe("preset=smoke", "optim.learning_rate=1e-3", f"runs_dir={tmp_path}", cwd=tmp_path)
     assert result.returncode != 0
     assert "learning_rate" in result.stderr
+    # '+' adds a key that nothing reads: refused before anything runs
+    result = run_recipe("preset=smoke", "+optim.learning_rate=0.1", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0 and "unknown config keys ['optim.learning_rate']" in result.stderr
+    assert not (tmp_path / "smoke" / "lap_joint" / "distance" / "seed_0" / "config.yaml").exists()
 
 
 def test_dense_without_reward_model_fails(tmp_path):

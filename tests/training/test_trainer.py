@@ -147,3 +147,22 @@ def test_loss_decreases_on_real_tvfs_pairs(tmp_path, lap_joint_pairs, lap_joint_
     )
     assert len(losses) == 40
     assert sum(losses[-5:]) / 5 < 0.5 * sum(losses[:5]) / 5
+
+
+def test_train_refuses_mismatched_inputs(lap_joint_pairs, lap_joint_demos, tmp_path):
+    """A dataset of another image size than the demos, and a resume with other demos: one-line errors."""
+    import pytest
+
+    from tvr_rl.demos.collect import record_demos
+    from tvr_rl.training import train
+
+    small = tmp_path / "demos32"
+    record_demos("lap_joint", "expert", small, episodes=1, seed=3, env_options={"image_size": 32}, progress=False)
+    with pytest.raises(ValueError, match=r"has 64x64 'pixels' but demo 0 of .* has 32x32"):
+        train(lap_joint_pairs, small, tmp_path / "m32", preset="smoke", iterations=1, batch_size=4, progress=False)
+    out = tmp_path / "model"
+    train(lap_joint_pairs, lap_joint_demos["expert"], out, preset="smoke", iterations=1, batch_size=4, progress=False)
+    other = tmp_path / "other_demos"
+    record_demos("lap_joint", "expert", other, episodes=1, seed=4, env_options={"image_size": 64}, progress=False)
+    with pytest.raises(ValueError, match="was trained with other demos"):
+        train(lap_joint_pairs, other, out, preset="smoke", iterations=2, batch_size=4, progress=False)

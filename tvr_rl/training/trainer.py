@@ -28,6 +28,7 @@ from tvr_rl.rewards.demo_distance import demo_anchors
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
+    demo_endpoints,
     load_checkpoint,
     reference_recon_error,
     rng_state,
@@ -145,6 +146,34 @@ def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[Tensor
             f"{Path(data_dir) / 'pairs'} lacks {missing} (has {sorted(map(str, have))}); pick modalities the data holds"
         )
     return pairs.select(*need), meta
+
+
+def _check_image_sizes(pairs, demos, keys, data_dir, demos_src) -> None:
+    """The TVFS pairs and the demos must share the image size: the anchors come from the demos' images."""
+    for key in keys:
+        data_shape = tuple(pairs.get(key).shape[1:3])
+        for i, demo in enumerate(demos):
+            demo_shape = tuple(demo.get(key).shape[1:3])
+            if demo_shape != data_shape:
+                raise ValueError(
+                    f"the dataset {data_dir} has {data_shape[0]}x{data_shape[1]} {key!r} but demo {i} of {demos_src} has "
+                    f"{demo_shape[0]}x{demo_shape[1]}; train on the demos the dataset was sampled from (or resample it "
+                    "from these demos)"
+                )
+
+
+def demos_digest(demos: Sequence[TensorDictBase], keys: Sequence[str]) -> str:
+    """A fingerprint of the demos the anchors come from (their lengths and first and last images)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for demo in demos:
+        digest.update(str(int(demo.shape[0])).encode())
+        first, last = demo_endpoints(demo, keys)
+        for key in keys:
+            digest.update(first[key].contiguous().numpy().tobytes())
+            digest.update(last[key].contiguous().numpy().tobytes())
+    return digest.hexdigest()
 
 
 def _load_demos(demos: str | os.PathLike | Sequence[TensorDictBase]) -> list[TensorDictBase]:
@@ -285,7 +314,9 @@ def train(
             f"pass a batch size <= {pairs.shape[0]} or sample more pairs"
         )
     demo_list = _load_demos(demos)
+    _check_image_sizes(pairs, demo_list, model.static_keys, data_dir, demos)
     config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
+    config["demos_digest"] = demos_digest(demo_list, model.static_keys)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
 
     step, elapsed = 0, 0.0
@@ -293,6 +324,18 @@ def train(
     if resume and ckpt_path.is_file():
         ckpt = load_checkpoint(ckpt_path, map_location=dev)
         changed = {k: (ckpt["config"][k], config[k]) for k in _RESUME_FIXED if ckpt["config"].get(k) != config[k]}
+        old_data = (ckpt["config"].get("data_meta") or {}).get("checksum")
+        if old_data is not None and old_data != (meta or {}).get("checksum"):
+            raise ValueError(
+                f"{ckpt_path} was trained on another dataset (checksum {old_data[:12]}…, {data_dir} has "
+                f"{str((meta or {}).get('checksum'))[:12]}…); pass its dataset, another out_dir, or resume=False (--restart)"
+            )
+        old_demos = ckpt["config"].get("demos_digest")
+        if old_demos is not None and old_demos != config["demos_digest"]:
+            raise ValueError(
+                f"{ckpt_path} was trained with other demos than {demos} (their anchors differ); pass the same demos, "
+                "another out_dir, or resume=False (--restart)"
+            )
         if changed:
             raise ValueError(
                 f"{ckpt_path} was trained with other settings {{option: (checkpoint, now)}} = {changed}; "
