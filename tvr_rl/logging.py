@@ -23,6 +23,7 @@ Examples:
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import platform
@@ -37,6 +38,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from tvr_rl.io import atomic_write
 
 LOGGERS = ("csv", "wandb", "tensorboard")
 PACKAGES = (
@@ -118,9 +121,7 @@ def write_meta(run_dir: str | os.PathLike, *, command: Sequence[str] | None = No
     }
     meta["launches"].append(launch)
     meta.update({k: launch[k] for k in ("git_commit", "packages", "command")})
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(meta, indent=2))
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(meta, indent=2), fsync=False)
     return meta
 
 
@@ -171,12 +172,11 @@ class CSVSink:
         self._file.close()
         rows = self.rows()
         kept = [row for row in rows if row.get(column) not in (None, "") and float(row[column]) <= value]
-        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self.columns)
-            writer.writeheader()
-            writer.writerows(kept)
-        os.replace(tmp, self.path)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=self.columns)
+        writer.writeheader()
+        writer.writerows(kept)
+        atomic_write(self.path, text.getvalue())
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=self.columns)
         return len(rows) - len(kept)

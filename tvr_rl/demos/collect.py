@@ -12,8 +12,9 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from tvr_rl.demos.policies import make_policy
-from tvr_rl.demos.storage import demo_success, record_demo, save_demo, write_json_atomic
+from tvr_rl.demos.storage import demo_success, record_demo, save_demo
 from tvr_rl.envs import make_env
+from tvr_rl.io import write_json_atomic
 
 
 def record_demos(

@@ -27,6 +27,8 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from tvr_rl.io import write_json_atomic
+
 FORMAT_VERSION = 1
 META_FIELDS = ("format_version", "task", "env_options", "seed", "policy", "success", "length")
 
@@ -49,23 +51,6 @@ def record_demo(env, policy: Callable[[TensorDictBase], TensorDictBase], *, max_
 def demo_success(demo: TensorDictBase) -> bool:
     """Whether the task was achieved at any step of the demo (ground truth)."""
     return bool(demo.get(("next", "success")).any())
-
-
-def write_json_atomic(path: Path, payload: dict[str, Any], *, fsync: bool = True) -> None:
-    """Write ``payload`` to ``path`` so that a reader sees the old file or the new one, never half.
-
-    ``fsync=False`` skips forcing the file to disk before the rename (for markers of data that is
-    itself only in the page cache: a killed process keeps both, a power loss neither).
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2, sort_keys=True)
-        f.write("\n")
-        if fsync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def save_demo(demo: TensorDictBase, path: str | os.PathLike, *, metadata: dict[str, Any]) -> Path:

@@ -21,7 +21,6 @@ import io
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from tvr_rl.io import atomic_write
 from tvr_rl.rewards.metrics import (
     auroc,
     correlation_with_ground_truth,
@@ -62,15 +62,7 @@ class Trajectory:
 # ---- files ---------------------------------------------------------------------------------------------------------
 def _write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never half."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a report is meant to be read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, data, fsync=False)
 
 
 def _json_safe(value: Any) -> Any:

@@ -22,7 +22,7 @@ from typing import Any
 import torch
 from torchrl.data import ReplayBuffer
 
-from tvr_rl.demos.storage import write_json_atomic
+from tvr_rl.io import write_json_atomic
 from tvr_rl.training.checkpoint import rng_state, set_rng_state
 
 FORMAT_VERSION = 1

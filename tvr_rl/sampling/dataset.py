@@ -42,7 +42,8 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from tvr_rl.demos.storage import check_finite, check_memmap_files, write_json_atomic
+from tvr_rl.demos.storage import check_finite, check_memmap_files
+from tvr_rl.io import write_json_atomic
 
 PAIRS_FORMAT_VERSION = 2
 STORE_NAME = "pairs.partial"

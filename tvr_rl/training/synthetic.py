@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from tvr_rl.demos.storage import write_json_atomic
+from tvr_rl.io import write_json_atomic
 from tvr_rl.sampling.dataset import PAIRS_FORMAT_VERSION
 
 
