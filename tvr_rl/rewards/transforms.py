@@ -167,7 +167,7 @@ class ProgressRewardTransform(_ObservationReward):
         progress_key: str = "progress",
         novelty_weight: float = 0.0,
         recon_ref: torch.Tensor | float | None = None,
-        chunk_size: int = 256,
+        chunk_size: int = 64,
     ):
         if distance not in DISTANCES:
             raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
