@@ -157,8 +157,13 @@ def test_plot_refuses_an_existing_out_and_names_a_misspelt_metric(tmp_path, caps
     assert main(["plot", str(runs), "--out", str(out), "--metric", "succes_rate", "--overwrite"]) == 2
     assert "no 'succes_rate'" in _err(capsys)
     assert (out / "notes.md").is_file()  # a failed --overwrite leaves the old output
+    (out / "runs").mkdir()  # e.g. the committed run folders a report sits beside
+    (out / "runs" / "eval.csv").write_text("kept")
+    (out / "summary.md").write_text("old")
     assert main(["plot", str(runs), "--out", str(out), "--overwrite"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["curves.png", "summary.csv", "summary.md"]
+    # --overwrite replaces what plot writes, and only that: nothing else in --out is lost
+    assert sorted(p.name for p in out.iterdir()) == ["curves.png", "notes.md", "runs", "summary.csv", "summary.md"]
+    assert (out / "runs" / "eval.csv").read_text() == "kept" and (out / "summary.md").read_text() != "old"
     assert str(out / "summary.md") in capsys.readouterr().out
 
 

@@ -50,19 +50,26 @@ def _refuse_existing(out: Path, overwrite: bool) -> None:
 
 
 def _write_staged(out: Path, write: Callable[[Path], object]):
-    """``write(staging)`` into a fresh folder beside ``out``, then put it in ``out``'s place: a failed run
-    leaves ``out`` as it was, and an old ``out`` is removed only once the new one is complete."""
+    """``write(staging)`` into a fresh folder beside ``out``, then move what it wrote into ``out``: a failed run
+    leaves ``out`` as it was, an old file or folder of the same name is replaced only once the new report is
+    complete, and everything else in ``out`` (e.g. the run folders a report sits beside) stays."""
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
         result = write(staging)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.rename(out, old)
+        if not out.exists():
             os.rename(staging, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(staging, out)
+            return result, staging
+        for entry in sorted(staging.iterdir()):
+            target = out / entry.name
+            if target.is_dir() and not target.is_symlink():
+                old = out / f".{entry.name}.old-{os.getpid()}"
+                os.rename(target, old)
+                os.rename(entry, target)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(entry, target)
+        staging.rmdir()
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
