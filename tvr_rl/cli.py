@@ -49,6 +49,20 @@ def _refuse_existing(out: Path, overwrite: bool) -> None:
         raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to replace it")
 
 
+def _move_into(entries: list[Path], out: Path) -> None:
+    """Move each of ``entries`` into ``out`` under its name; an old file or folder of that name is replaced (a
+    folder is set aside first and removed after), everything else in ``out`` stays."""
+    for entry in entries:
+        target = out / entry.name
+        if target.is_dir() and not target.is_symlink():
+            old = out / f".{entry.name}.old-{os.getpid()}"
+            os.rename(target, old)
+            os.rename(entry, target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(entry, target)
+
+
 def _write_staged(out: Path, write: Callable[[Path], object]):
     """``write(staging)`` into a fresh folder beside ``out``, then move what it wrote into ``out``: a failed run
     leaves ``out`` as it was, an old file or folder of the same name is replaced only once the new report is
@@ -60,15 +74,7 @@ def _write_staged(out: Path, write: Callable[[Path], object]):
         if not out.exists():
             os.rename(staging, out)
             return result, staging
-        for entry in sorted(staging.iterdir()):
-            target = out / entry.name
-            if target.is_dir() and not target.is_symlink():
-                old = out / f".{entry.name}.old-{os.getpid()}"
-                os.rename(target, old)
-                os.rename(entry, target)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(entry, target)
+        _move_into(sorted(staging.iterdir()), out)
         staging.rmdir()
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
@@ -254,15 +260,7 @@ def _import_robosuite(args: argparse.Namespace) -> int:
             if created and not any(out.iterdir()):
                 out.rmdir()
             raise
-        for path in paths:
-            target = out / path.name
-            if target.exists():
-                old = out / f".{path.name}.old-{os.getpid()}"
-                os.rename(target, old)
-                os.rename(path, target)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.rename(path, target)
+        _move_into(paths, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     print(json.dumps({"demos": len(paths), "out": str(args.out)}, indent=2))
