@@ -97,3 +97,22 @@ def test_collector_backends():
     except ImportError:
         with pytest.raises(ImportError, match="pip install ray"):
             make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray")
+
+
+def test_the_dense_env_renders_as_the_reward_models_demos_did(tmp_path):
+    """A door model trained on 'full' images gets a 'full' camera in the RL env, whatever the env's default."""
+    from pathlib import Path
+
+    from tvr_rl.training import load_checkpoint
+    from tvr_rl.training.checkpoint import save_checkpoint
+
+    committed = Path(__file__).parents[2] / "docs" / "results" / "models" / "door"
+    ckpt = load_checkpoint(committed)
+    for demo in ckpt["config"]["data_meta"]["config"]["demos"]:
+        demo["env_options"]["camera_quality"] = "full"
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, ckpt)
+    for model, quality in ((committed, "fast"), (path, "full")):
+        env = make_environment("door", "dense", reward_model=model, reward_mode="batched", horizon=2, seed=0)
+        assert env.base_env.sim.camera_quality == quality
+        env.close()

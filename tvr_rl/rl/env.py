@@ -185,6 +185,13 @@ def make_environment(
         horizon=horizon,
         terminate_on_success=terminate_on_success,
     )
+    if reward == "dense" and reward_model is not None and os.path.exists(reward_model):
+        # The camera as the reward model's demos saw it (e.g. the door's camera_quality), not the env's default.
+        from tvr_rl.training.checkpoint import checkpoint_render_options, load_checkpoint
+
+        valid = task_options(task)
+        render = checkpoint_render_options(load_checkpoint(reward_model)["config"])
+        options.update({key: value for key, value in render.items() if key in valid})
     if num_envs == 1:
         base: EnvBase = make_env(task, **options)
     else:
