@@ -43,6 +43,15 @@ def task_options(task: str) -> list[str]:
     return [name for name in params if name != "self" and params[name].kind == inspect.Parameter.KEYWORD_ONLY]
 
 
+def recorded_render_options(task: str, env_options: dict[str, Any]) -> dict[str, Any]:
+    """The rendering options a recording was made with (``camera_quality``, ``reflections``), from its
+    ``env_options``; door recordings from before ``camera_quality`` existed were rendered ``"full"``."""
+    out = {key: env_options[key] for key in ("camera_quality", "reflections") if key in env_options}
+    if task == "door" and env_options.get("camera", True):
+        out.setdefault("camera_quality", "full")
+    return out
+
+
 def make_env(task: str, **options: Any) -> SimEnv:
     """Build the TorchRL env of ``task`` with ``options`` (see ``task_options(task)``).
 

@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from tvr_rl.envs import recorded_render_options
 from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
 from tvr_rl.sampling.collect import (
@@ -136,9 +137,7 @@ def _load_demos(
     demos = []
     for i, (path, meta) in enumerate(zip(paths, metas, strict=True)):
         options = dict(meta["env_options"])
-        if meta.get("task") == "door" and options.get("camera", True):
-            # Door demos recorded before camera_quality existed were rendered the "full" way: branch them alike.
-            options.setdefault("camera_quality", "full")
+        options.update(recorded_render_options(meta["task"], options))  # branch with the demo's own camera
         replay = False
         if image_size is not None and (options.get("image_size") != image_size or not options.get("camera", True)):
             options["image_size"] = int(image_size)

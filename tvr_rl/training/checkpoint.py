@@ -171,23 +171,17 @@ def checkpoint_task(config: dict[str, Any]) -> str | None:
     return (data_meta.get("config") or {}).get("task") or data_meta.get("task")
 
 
-RENDER_OPTIONS = ("camera_quality", "reflections")
-"""Env options that change what the camera shows; the RL env of a learned reward must use its demos' values."""
-
-
 def checkpoint_render_options(config: dict[str, Any]) -> dict[str, Any]:
     """The rendering options of the demos a model was trained on (their ``env_options``, e.g. the door's
     ``camera_quality``), from its checkpoint's ``config``; door demos recorded before ``camera_quality`` existed
     were rendered ``"full"``. ``{}`` when the dataset does not say."""
+    from tvr_rl.envs import recorded_render_options
+
     data_config = (config.get("data_meta") or {}).get("config") or {}
     demos = data_config.get("demos") or []
     if not demos:
         return {}
-    options = demos[0].get("env_options") or {}
-    out = {key: options[key] for key in RENDER_OPTIONS if key in options}
-    if data_config.get("task") == "door" and options.get("camera", True):
-        out.setdefault("camera_quality", "full")
-    return out
+    return recorded_render_options(data_config.get("task"), demos[0].get("env_options") or {})
 
 
 RECON_REF_QUANTILE = 0.95
