@@ -74,21 +74,29 @@ class DemoDistance(torch.nn.Module):
 
 
 class _EmbedAndDemoError(torch.nn.Module):
-    def __init__(self, model: torch.nn.Module, distance: DemoDistance):
+    def __init__(self, model: torch.nn.Module, distance: DemoDistance, with_recon: bool = False):
         super().__init__()
-        self.model, self.distance = model, distance
+        self.model, self.distance, self.with_recon = model, distance, bool(with_recon)
 
     def forward(self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None):
         static = {key: value for key, value in (("pixels", pixels), ("depth", depth)) if value is not None}
+        if self.with_recon:
+            return (*self.model.embed_with_recon_error(**static), self.distance(**static))
         return self.model.embed(**static), self.distance(**static)
 
 
 def make_demo_novelty_module(
-    model: torch.nn.Module, frames: dict[str, torch.Tensor], out_keys: tuple[str, str] = ("embedding", "demo_error")
+    model: torch.nn.Module, frames: dict[str, torch.Tensor], out_keys: tuple[str, ...] | None = None,
+    *, with_recon: bool = False,
 ) -> TensorDictModule:
     """:math:`h_\\phi` and the demo distance as a ``TensorDictModule``: reads the model's static keys, writes
-    ``out_keys`` (``[..., Z]`` and ``[...]``). No decoder: cheaper than the reconstruction-error novelty."""
-    module = _EmbedAndDemoError(model, DemoDistance(model.static_encoder, frames))
+    ``out_keys`` (``("embedding", "demo_error")``: ``[..., Z]`` and ``[...]``; no decoder, cheaper than the
+    reconstruction-error novelty). ``with_recon=True`` also writes the reconstruction error
+    (``("embedding", "recon_error", "demo_error")``), for the reconstruction novelty with the near-goal demo
+    discount."""
+    if out_keys is None:
+        out_keys = ("embedding", "recon_error", "demo_error") if with_recon else ("embedding", "demo_error")
+    module = _EmbedAndDemoError(model, DemoDistance(model.static_encoder, frames), with_recon)
     return TensorDictModule(module, in_keys={key: key for key in model.static_keys}, out_keys=list(out_keys))
 
 

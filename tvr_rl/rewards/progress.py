@@ -19,6 +19,15 @@ NOVELTY_REF_KEY = {"recon": "recon_ref", "demo": "demo_ref"}
 DEFAULT_WEIGHTS = {"recon": DEFAULT_NOVELTY_WEIGHT, "demo": 1.0}
 
 
+def check_demo_weight(demo_weight: float | None) -> float:
+    """``demo_weight`` (v of the near-goal demo discount, ours) as a float; ``None`` is 0. One-line error unless >= 0."""
+    if demo_weight is None:
+        return 0.0
+    if not (float(demo_weight) >= 0 and math.isfinite(float(demo_weight))):
+        raise ValueError(f"demo_weight must be a finite number >= 0 (0: no near-goal demo discount), got {demo_weight}")
+    return float(demo_weight)
+
+
 def check_novelty_weight(novelty_weight: float) -> float:
     """``novelty_weight`` as a float, or a one-line ``ValueError`` unless it is a finite number >= 0."""
     if not (float(novelty_weight) >= 0 and math.isfinite(float(novelty_weight))):
@@ -84,6 +93,9 @@ def progress(
     recon_error: torch.Tensor | None = None,
     recon_ref: torch.Tensor | float | None = None,
     novelty_weight: float = 0.0,
+    demo_error: torch.Tensor | None = None,
+    demo_ref: torch.Tensor | float | None = None,
+    demo_weight: float = 0.0,
 ) -> torch.Tensor:
     """p = 1 - d(h, h_g) / d(h_0, h_g)  (Eq. (1)); 0 at the start anchor, 1 at the goal anchor.
 
@@ -99,11 +111,16 @@ def progress(
         recon_error: ``[...]``, needed when ``novelty_weight > 0``.
         recon_ref: the reference error (``anchors["recon_ref"]``), needed when ``novelty_weight > 0``.
         novelty_weight: w (0: Eq. (1) alone, the paper's reward).
+        demo_error, demo_ref, demo_weight: the near-goal demo discount (ours): with ``demo_weight`` v > 0, also
+            ``- v * clip(p, 0, 1) * novelty(demo_error, demo_ref)``, the image distance to the nearest demo frame
+            (:mod:`tvr_rl.rewards.demo_distance`) weighted by Eq. (1) itself: near the goal, where Eq. (1) pays
+            for an off-centre or turned part as much as for the aligned one, the states unlike the demos' frames
+            lose their progress; far from the goal (p ~ 0), where every image is unlike them, it is silent.
 
     Returns:
         progress ``[...]`` (not clipped: states farther from the goal than the start give p < 0).
     """
-    p = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance)
+    p = p_eq1 = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance)
     if novelty_weight:
         if recon_error is None or recon_ref is None:
             raise ValueError(
@@ -111,4 +128,11 @@ def progress(
                 "pass novelty_weight=0 for Eq. (1) alone"
             )
         p = p - novelty_weight * novelty(recon_error, recon_ref)
+    if demo_weight:
+        if demo_error is None or demo_ref is None:
+            raise ValueError(
+                f"demo_weight={demo_weight} needs demo_error and demo_ref (a checkpoint's anchors['demo_ref']); "
+                "pass demo_weight=0 to go without the near-goal demo discount"
+            )
+        p = p - demo_weight * p_eq1.clamp(0.0, 1.0) * novelty(demo_error, demo_ref)
     return p

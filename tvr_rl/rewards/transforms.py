@@ -21,6 +21,7 @@ from torchrl.envs.transforms import Transform
 from tvr_rl.rewards.progress import (
     DISTANCES,
     NOVELTY_REF_KEY,
+    check_demo_weight,
     check_novelty,
     check_novelty_weight,
     latent_distance,
@@ -129,6 +130,10 @@ class ProgressRewardTransform(_ObservationReward):
             (``tvr_rl.models.make_novelty_module``) and ``recon_ref``. 0: Eq. (1) alone.
         recon_ref: the novelty's reference error ``e_ref`` (``anchors["recon_ref"]``, or ``anchors["demo_ref"]`` for
             the demo-distance novelty, whose module writes ``"demo_error"``).
+        demo_weight: v of the near-goal demo discount ``- v * clip(p, 0, 1) * max(0, ln(e_demo / demo_ref))`` (ours,
+            :func:`tvr_rl.rewards.progress.progress`): needs ``embedding`` to write ``"demo_error"``
+            (``make_demo_novelty_module(..., with_recon=True)`` beside the reconstruction novelty). 0: off.
+        demo_ref: its reference distance (``anchors["demo_ref"]``).
         chunk_size: most images per forward pass of the encoder (a relabel of a collected batch runs in
             chunks of this size: batched inference at a bounded memory).
 
@@ -167,6 +172,8 @@ class ProgressRewardTransform(_ObservationReward):
         progress_key: str = "progress",
         novelty_weight: float = 0.0,
         recon_ref: torch.Tensor | float | None = None,
+        demo_weight: float = 0.0,
+        demo_ref: torch.Tensor | float | None = None,
         chunk_size: int = 64,
     ):
         if distance not in DISTANCES:
@@ -193,6 +200,16 @@ class ProgressRewardTransform(_ObservationReward):
                 f"make_demo_novelty_module); got recon_ref={recon_ref}, out_keys={embedding.out_keys}"
             )
         self.error_key = error_keys[0] if error_keys else None
+        demo_weight = check_demo_weight(demo_weight)
+        if demo_weight > 0 and (demo_ref is None or "demo_error" not in embedding.out_keys):
+            raise ValueError(
+                f"demo_weight={demo_weight} needs demo_ref and an embedding module that writes 'demo_error' "
+                "(tvr_rl.rewards.demo_distance.make_demo_novelty_module(..., with_recon=True)); "
+                f"got demo_ref={demo_ref}, out_keys={embedding.out_keys}"
+            )
+        if demo_weight > 0 and novelty_weight > 0 and self.error_key == "demo_error":
+            raise ValueError("demo_weight > 0 goes with the reconstruction novelty (novelty='recon'), not novelty='demo', "
+                             "which already discounts by the demo distance everywhere; pass demo_weight=0")
         in_keys = [k if isinstance(k, str) else k[0] for k in embedding.in_keys]
         super().__init__(in_keys, out_key)
         self.embedding = embedding.eval()
@@ -205,6 +222,8 @@ class ProgressRewardTransform(_ObservationReward):
         self.novelty_weight = float(novelty_weight)
         self.novelty = "demo" if self.error_key == "demo_error" else "recon"
         self.chunk_size = int(chunk_size)
+        self.demo_weight = demo_weight
+        self.register_buffer("demo_ref", torch.as_tensor(1.0 if demo_ref is None else demo_ref, dtype=torch.float32))
         self.register_buffer("recon_ref", torch.as_tensor(1.0 if recon_ref is None else recon_ref, dtype=torch.float32))
 
     @classmethod
@@ -219,7 +238,16 @@ class ProgressRewardTransform(_ObservationReward):
         task = options.pop("task", None) or checkpoint_task(load_checkpoint(path)["config"])
         novelty = check_novelty(options.pop("novelty", None) or "recon")
         weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path, novelty)
-        if weight == 0:
+        demo_weight = check_demo_weight(options.pop("demo_weight", None))
+        if demo_weight > 0 and "demo_ref" not in anchors:
+            raise ValueError(f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
+                             "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)")
+        if demo_weight > 0 and novelty == "demo":
+            raise ValueError("demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
+                             "distance everywhere); pass one of them")
+        if demo_weight > 0:
+            module = make_demo_novelty_module(model, frames_from_anchors(anchors), with_recon=weight > 0)
+        elif weight == 0:
             module = make_embedding_module(model)
         elif novelty == "recon":
             module = make_novelty_module(model)
@@ -227,7 +255,8 @@ class ProgressRewardTransform(_ObservationReward):
             module = make_demo_novelty_module(model, frames_from_anchors(anchors))
         transform = cls(
             module, anchors["h_0"], anchors["h_g"], task=task, novelty_weight=weight,
-            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]), **options,
+            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]), demo_weight=demo_weight,
+            demo_ref=anchors.get("demo_ref"), **options,
         )
         return transform if device is None else transform.to(device)
 
@@ -258,6 +287,8 @@ class ProgressRewardTransform(_ObservationReward):
             out["embedding"], self.h_0, self.h_g, self.distance,
             recon_error=out.get(self.error_key, None) if self.error_key else None,
             recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
+            demo_error=out.get("demo_error", None) if self.demo_weight else None,
+            demo_ref=self.demo_ref, demo_weight=self.demo_weight,
         )
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:

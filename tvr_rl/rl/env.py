@@ -97,11 +97,13 @@ def make_batched_reward(
     *,
     novelty_weight: float | None = None,
     novelty: str | None = None,
+    demo_weight: float | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
     return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
-                                               novelty_weight=novelty_weight, novelty=novelty))
+                                               novelty_weight=novelty_weight, novelty=novelty,
+                                               demo_weight=demo_weight))
 
 
 def base_env_options(
@@ -135,6 +137,7 @@ def make_environment(
     reward_model: str | os.PathLike | None = None,
     novelty_weight: float | None = None,
     novelty: str | None = None,
+    demo_weight: float | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -153,6 +156,8 @@ def make_environment(
             with ``recon_ref``, see :class:`~tvr_rl.rewards.ProgressRewardTransform`); 0 is the paper's Eq. (1).
         novelty: ``dense`` only: how novelty is measured (ours): ``"recon"`` (``None``, the autoencoder's
             reconstruction error) or ``"demo"`` (the image distance to the nearest demo frame).
+        demo_weight: ``dense`` only: v of the near-goal demo discount (ours; ``None``/0: off; see
+            :func:`tvr_rl.rewards.progress.progress`).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -196,7 +201,8 @@ def make_environment(
         base: EnvBase = make_env(task, **options)
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
-    dense_options = {"novelty_weight": novelty_weight, "novelty": novelty} if reward == "dense" else {}
+    dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight}
+                     if reward == "dense" else {})
     reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
     batched = reward == "dense" and reward_mode == "batched"
     keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS
