@@ -77,3 +77,37 @@ def test_a_checkpoint_without_demo_anchors_is_explained(checkpoint_without_demo_
         ProgressRewardTransform.from_checkpoint(old, novelty="pixels")
     plain = ProgressRewardTransform.from_checkpoint(old, novelty="demo", novelty_weight=0)
     assert plain.novelty_weight == 0.0  # the paper's Eq. (1): no frames needed
+
+
+def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
+    """demo_weight v (ours): p - w * recon novelty - v * clip(Eq. (1), 0, 1) * demo novelty, on real rendered states."""
+    anchors = load_checkpoint(demo_checkpoint)["anchors"]
+    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0)
+    assert reward.demo_weight == 2.0 and reward.novelty_weight == 2.0 and reward.error_key == "recon_error"
+    env = TransformedEnv(make_env("lap_joint", image_size=64), reward)
+    env.set_seed(1)
+    nxt = env.rollout(4)["next"]
+    model, _ = load_model(demo_checkpoint)
+    with torch.no_grad():
+        h, recon = model.embed_with_recon_error(pixels=nxt["pixels"], depth=nxt["depth"])
+    e = DemoDistance(model.static_encoder, frames_from_anchors(anchors))(pixels=nxt["pixels"], depth=nxt["depth"])
+    eq1 = progress(h, anchors["h_0"], anchors["h_g"])
+    expected = (eq1 - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
+                - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_ref"]).clamp_min(0))
+    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=1e-4, rtol=1e-4)
+    # at p <= 0 the discount is silent, at p = 1 it is the full demo novelty
+    err, ref = torch.tensor([4.0, 4.0]), torch.tensor(1.0)
+    h_0, h_g = torch.zeros(2), torch.tensor([1.0, 0.0])
+    at = progress(torch.stack([h_0, h_g]), h_0, h_g, demo_error=err, demo_ref=ref, demo_weight=1.0)
+    torch.testing.assert_close(at, torch.tensor([0.0, 1.0 - float(torch.log(torch.tensor(4.0)))]))
+
+
+def test_the_near_goal_demo_discount_refuses_what_it_cannot_do(checkpoint_without_demo_anchors, demo_checkpoint):
+    with pytest.raises(ValueError, match=r"no anchors\['demo_ref'\], so demo_weight=1.0"):
+        ProgressRewardTransform.from_checkpoint(checkpoint_without_demo_anchors, demo_weight=1)
+    with pytest.raises(ValueError, match="demo_weight > 0 goes with novelty='recon'"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty="demo", demo_weight=1)
+    with pytest.raises(ValueError, match="demo_weight must be a finite number >= 0.*got -1"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=-1)
+    alone = ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty_weight=0, demo_weight=1)
+    assert alone.novelty_weight == 0.0 and alone.demo_weight == 1.0  # Eq. (1) with the near-goal discount only
