@@ -155,6 +155,34 @@ def test_resume_after_a_kill(demos, dataset, tmp_path, monkeypatch):
     assert resumed["checksum"] == full["checksum"] and resumed["pairs"] == full["pairs"]
 
 
+def test_same_dataset_after_any_history_in_contact(tmp_path, monkeypatch):
+    """The issue's reproduction: two full expert demos (seed 0), I = 5. Branches touch A, and PyBullet kept B's
+    contact caches across a restore, so a branch depended on the branch its env ran before: 2 workers and a resume
+    after the first seed state differed from 1 worker (10 rows, F/T off by up to 54 N). Restores now clear them."""
+    from tvr_rl.demos.collect import record_demos
+
+    record_demos("lap_joint", "expert", tmp_path / "demos", episodes=2, seed=0, env_options={"camera": False},
+                 progress=False)
+    opts = {"interval": 5, "progress": False}
+    one = sample(tmp_path / "demos", tmp_path / "w1", **opts, workers=1)
+    two = sample(tmp_path / "demos", tmp_path / "w2", **opts, workers=2)
+    assert one["checksum"] == two["checksum"]
+    real_write, calls = ds.write_chunk, {"n": 0}
+
+    def dying_write(store, name, td, offset):  # killed right after the first branch unit
+        if calls["n"] == 3:
+            raise KeyboardInterrupt("simulated kill")
+        calls["n"] += 1
+        return real_write(store, name, td, offset)
+
+    monkeypatch.setattr(ds, "write_chunk", dying_write)
+    with pytest.raises(KeyboardInterrupt):
+        sample(tmp_path / "demos", tmp_path / "killed", **opts, workers=1)
+    monkeypatch.undo()
+    resumed = sample(tmp_path / "demos", tmp_path / "killed", **opts, workers=1)
+    assert resumed["resumed_chunks"] == 3 and resumed["checksum"] == one["checksum"]
+
+
 def test_complete_dataset_needs_overwrite(demos, tmp_path):
     small = {**OPTS, "interval": 20, "branches": 1, "steps_per_branch": 2}
     first = sample(demos, tmp_path / "d", **small)

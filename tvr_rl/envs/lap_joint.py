@@ -336,6 +336,11 @@ class LapJointSim(TaskSim):
         try:
             with open(path, "wb") as f:
                 f.write(state[_HEADER.size : _HEADER.size + n].tobytes())
+            # A restore keeps PyBullet's contact caches of B (manifolds, warm starts) from whatever ran
+            # before, so the next step depended on the history (TVFS differed with the worker count and after a
+            # resume): B is moved away from everything and one collision pass drops them, then the file restores.
+            p.resetBasePositionAndOrientation(self.beam_b, [0, 0, 10], [0, 0, 0, 1], physicsClientId=self.client)
+            p.performCollisionDetection(physicsClientId=self.client)
             p.restoreState(fileName=path, physicsClientId=self.client)
         finally:
             os.remove(path)
