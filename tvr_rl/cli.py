@@ -85,6 +85,8 @@ def _write_staged(out: Path, write: Callable[[Path], object]):
 def _demo(args: argparse.Namespace) -> int:
     from tvr_rl.demos.collect import record_demos
 
+    if args.settle_steps < 0:
+        raise ValueError(f"--settle-steps must be >= 0 steps after the first success, got {args.settle_steps}")
     if args.horizon is not None and args.horizon < 1:
         raise ValueError(f"--horizon must be >= 1 control steps, got {args.horizon}; leave it out for the task's own")
     if not args.no_camera:
@@ -96,7 +98,7 @@ def _demo(args: argparse.Namespace) -> int:
         options["image_size"] = args.image_size
     summary = record_demos(
         args.task, args.policy, args.out, episodes=args.episodes, seed=args.seed, env_options=options,
-        overwrite=args.overwrite, progress=not args.quiet,
+        overwrite=args.overwrite, progress=not args.quiet, settle_steps=args.settle_steps,
     )
     print(json.dumps(summary, indent=2))
     return 0
@@ -111,6 +113,11 @@ def _add_demo(sub) -> None:
     p.add_argument("--image-size", type=int, default=128, help="side of the square camera images in pixels")
     p.add_argument("--no-camera", action="store_true", help="record without pixels/depth (faster)")
     p.add_argument("--horizon", type=int, default=None, help="episode length limit (default: the task's)")
+    p.add_argument(
+        "--settle-steps", type=int, default=0,
+        help="steps recorded after the first success (ours; 0: a demo ends at its first success), so the last "
+        "observation, the reward's goal, is the finished task",
+    )
     p.add_argument("--out", required=True, help="directory to write (must not exist, or pass --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

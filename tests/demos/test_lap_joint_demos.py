@@ -127,3 +127,21 @@ def test_killed_recording_leaves_nothing_that_loads(tmp_path):
     assert not out.exists()
     with pytest.raises(FileNotFoundError):
         load_demos(tmp_path)  # the staging directory is hidden: nothing here is a demo
+
+
+def test_settle_steps_record_the_finished_task(tmp_path):
+    """settle_steps (ours): the expert goes on after its first success, so the goal frame is the seated joint."""
+    from tvr_rl.demos.collect import record_demos
+
+    options = {"camera": False}
+    plain = record_demos("lap_joint", "expert", tmp_path / "plain", episodes=1, seed=0, env_options=options, progress=False)
+    seated = record_demos("lap_joint", "expert", tmp_path / "seated", episodes=1, seed=0, env_options=options,
+                          progress=False, settle_steps=5)
+    assert seated["settle_steps"] == 5 and seated["mean_length"] == plain["mean_length"] + 5
+    first, last = load_demos(tmp_path / "plain")[0], load_demos(tmp_path / "seated")[0]
+    assert torch.equal(last["action"][: first.shape[0]], first["action"])  # the same episode, longer
+    dz_first, dz_last = first["next", "observation"][-1, 2], last["next", "observation"][-1, 2]
+    assert 0.001 < dz_first < 0.002 and abs(dz_last) < 0.0005  # at the success edge vs seated
+    assert bool(last["next", "success"][-6:].all()) and bool(last["next", "terminated"][-1])
+    with pytest.raises(ValueError, match="settle_steps must be an integer >= 0.*got -1"):
+        record_demos("lap_joint", "expert", tmp_path / "bad", episodes=1, env_options=options, settle_steps=-1)

@@ -17,6 +17,22 @@ from tvr_rl.envs import make_env
 from tvr_rl.io import write_json_atomic
 
 
+def settle(demo, settle_steps: int):
+    """``demo`` cut ``settle_steps`` steps after its first success (whole if it never succeeds), its last step
+    marked ``terminated``: the demonstrator finished the task and stopped."""
+    success = demo.get(("next", "success")).reshape(-1)
+    if not bool(success.any()):
+        return demo
+    end = min(int(success.int().argmax()) + settle_steps + 1, demo.shape[0])
+    demo = demo[:end].clone()
+    for key in ("terminated", "done"):
+        if ("next", key) in demo.keys(True):
+            demo["next", key][-1] = True
+    if ("next", "truncated") in demo.keys(True):
+        demo["next", "truncated"][-1] = False
+    return demo
+
+
 def record_demos(
     task: str,
     policy: str,
@@ -27,12 +43,16 @@ def record_demos(
     env_options: dict[str, Any] | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    settle_steps: int = 0,
 ) -> dict[str, Any]:
     """Record ``episodes`` demos of ``policy`` on ``task`` into ``out`` (one ``demo_XXXX/`` each).
 
     Episode ``i`` is seeded with ``seed + i`` (env reset distribution and the policy's own noise), so
     each demo can be reproduced alone from its metadata. Episodes end at the first success (the
-    goal state is the demo's last observation) or at the horizon. The whole set is written beside
+    goal state is the demo's last observation) or at the horizon; with ``settle_steps`` N > 0 (ours),
+    the demonstrator goes on for N steps after its first success, so that the last observation is the
+    finished task rather than the edge of the success region (the lap joint's expert is seated 1.5-1.7 mm
+    above the seat at its first success, and seats fully 4 steps later). The whole set is written beside
     ``out`` and moved into place at the end: a killed run leaves ``out`` as it was.
 
     Returns:
@@ -41,12 +61,14 @@ def record_demos(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if not (isinstance(settle_steps, int) and settle_steps >= 0):
+        raise ValueError(f"settle_steps must be an integer >= 0 (steps recorded after the first success), got {settle_steps!r}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file; pass a folder (or a new path) for the demos")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to replace it")
-    options = {"terminate_on_success": True, **(env_options or {})}
+    options = {"terminate_on_success": settle_steps == 0, **(env_options or {})}
     env = make_env(task, **options)
     make_policy(task, policy, env, seed)  # fail on a bad name before any work
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -58,17 +80,19 @@ def record_demos(
         for i in bar:
             env.set_seed(seed + i)
             demo = record_demo(env, make_policy(task, policy, env, seed + i))
-            save_demo(
-                demo,
-                staging / f"demo_{i:04d}",
-                metadata={"task": task, "env_options": env.options, "seed": seed + i, "policy": policy},
-            )
+            if settle_steps:
+                demo = settle(demo, settle_steps)
+            metadata = {"task": task, "env_options": env.options, "seed": seed + i, "policy": policy}
+            if settle_steps:
+                metadata["settle_steps"] = settle_steps
+            save_demo(demo, staging / f"demo_{i:04d}", metadata=metadata)
             successes.append(demo_success(demo))
             lengths.append(demo.shape[0])
             bar.set_postfix(success=f"{sum(successes)}/{len(successes)}", length=lengths[-1])
         summary = {
             "task": task,
             "policy": policy,
+            "settle_steps": settle_steps,
             "episodes": episodes,
             "seed": seed,
             "success_rate": sum(successes) / episodes,
