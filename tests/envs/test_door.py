@@ -229,9 +229,9 @@ def test_gymnasium_front_end():
 
     import tvr_rl.envs  # noqa: F401 - registers the gym ids
 
-    env = gym.make("tvr_rl/Door-v0", image_size=64, reflections=False)
+    env = gym.make("tvr_rl/Door-v0", image_size=64, reflections=False, privileged=True)
     obs, info = env.reset(seed=0)
-    assert obs["pixels"].shape == (64, 64, 3) and "success" in info
+    assert obs["pixels"].shape == (64, 64, 3) and "success" in info and "sim_state" in obs
     assert (env.unwrapped.sim.model.mat_reflectance == 0).all()
     for _ in range(3):
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
@@ -239,6 +239,23 @@ def test_gymnasium_front_end():
     first, _ = env.reset(seed=5)
     again, _ = env.reset(options={"sim_state": first["sim_state"]})
     assert all(np.array_equal(first[k], again[k]) for k in first)
+    env.close()
+
+
+def test_gymnasium_check_env_with_rgb_array_rendering():
+    import gymnasium as gym
+    from gym_check_utils import check_gym_env
+
+    from tvr_rl.envs import PRIVILEGED_KEYS
+    from tvr_rl.envs.door import CONTROL_FREQ
+
+    env = gym.make("tvr_rl/Door-v0", image_size=64, reflections=False, render_mode="rgb_array")
+    check_gym_env(env)
+    obs, info = env.reset(seed=3)
+    assert not set(obs) & set(PRIVILEGED_KEYS) and set(obs) == set(env.observation_space.spaces)
+    assert set(info) == {"success", "progress_gt"}
+    np.testing.assert_array_equal(env.render(), obs["pixels"])
+    assert env.metadata["render_fps"] == CONTROL_FREQ
     env.close()
 
 

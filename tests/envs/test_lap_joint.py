@@ -9,12 +9,13 @@ import numpy as np
 import pybullet as pb
 import pytest
 import torch
+from gym_check_utils import check_gym_env
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from tvr_rl.demos import load_demos
-from tvr_rl.envs import make_env, task_options
-from tvr_rl.envs.lap_joint import BEAM_B_MASS
+from tvr_rl.envs import PRIVILEGED_KEYS, make_env, task_options
+from tvr_rl.envs.lap_joint import BEAM_B_MASS, CONTROL_HZ
 
 OBS_KEYS = ["pixels", "depth", "force_torque", "velocity", "observation", "position", "goal_position", "progress_gt", "success", "sim_state"]
 
@@ -98,6 +99,45 @@ def test_gymnasium_env_shares_the_simulation():
     obs, reward, terminated, truncated, info = genv.step(np.zeros(6, dtype=np.float32))
     assert obs["force_torque"].shape == (32, 6) and not terminated and not truncated
     assert set(info) == {"success", "progress_gt"}
+
+
+def test_gymnasium_check_env_with_rgb_array_rendering():
+    env = gym.make("tvr_rl/LapJoint-v0", image_size=64, render_mode="rgb_array")
+    check_gym_env(env)
+    obs, _ = env.reset(seed=1)
+    frame = env.render()
+    assert frame.shape == (64, 64, 3) and frame.dtype == np.uint8
+    np.testing.assert_array_equal(frame, obs["pixels"])
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == CONTROL_HZ
+    env.close()
+
+
+def test_gymnasium_observations_leave_out_ground_truth_unless_privileged():
+    genv = gym.make("tvr_rl/LapJoint-v0", camera=False)
+    obs, info = genv.reset(seed=2)
+    assert set(obs) == set(genv.observation_space.spaces) == {"force_torque", "velocity", "observation"}
+    assert not set(obs) & set(PRIVILEGED_KEYS) and set(info) == {"success", "progress_gt"}
+    with pytest.warns(UserWarning, match="without a render_mode"):
+        assert genv.render() is None
+    genv.close()
+
+    full = gym.make("tvr_rl/LapJoint-v0", camera=False, privileged=True)
+    first, info = full.reset(seed=2)
+    assert set(first) == set(full.observation_space.spaces) == set(OBS_KEYS) - {"pixels", "depth"}
+    assert first in full.observation_space and info["progress_gt"] == first["progress_gt"][0]
+    np.testing.assert_array_equal(first["observation"], obs["observation"])
+    full.step(full.action_space.sample())
+    again, _ = full.reset(options={"sim_state": first["sim_state"]})
+    assert all(np.array_equal(first[key], again[key]) for key in first)
+    full.close()
+
+
+@pytest.mark.parametrize("mode", ["ansi", "depth_array"])
+def test_gymnasium_rejects_other_render_modes(mode):
+    with pytest.warns(UserWarning, match="not in the possible render_modes"), pytest.raises(ValueError, match="render_mode must be None or one of"):
+        gym.make("tvr_rl/LapJoint-v0", camera=False, render_mode=mode)
+    with pytest.raises(ValueError, match="has no camera"):
+        gym.make("tvr_rl/LapJoint-v0", camera=False, render_mode="rgb_array")
 
 
 def _replay(env, demo, t, steps):

@@ -14,7 +14,7 @@ import importlib
 import inspect
 from typing import Any
 
-from tvr_rl.envs.base import KeySpec, SimEnv, SimGymEnv, StepResult, TaskSim
+from tvr_rl.envs.base import PRIVILEGED_KEYS, KeySpec, SimEnv, SimGymEnv, StepResult, TaskSim
 
 # task name -> (module, TorchRL env class, gymnasium id). Modules import lazily so that using the
 # lap joint never imports robosuite (and MuJoCo's GL setup) and vice versa.
@@ -66,20 +66,31 @@ def make_env(task: str, **options: Any) -> SimEnv:
     return cls(**options)
 
 
-def _make_gym(task: str, **options: Any) -> SimGymEnv:
+def _make_gym(task: str, *, render_mode: str | None = None, privileged: bool = False, **options: Any) -> SimGymEnv:
+    if render_mode is not None and render_mode not in SimGymEnv.metadata["render_modes"]:
+        # Before building the simulation, which would otherwise open (and leak) a simulator first.
+        raise ValueError(f"render_mode must be None or one of {SimGymEnv.metadata['render_modes']}, got {render_mode!r}")
     env = make_env(task, **options)
-    return SimGymEnv(env.sim)
+    return SimGymEnv(env.sim, render_mode=render_mode, privileged=privileged)
+
+
+# gymnasium.make reads the creator's render modes (to wrap "human" and "rgb_array_list" requests).
+_make_gym.metadata = SimGymEnv.metadata  # type: ignore[attr-defined]
 
 
 def register_gym_envs() -> None:
-    """Register every task with gymnasium (``gymnasium.make("tvr_rl/LapJoint-v0")``)."""
+    """Register every task with gymnasium (``gymnasium.make("tvr_rl/LapJoint-v0", render_mode="rgb_array")``).
+
+    ``gymnasium.make`` takes the task's ``make_env`` options, ``render_mode`` (``None`` or ``"rgb_array"``) and
+    ``privileged`` (see :class:`SimGymEnv`).
+    """
     import gymnasium as gym
 
     for task, (_, _, gym_id) in TASKS.items():
         if gym_id not in gym.registry:
-            gym.register(id=gym_id, entry_point=_make_gym, kwargs={"task": task}, disable_env_checker=True)
+            gym.register(id=gym_id, entry_point=_make_gym, kwargs={"task": task})
 
 
 register_gym_envs()
 
-__all__ = ["FORK_SAFE_TASKS", "TASKS", "KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim", "env_class", "make_env", "task_options"]
+__all__ = ["FORK_SAFE_TASKS", "PRIVILEGED_KEYS", "TASKS", "KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim", "env_class", "make_env", "task_options"]

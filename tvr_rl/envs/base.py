@@ -177,16 +177,38 @@ class SimEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
 
+# Keys a policy should not see: the restore blob and the simulator's ground truth. The gymnasium env leaves them
+# out of its observations unless built with ``privileged=True``; ``success`` and ``progress_gt`` are in ``info``.
+PRIVILEGED_KEYS: tuple[str, ...] = ("sim_state", "progress_gt", "success", "position", "goal_position")
+
+
 class SimGymEnv(gym.Env):
-    """The same :class:`TaskSim` as a gymnasium env with a ``Dict`` observation space."""
+    """The same :class:`TaskSim` as a gymnasium env with a ``Dict`` observation space.
 
-    metadata = {"render_modes": ["rgb_array"]}
+    * ``render_mode``: ``None`` or ``"rgb_array"`` (``render()`` returns the camera's ``pixels``; needs a task
+      built with its camera on);
+    * ``privileged``: ``False`` (default) leaves :data:`PRIVILEGED_KEYS` out of the observations and of
+      ``observation_space``; ``True`` returns every key of the task, ``sim_state`` included (what
+      ``reset(options={"sim_state": s})`` restores). ``info`` always holds ``success`` and ``progress_gt``.
+    """
 
-    def __init__(self, sim: TaskSim):
+    # Every task controls at 20 Hz (the lap joint: 240 Hz physics, 12 substeps; the door: robosuite's control_freq).
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, sim: TaskSim, *, render_mode: str | None = None, privileged: bool = False):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        key_specs = sim.key_specs()
+        if render_mode == "rgb_array" and "pixels" not in key_specs:
+            raise ValueError(f"render_mode='rgb_array' renders the camera's pixels, but this {sim.task} env has no camera (camera=False)")
         self.sim = sim
+        self.render_mode = render_mode
+        self.privileged = bool(privileged)
         self._rng = np.random.default_rng()
+        self._obs_keys = [key for key in key_specs if self.privileged or key not in PRIVILEGED_KEYS]
         spaces = {}
-        for key, spec in sim.key_specs().items():
+        for key in self._obs_keys:
+            spec = key_specs[key]
             if spec.dtype == np.bool_:
                 spaces[key] = gym.spaces.MultiBinary(spec.shape)
             else:
@@ -206,19 +228,27 @@ class SimGymEnv(gym.Env):
         else:
             obs = self.sim.reset(self._rng)
         self._last_obs = obs
-        return obs, self._info(obs)
+        return self._observation(obs), self._info(obs)
 
     def step(self, action):
         result = self.sim.step(np.asarray(action, dtype=np.float64))
         self._last_obs = result.obs
-        return result.obs, result.reward, result.terminated, result.truncated, self._info(result.obs)
+        return self._observation(result.obs), result.reward, result.terminated, result.truncated, self._info(result.obs)
+
+    def _observation(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {key: obs[key] for key in self._obs_keys}
 
     @staticmethod
     def _info(obs: dict[str, np.ndarray]) -> dict[str, Any]:
         return {"success": bool(obs["success"][0]), "progress_gt": float(obs["progress_gt"][0])}
 
     def render(self):
-        return None if self._last_obs is None else self._last_obs.get("pixels")
+        """The camera image of the last step (``[H, W, 3]`` uint8, a copy) with ``render_mode="rgb_array"``;
+        ``None`` before the first reset or without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn("render() was called without a render_mode: build the env with render_mode='rgb_array'")
+            return None
+        return None if self._last_obs is None else self._last_obs["pixels"].copy()
 
     def close(self):
         self.sim.close()
