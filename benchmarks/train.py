@@ -19,7 +19,7 @@ import torch
 
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.models import TemporalVariantModel
-from tvr_rl.objectives import TemporalVariantLoss
+from tvr_rl.objectives import TemporalVariantLoss, total_loss
 from tvr_rl.sampling import sample
 from tvr_rl.training.trainer import batch_indices, load_pairs, resolve_device
 
@@ -51,7 +51,7 @@ def main() -> None:
             if device.type == "cuda":
                 torch.cuda.synchronize()
             t1 = time.perf_counter()
-            loss = loss_fn(batch)["loss"]
+            loss = total_loss(loss_fn(batch))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -8,7 +8,7 @@ from tensordict import TensorDict
 from torchrl.objectives import LossModule
 
 from tvr_rl.models import TemporalVariantModel, make_representation_module
-from tvr_rl.objectives import TemporalVariantLoss
+from tvr_rl.objectives import TemporalVariantLoss, total_loss
 from tvr_rl.training.synthetic import square_episode
 
 torch.set_num_threads(1)
@@ -18,15 +18,18 @@ def _pairs(n_episodes: int = 2, length: int = 8, size: int = 64) -> TensorDict:
     return torch.cat([square_episode(length, size, speed=1.0, seed=i) for i in range(n_episodes)])
 
 
-def test_returns_three_terms_and_backprops_into_every_part() -> None:
+def test_returns_weighted_loss_terms_and_diagnostics_and_backprops_into_every_part() -> None:
     torch.manual_seed(0)
     model = TemporalVariantModel("rgbd", image_size=64)
     loss_fn = TemporalVariantLoss(model)
     assert isinstance(loss_fn, LossModule)
     out = loss_fn(_pairs())
-    assert set(out.keys()) == {"loss", "loss_recon", "loss_temporal"}
+    assert set(out.keys()) == set(loss_fn.out_keys) == {"loss_recon", "loss_temporal", "recon_mse", "temporal_mse"}
     assert all(out[key].shape == () for key in out.keys())
-    out["loss"].backward()
+    # TorchRL's idiom: every loss_* term carries gradients; the diagnostics do not.
+    assert out["loss_recon"].requires_grad and out["loss_temporal"].requires_grad
+    assert not out["recon_mse"].requires_grad and not out["temporal_mse"].requires_grad
+    total_loss(out).backward()
     for part in (model.static_encoder, model.dynamic_encoder, model.static_decoder):
         grads = [p.grad for p in part.parameters()]
         assert all(g is not None for g in grads)
@@ -49,14 +52,29 @@ def test_matches_the_paper_equations() -> None:
         recon = torch.mean((decoder(h_t)["pixels"] - target_t) ** 2) + torch.mean(
             (decoder(h_hat)["pixels"] - target_next) ** 2
         )  # Eq. (5)-(7)
-    torch.testing.assert_close(out["loss_temporal"], temporal)
+    torch.testing.assert_close(out["temporal_mse"], temporal)
+    torch.testing.assert_close(out["recon_mse"], recon)
     torch.testing.assert_close(out["loss_recon"], recon)
-    torch.testing.assert_close(out["loss"], recon + 10.0 * temporal)  # Eq. (8)
+    torch.testing.assert_close(out["loss_temporal"], 10.0 * temporal)
+    torch.testing.assert_close(total_loss(out), recon + 10.0 * temporal)  # Eq. (8)
+
+
+def test_loss_terms_sum_to_the_total_as_torchrl_sums_them() -> None:
+    """TorchRL's trainers sum every key starting with "loss": that must be the total, counted once, bitwise the
+    total Eq. (8) was computed as before the terms were split (l_recon + lambda * l_temporal)."""
+    torch.manual_seed(0)
+    out = TemporalVariantLoss(TemporalVariantModel("rgb", image_size=64), lambda_temporal=10.0)(_pairs(1, 4))
+    torchrl_sum = sum(value for key, value in out.items() if key.startswith("loss"))
+    assert torch.equal(torchrl_sum, total_loss(out))
+    assert torch.equal(total_loss(out), out["recon_mse"] + torch.tensor(10.0) * out["temporal_mse"])
+    with pytest.raises(ValueError, match="no 'loss_\\*' entry"):
+        total_loss(out.select("recon_mse"))
 
 
 def test_lambda_zero_is_reconstruction_only() -> None:
     out = TemporalVariantLoss(TemporalVariantModel("depth", image_size=64), lambda_temporal=0.0)(_pairs(1, 4))
-    torch.testing.assert_close(out["loss"], out["loss_recon"])
+    torch.testing.assert_close(total_loss(out), out["loss_recon"])
+    assert out["loss_temporal"] == 0 and out["temporal_mse"] > 0
 
 
 def test_accepts_the_tensordict_module_and_set_keys() -> None:
@@ -69,7 +87,7 @@ def test_accepts_the_tensordict_module_and_set_keys() -> None:
     td = _pairs(1, 4)
     td.rename_key_("pixels", "rgb")
     td.rename_key_(("next", "pixels"), ("next", "rgb"))
-    assert torch.isfinite(loss_fn(td)["loss"])
+    assert torch.isfinite(total_loss(loss_fn(td)))
 
 
 def test_missing_key_error_names_the_key() -> None:
@@ -88,7 +106,7 @@ def test_loss_decreases_over_50_steps() -> None:
     history = []
     for _ in range(50):
         batch = data[torch.randint(0, data.shape[0], (8,), generator=g)]
-        loss = loss_fn(batch)["loss"]
+        loss = total_loss(loss_fn(batch))
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

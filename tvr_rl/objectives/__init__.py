@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from tvr_rl.objectives.temporal import TemporalVariantLoss
+from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
 
-__all__ = ["TemporalVariantLoss"]
+__all__ = ["TemporalVariantLoss", "total_loss"]

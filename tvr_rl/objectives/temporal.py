@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import operator
 from dataclasses import dataclass
 
 import torch
@@ -37,8 +39,13 @@ class TemporalVariantLoss(LossModule):
     names can be changed with :meth:`set_keys` (``pixels``, ``depth``, ``force_torque``, ``velocity``).
 
     Returns:
-        A TensorDict with scalar ``loss`` (the total, to backpropagate), and ``loss_recon`` and ``loss_temporal``
-        (unweighted, detached, for logging only: do not sum the ``loss_*`` entries as with other TorchRL losses).
+        A TensorDict of scalars, in TorchRL's convention: every ``loss_*`` entry is a weighted term with gradients
+        and their sum is the total :math:`l` (Eq. (8); :func:`total_loss`, or any TorchRL trainer's sum):
+
+        * ``loss_recon``: :math:`l^{recon}`;
+        * ``loss_temporal``: :math:`\\lambda \\cdot l^{temporal}`;
+        * ``recon_mse``, ``temporal_mse``: :math:`l^{recon}` and the unweighted :math:`l^{temporal}`, detached,
+          for logging.
 
     Examples:
         >>> from tvr_rl.models import TemporalVariantModel
@@ -47,9 +54,9 @@ class TemporalVariantLoss(LossModule):
         >>> td = TensorDict({**s, "force_torque": torch.zeros(8, 32, 6), "velocity": torch.zeros(8, 6),
         ...                  "next": s}, batch_size=[8])
         >>> out = loss_fn(td)
-        >>> out["loss"].backward()
+        >>> total_loss(out).backward()
         >>> sorted(out.keys())
-        ['loss', 'loss_recon', 'loss_temporal']
+        ['loss_recon', 'loss_temporal', 'recon_mse', 'temporal_mse']
     """
 
     @dataclass
@@ -69,7 +76,7 @@ class TemporalVariantLoss(LossModule):
         velocity: NestedKey = "velocity"
 
     default_keys = _AcceptedKeys
-    out_keys = ["loss", "loss_recon", "loss_temporal"]
+    out_keys = ["loss_recon", "loss_temporal", "recon_mse", "temporal_mse"]
 
     def __init__(self, model: TemporalVariantModel | TensorDictModule, lambda_temporal: float = 10.0) -> None:
         super().__init__()
@@ -139,11 +146,31 @@ class TemporalVariantLoss(LossModule):
             numel += x_t[key].numel()
         loss_recon = (sq_t + sq_next) / numel  # Eq. (5)
 
-        loss = loss_recon + self.lambda_temporal * loss_temporal  # Eq. (8)
         del batch_shape
         return TensorDict(
-            {"loss": loss, "loss_recon": loss_recon.detach(), "loss_temporal": loss_temporal.detach()}, batch_size=[]
+            {
+                "loss_recon": loss_recon,
+                "loss_temporal": self.lambda_temporal * loss_temporal,  # Eq. (8) is their sum
+                "recon_mse": loss_recon.detach(),
+                "temporal_mse": loss_temporal.detach(),
+            },
+            batch_size=[],
         )
+
+
+def total_loss(losses: TensorDictBase) -> torch.Tensor:
+    """The sum of the ``loss_*`` entries of a loss module's output (the total to backpropagate), in their order.
+
+    For :class:`TemporalVariantLoss` this is ``loss_recon + lambda * l_temporal``, Eq. (8), computed as before
+    the terms were returned separately (same value, same gradients).
+
+    Raises:
+        ValueError: when ``losses`` has no ``loss_*`` entry.
+    """
+    terms = [value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_")]
+    if not terms:
+        raise ValueError(f"no 'loss_*' entry to sum; got keys {sorted(map(str, losses.keys()))}")
+    return functools.reduce(operator.add, terms)
 
 
 def _next(key: NestedKey) -> tuple[str, ...]:

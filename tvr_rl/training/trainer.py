@@ -23,7 +23,7 @@ from tensordict import TensorDictBase
 from tqdm.auto import tqdm
 
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
-from tvr_rl.objectives.temporal import TemporalVariantLoss
+from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
 from tvr_rl.rewards.demo_distance import demo_anchors
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
@@ -59,6 +59,10 @@ _COMMON_DEFAULTS: dict[str, Any] = {
 _RESUME_FIXED = ("modalities", "latent_dim", "image_size", "depth_scale", "batch_size", "lr", "lambda_temporal", "seed")
 
 CSV_COLUMNS = ("step", "loss", "loss_recon", "loss_temporal", "lr", "it_per_s", "elapsed_s", "eval_spearman")
+
+# The logged metrics (CSV, checkpoint, on_step): the total l, and the *unweighted* l_recon and l_temporal, read from
+# the loss module's diagnostics (its own ``loss_temporal`` is the weighted term lambda * l_temporal).
+_LOGGED_TERMS = {"loss_recon": "recon_mse", "loss_temporal": "temporal_mse"}
 
 
 @dataclass
@@ -388,8 +392,9 @@ def train(
             t0 = time.perf_counter()
             batch = pairs[batch_indices(config["seed"], step, n, config["batch_size"])].to(dev)
             losses = loss_fn(batch)
+            loss = total_loss(losses)
             optimizer.zero_grad(set_to_none=True)
-            losses["loss"].backward()
+            loss.backward()
             optimizer.step()
             step += 1
             elapsed += time.perf_counter() - t0
@@ -398,7 +403,8 @@ def train(
             log_now = step % config["log_every"] == 0 or step == total
             eval_now = step % config["eval_every"] == 0 or step == total
             if log_now or eval_now or on_step is not None:
-                metrics = {key: float(value.detach()) for key, value in losses.items()}
+                metrics = {"loss": float(loss.detach())}
+                metrics.update({key: float(losses[term]) for key, term in _LOGGED_TERMS.items()})
                 metrics["eval_spearman"] = None
             if eval_now:
                 metrics["eval_spearman"] = progress_spearman(model, demo_list, compute_anchors(model, demo_list))
