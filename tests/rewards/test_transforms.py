@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, ParallelEnv, RewardSum, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
@@ -134,6 +136,25 @@ def test_bad_input_is_explained(smoke_checkpoint, tmp_path):
         make_reward_transform("dense", reward_model=tmp_path / "nothing")
     with pytest.raises(ValueError, match="valid rewards"):
         make_reward_transform("shaped")
+
+
+def test_embedding_module_keys_are_used_as_declared():
+    """The transform reads its module's in_keys whole (nested ones too) and the embedding from its first out_key."""
+    torch.manual_seed(0)
+    model = TemporalVariantModel("rgb", image_size=64)
+    h_0, h_g = torch.zeros(64), torch.ones(64)
+    flat = ProgressRewardTransform(make_embedding_module(model), h_0, h_g)
+    module = TensorDictModule(model, in_keys={"pixels": ("obs", "pixels")}, out_keys=["h"], method="embed")
+    nested = ProgressRewardTransform(module, h_0, h_g)
+    assert nested.in_keys == [("obs", "pixels")] and nested.embedding_key == "h" and flat.embedding_key == "embedding"
+    pixels = torch.randint(0, 256, (3, 64, 64, 3), dtype=torch.uint8)
+    expected = flat.progress_of(TensorDict({"pixels": pixels}, [3]))
+    torch.testing.assert_close(nested.progress_of(TensorDict({"obs": {"pixels": pixels}}, [3])), expected)
+    td = TensorDict({"obs": {"pixels": pixels}, "next": {"obs": {"pixels": pixels}, "reward": torch.zeros(3, 1)}}, [3])
+    nested(td)  # relabelling reads ("next", "obs", "pixels")
+    torch.testing.assert_close(td["next", "reward"], expected)
+    with pytest.raises(KeyError, match=r"reads \('obs', 'pixels'\), which is missing"):
+        nested(TensorDict({"next": {"pixels": pixels}}, [3]))
 
 
 def test_progress_is_eq_1():

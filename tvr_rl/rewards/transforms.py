@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
@@ -48,7 +49,7 @@ def _base_task(env) -> str | None:
 class _ObservationReward(Transform):
     """Base: a reward computed from observations, written at step time (and by ``forward``)."""
 
-    def __init__(self, in_keys: Sequence[str], out_key: str = "reward"):
+    def __init__(self, in_keys: Sequence[NestedKey], out_key: str = "reward"):
         super().__init__(in_keys=list(in_keys), out_keys=[out_key])
         self.out_key = out_key
 
@@ -65,8 +66,11 @@ class _ObservationReward(Transform):
     # -- TorchRL plumbing
     def _write(self, tensordict, next_tensordict) -> TensorDictBase:
         for key in self.in_keys:
-            if key not in next_tensordict.keys():
-                raise KeyError(f"{type(self).__name__} reads {key!r}, which is missing; keys present: {sorted(next_tensordict.keys())}")
+            if key not in next_tensordict.keys(True):
+                raise KeyError(
+                    f"{type(self).__name__} reads {key!r}, which is missing; "
+                    f"keys present: {sorted(map(str, next_tensordict.keys(True, True)))}"
+                )
         return self.write_reward(next_tensordict, self._reward(tensordict, next_tensordict))
 
     def write_reward(self, next_tensordict: TensorDictBase, reward: torch.Tensor) -> TensorDictBase:
@@ -116,8 +120,9 @@ class ProgressRewardTransform(_ObservationReward):
     """The learned dense reward: p = 1 - d(h(s), h(s_g)) / d(h(s_0), h(s_g))  (Eq. (1)).
 
     Args:
-        embedding: a ``TensorDictModule`` reading the static modalities (its ``in_keys``) and writing
-            ``"embedding"`` ``[..., Z]`` (``tvr_rl.models.make_embedding_module``).
+        embedding: a ``TensorDictModule`` reading the static modalities (its ``in_keys``, nested keys kept whole)
+            and writing the embedding ``[..., Z]`` under its first out_key (``"embedding"`` with
+            ``tvr_rl.models.make_embedding_module``).
         h_0, h_g: the start and goal anchors ``[Z]`` (saved in the checkpoint).
         out_key: where the reward goes (``"reward"``: the env's own moves to ``"env_reward"``).
         distance: ``"l2"`` or ``"cosine"``.
@@ -210,8 +215,8 @@ class ProgressRewardTransform(_ObservationReward):
         if demo_weight > 0 and novelty_weight > 0 and self.error_key == "demo_error":
             raise ValueError("demo_weight > 0 goes with the reconstruction novelty (novelty='recon'), not novelty='demo', "
                              "which already discounts by the demo distance everywhere; pass demo_weight=0")
-        in_keys = [k if isinstance(k, str) else k[0] for k in embedding.in_keys]
-        super().__init__(in_keys, out_key)
+        super().__init__(list(embedding.in_keys), out_key)
+        self.embedding_key: NestedKey = embedding.out_keys[0]
         self.embedding = embedding.eval()
         self.embedding.requires_grad_(False)
         self.register_buffer("h_0", h_0)
@@ -284,7 +289,7 @@ class ProgressRewardTransform(_ObservationReward):
     def _progress_flat(self, inputs: TensorDictBase) -> torch.Tensor:
         out = self.embedding(inputs.to(self.h_0.device))
         return progress(
-            out["embedding"], self.h_0, self.h_g, self.distance,
+            out[self.embedding_key], self.h_0, self.h_g, self.distance,
             recon_error=out.get(self.error_key, None) if self.error_key else None,
             recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
             demo_error=out.get("demo_error", None) if self.demo_weight else None,
