@@ -1,21 +1,26 @@
-"""Registry of scripted demonstrators per task: ``make_policy(task, name, env, seed)``."""
+"""Scripted demonstrators per task: ``make_policy(task, name, env, seed)``.
+
+A task names the module of its demonstrators in the registry (:attr:`tvr_rl.envs.TaskInfo.policies`); that
+module has a ``POLICIES`` dict of factories ``(env, seed) -> policy``.
+"""
 
 from __future__ import annotations
 
 import importlib
 
-# task -> module with a ``POLICIES`` dict of factories ``(env, seed) -> policy``
-POLICY_MODULES = {
-    "lap_joint": "tvr_rl.demos.lap_joint_policies",
-    "door": "tvr_rl.demos.door_policies",
-}
+from tvr_rl.envs import TASKS, task_info
 
 
 def policy_names(task: str) -> list[str]:
     """The scripted demonstrators available for ``task``."""
-    if task not in POLICY_MODULES:
-        raise ValueError(f"no scripted demonstrators for task {task!r}; tasks with some: {sorted(POLICY_MODULES)}")
-    return sorted(importlib.import_module(POLICY_MODULES[task]).POLICIES)
+    module = task_info(task).policies
+    if module is None:
+        with_some = sorted(name for name, info in TASKS.items() if info.policies is not None)
+        raise ValueError(
+            f"no scripted demonstrators for task {task!r}; tasks with some: {with_some} "
+            "(register the task with policies='<module with a POLICIES dict>')"
+        )
+    return sorted(importlib.import_module(module).POLICIES)
 
 
 def make_policy(task: str, name: str, env, seed: int = 0):
@@ -23,4 +28,4 @@ def make_policy(task: str, name: str, env, seed: int = 0):
     names = policy_names(task)
     if name not in names:
         raise ValueError(f"unknown policy {name!r} for task {task!r}; valid policies: {names}")
-    return importlib.import_module(POLICY_MODULES[task]).POLICIES[name](env, seed)
+    return importlib.import_module(task_info(task).policies).POLICIES[name](env, seed)

@@ -2,7 +2,6 @@
 
 from tvr_rl.rewards.progress import latent_distance, progress
 from tvr_rl.rewards.transforms import (
-    DISTANCE_GAMMA,
     ENV_REWARD_KEY,
     REWARDS,
     DistanceRewardTransform,
@@ -13,7 +12,6 @@ from tvr_rl.rewards.transforms import (
 )
 
 __all__ = [
-    "DISTANCE_GAMMA",
     "ENV_REWARD_KEY",
     "REWARDS",
     "DistanceRewardTransform",

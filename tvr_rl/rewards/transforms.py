@@ -18,6 +18,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from tvr_rl.envs import TASKS
 from tvr_rl.rewards.progress import (
     DISTANCES,
     NOVELTY_REF_KEY,
@@ -30,8 +31,6 @@ from tvr_rl.rewards.progress import (
 )
 
 ENV_REWARD_KEY = "env_reward"
-# gamma of the distance baseline per task, so that the reward starts near -1 (recipes pass it).
-DISTANCE_GAMMA = {"lap_joint": 10.0, "door": 2.0}
 
 
 def _base_task(env) -> str | None:
@@ -326,8 +325,8 @@ class DistanceRewardTransform(_ObservationReward):
 
     Args:
         position_key, goal_key: the two ``[3]`` keys (our tasks emit ``position`` and ``goal_position``).
-        gamma: the scale (per-task values in ``DISTANCE_GAMMA``: 10 for the lap joint, whose start
-            is ~0.1 m from the seat, 2 for the door).
+        gamma: the scale (per task: :attr:`tvr_rl.envs.TaskInfo.distance_gamma`, 10 for the lap joint, whose
+            start is ~0.1 m from the seat, 2 for the door).
         out_key: where the reward goes.
     """
 
@@ -376,8 +375,8 @@ def make_reward_transform(
     """The reward transform of the comparison by name: ``dense`` (needs ``reward_model``), ``distance``, ``sparse``,
     or ``env`` (the task's own reward, a reference).
 
-    ``task`` picks the distance baseline's ``gamma`` (``DISTANCE_GAMMA``) and is checked against the
-    reward model's task for ``dense``.
+    ``task`` picks the distance baseline's ``gamma`` (its :attr:`~tvr_rl.envs.TaskInfo.distance_gamma`; the
+    transform's default for no or an unregistered task) and is checked against the reward model's task for ``dense``.
     """
     if kind == "dense":
         if reward_model is None:
@@ -389,7 +388,8 @@ def make_reward_transform(
             raise ValueError(f"reward model {reward_model} was trained on task {transform.task!r}, not {task!r}")
         return transform
     if kind == "distance":
-        options.setdefault("gamma", DISTANCE_GAMMA.get(task, 10.0))
+        if task in TASKS:
+            options.setdefault("gamma", TASKS[task].distance_gamma)
         return DistanceRewardTransform(**options)
     if kind == "sparse":
         return SparseRewardTransform(**options)

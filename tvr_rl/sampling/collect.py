@@ -43,21 +43,23 @@ def resolve_start_method(task: str, start_method: str = "auto") -> str:
 
     A forked worker starts in milliseconds with everything this process imported; a spawned one first
     imports torch, TorchRL and the simulator (~3 s each, measured on the lap joint), which a short run
-    feels. :data:`tvr_rl.envs.FORK_SAFE_TASKS` lists the tasks that may fork (not the door: EGL).
+    feels. A task may fork when its registry entry says so (:attr:`tvr_rl.envs.TaskInfo.fork_safe`: the lap
+    joint, not the door: EGL).
     """
-    from tvr_rl.envs import FORK_SAFE_TASKS
+    from tvr_rl.envs import TASKS
 
+    fork_safe = task in TASKS and TASKS[task].fork_safe
     if start_method not in START_METHODS:
         raise ValueError(f"start_method must be one of {list(START_METHODS)}, got {start_method!r}")
     if start_method == "auto":
-        fork = task in FORK_SAFE_TASKS and sys.platform.startswith("linux")
+        fork = fork_safe and sys.platform.startswith("linux")
         return "fork" if fork else "spawn"
     if start_method not in mp.get_all_start_methods():
         raise ValueError(
             f"start_method {start_method!r} is not available on {sys.platform}; "
             f"available: {mp.get_all_start_methods()} (or 'auto')"
         )
-    if start_method == "fork" and task not in FORK_SAFE_TASKS:
+    if start_method == "fork" and not fork_safe:
         raise ValueError(
             f"start_method 'fork' is unsafe for task {task!r} (its renderer's GL state does not survive a fork); "
             "use 'spawn' or 'auto'"

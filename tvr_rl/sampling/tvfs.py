@@ -46,7 +46,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
-from tvr_rl.envs import recorded_render_options
+from tvr_rl.envs import TASKS, recorded_render_options
 from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
 from tvr_rl.sampling.collect import (
@@ -61,14 +61,6 @@ from tvr_rl.sampling.collect import (
 from tvr_rl.sampling.cone import _cone_options, normalize_groups
 from tvr_rl.sampling.variance import TemporalVariance, check_theta_range
 
-# Action-dimension groups perturbed independently, per task: translation and rotation each keep
-# their own cone (a 45 degree turn of a 6-D vector could otherwise swap translation for rotation).
-# The door's 7th dimension is the gripper: in no group, so it is copied from the demo.
-ACTION_GROUPS: dict[str, list[list[int]]] = {
-    "lap_joint": [[0, 1, 2], [3, 4, 5]],
-    "door": [[0, 1, 2], [3, 4, 5]],
-}
-
 
 # ----------------------------------------------------------------------------- schedule arithmetic
 def seed_starts(length: int, interval: int, steps_per_branch: int) -> list[int]:
@@ -82,8 +74,9 @@ def num_pairs(length: int, interval: int, branches: int, steps_per_branch: int) 
 
 
 def default_action_groups(task: str, action_dim: int) -> list[list[int]]:
-    """:data:`ACTION_GROUPS` of ``task``, or one group of every dimension for an unknown task."""
-    groups = ACTION_GROUPS.get(task, [list(range(action_dim))])
+    """The action groups registered for ``task`` (:attr:`tvr_rl.envs.TaskInfo.action_groups`), or one group of
+    every dimension for a task without any (or an unregistered one)."""
+    groups = TASKS[task].action_groups if task in TASKS else None
     return normalize_groups(groups, action_dim)
 
 
@@ -267,14 +260,14 @@ def sample(
         overwrite: replace a complete dataset in ``out_dir``.
         progress: show a tqdm bar (pairs, pairs/s, ETA).
         task: if given, the task the demos must be of.
-        action_groups: dimension groups with their own cone (default :data:`ACTION_GROUPS` of the task).
+        action_groups: dimension groups with their own cone (default: the task's, :func:`default_action_groups`).
         norm: ``"preserve"`` or a ``(lo, hi)`` range of norm scale factors (see :func:`cone_perturb`).
         backend: how ``workers > 1`` run: ``"processes"`` (default; this process and ``workers - 1``
             worker processes each own an env and take whole seeds from one queue, writing their rows)
             or ``"parallel_env"`` (a TorchRL ``ParallelEnv``, ``workers`` branches in lock-step). A
             callable ``kernel`` must then be picklable (a module-level function).
         start_method: how worker processes start: ``"auto"`` (fork on Linux for tasks in
-            :data:`tvr_rl.envs.FORK_SAFE_TASKS`, else spawn), ``"fork"``, ``"forkserver"`` or ``"spawn"``.
+            ``fork_safe`` in the registry, :class:`tvr_rl.envs.TaskInfo`, else spawn), ``"fork"``, ``"forkserver"`` or ``"spawn"``.
             The data do not depend on it.
 
     Returns:
