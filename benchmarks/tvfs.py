@@ -33,7 +33,7 @@ from torchrl.envs.utils import step_mdp
 
 from tvr_rl.demos import load_demos, record_demo, save_demo
 from tvr_rl.demos.policies import make_policy
-from tvr_rl.envs import make_env
+from tvr_rl.envs import TASKS, make_env
 from tvr_rl.sampling import load_pairs, sample, seed_starts
 
 
@@ -66,7 +66,7 @@ def timed(fn) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", default="lap_joint", choices=["lap_joint", "door"])
+    parser.add_argument("--task", default="lap_joint", choices=sorted(TASKS))
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--no-camera", action="store_true")
     parser.add_argument("--horizon", type=int, default=200, help="demo length T")

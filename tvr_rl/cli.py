@@ -102,9 +102,16 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _task_names() -> list[str]:
+    """The registered tasks (``tvr_rl.envs.TASKS``; cheap to import, no simulator), for ``--task`` choices."""
+    from tvr_rl.envs import TASKS
+
+    return sorted(TASKS)
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser("demo", help="record scripted demonstrations", description="Record scripted demonstrations, one demo_XXXX/ per episode, plus summary.json.")
-    p.add_argument("--task", required=True, choices=["lap_joint", "door"])
+    p.add_argument("--task", required=True, choices=_task_names())
     p.add_argument("--policy", default="expert", help="expert, inexpert or failing")
     p.add_argument("--episodes", type=int, default=2)
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
@@ -148,7 +155,7 @@ def _add_sample(sub) -> None:
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--image-size", type=int, help="re-render at another size than the demos'")
-    p.add_argument("--task", help="expected task (an error if the demos are of another)")
+    p.add_argument("--task", choices=_task_names(), help="expected task (an error if the demos are of another)")
     p.add_argument("--overwrite", action="store_true", help="replace a complete dataset in --out")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_sample)
