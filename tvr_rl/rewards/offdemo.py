@@ -91,6 +91,8 @@ def check_rollout_args(
         )
     if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1):
         raise ValueError(f"the rollout horizon must be an integer >= 1 (steps per rollout), got {horizon!r}")
+    if horizon is None and task not in DEFAULT_HORIZON:
+        raise ValueError(f"task {task!r} has no default off-demo rollout horizon; pass one (--rollout-horizon, e.g. 100)")
     bad = [name for name in policies if name not in OFFDEMO_POLICIES]
     if bad or not policies:
         raise ValueError(f"off-demo policies must be among {list(OFFDEMO_POLICIES)}, got {list(policies)}")
@@ -142,7 +144,8 @@ def offdemo_rollouts(
     """Roll out each off-demo policy ``rollouts`` times from the task's reset distribution (camera on).
 
     Args:
-        task: ``"lap_joint"`` or ``"door"``.
+        task: a registered task (``"lap_joint"``, ``"door"``); ``noisy_expert`` and ``away_back`` need its scripted
+            ``expert``, every rollout its ``TaskSim.progress_raw``.
         rollouts: rollouts per policy (>= 1).
         image_size: camera size (the reward model's, so that nothing is resized).
         horizon: steps per rollout (default ``DEFAULT_HORIZON[task]``); a rollout also ends when the env says done.
