@@ -6,8 +6,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
+import runpy
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import pytest
@@ -23,6 +26,7 @@ from tvr_rl.sampling import default_action_groups, load_pairs
 from tvr_rl.sampling.collect import resolve_start_method
 
 NAME = "rotation_free_lap_joint"
+DOCS_PAGE = Path(__file__).parents[2] / "docs" / "bring-your-own-env.md"
 
 
 class RotationFreeLapJointSim(LapJointSim):
@@ -176,3 +180,21 @@ def test_mismatches_found_when_the_class_is_built(registry):
 def test_registering_the_same_entry_again_is_a_no_op(registry):
     assert _register() == _register()
     assert list(TASKS).count(NAME) == 1
+
+
+def test_the_docs_worked_example_runs(registry, tmp_path, monkeypatch, capsys):
+    """docs/bring-your-own-env.md: its slide.py and run.py, as written there (a TaskSim from scratch)."""
+    blocks = {m.group(1): m.group(0) for m in re.finditer(r"(?<=```python\n)# (\w+\.py)\n.*?(?=```)", DOCS_PAGE.read_text(), re.S)}
+    assert set(blocks) == {"slide.py", "run.py"}
+    for name, code in blocks.items():
+        (tmp_path / name).write_text(code)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        runpy.run_path(str(tmp_path / "run.py"), run_name="__main__")
+    finally:
+        sys.modules.pop("slide", None)  # the registry fixture drops its task: a later import must register it again
+    printed = capsys.readouterr().out
+    assert "pairs, (" in printed and "distance reward:" in printed
+    assert TASKS["slide"].distance_gamma == 10.0 and TASKS["slide"].fork_safe
+    assert json.loads((tmp_path / "data" / "slide" / "config.json").read_text())["action_groups"] == [[0, 1, 2]]
