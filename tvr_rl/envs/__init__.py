@@ -119,9 +119,13 @@ def register_task(
         )
     groups = _check_groups(name, action_groups, _declared_action_dim(env))
     if gym_id is not None and not (isinstance(gym_id, str) and gym_id):
-        raise ValueError(f"gym_id of task {name!r} must be a gymnasium id such as 'my_pkg/MyTask-v0' or None, got {gym_id!r}")
+        raise ValueError(
+            f"gym_id of task {name!r} must be a gymnasium id such as 'my_pkg/MyTask-v0' or None, got {gym_id!r}"
+        )
     if policies is not None and not (isinstance(policies, str) and _MODULE_PATH.fullmatch(policies)):
-        raise ValueError(f"policies of task {name!r} must be a module name such as 'my_pkg.policies' or None, got {policies!r}")
+        raise ValueError(
+            f"policies of task {name!r} must be a module name such as 'my_pkg.policies' or None, got {policies!r}"
+        )
     info = TaskInfo(name, env, float(distance_gamma), groups, bool(fork_safe), gym_id, policies)
     if name in _TASKS:
         if _TASKS[name] == info:
@@ -142,7 +146,9 @@ def _declared_action_dim(env: str | type) -> int | None:
     return dim if isinstance(dim, int) and not isinstance(dim, bool) else None
 
 
-def _check_groups(name: str, groups: Sequence[Sequence[int]] | None, action_dim: int | None) -> tuple[tuple[int, ...], ...] | None:
+def _check_groups(
+    name: str, groups: Sequence[Sequence[int]] | None, action_dim: int | None
+) -> tuple[tuple[int, ...], ...] | None:
     """``groups`` as tuples, checked: non-empty groups of distinct dimensions ``>= 0`` (``< action_dim`` if known)."""
     if groups is None:
         return None
@@ -151,10 +157,14 @@ def _check_groups(name: str, groups: Sequence[Sequence[int]] | None, action_dim:
         out = tuple(tuple(int(i) for i in group) for group in groups)
         exact = all(not isinstance(i, bool) and i == int(i) for group in groups for i in group)
     except (TypeError, ValueError):
-        raise ValueError(f"action_groups of task {name!r} must be lists of action dimensions, got {groups!r}; {fix}") from None
+        raise ValueError(
+            f"action_groups of task {name!r} must be lists of action dimensions, got {groups!r}; {fix}"
+        ) from None
     flat = [i for group in out for i in group]
     if not out or not exact or any(not group for group in out) or any(i < 0 for i in flat):
-        raise ValueError(f"action_groups of task {name!r} must be non-empty lists of dimensions >= 0, got {groups!r}; {fix}")
+        raise ValueError(
+            f"action_groups of task {name!r} must be non-empty lists of dimensions >= 0, got {groups!r}; {fix}"
+        )
     if len(set(flat)) != len(flat):
         raise ValueError(f"action_groups of task {name!r} overlap: {groups!r}; list each action dimension at most once")
     if action_dim is not None:
@@ -287,7 +297,9 @@ def _register_gym(info: TaskInfo) -> None:
     if spec is None:
         gym.register(id=info.gym_id, entry_point=_make_gym, kwargs={"task": info.name}, disable_env_checker=True)
     elif spec.kwargs.get("task") != info.name:
-        raise ValueError(f"gym_id {info.gym_id!r} of task {info.name!r} is taken in gymnasium's registry; choose another id")
+        raise ValueError(
+            f"gym_id {info.gym_id!r} of task {info.name!r} is taken in gymnasium's registry; choose another id"
+        )
 
 
 def register_gym_envs() -> None:
