@@ -283,11 +283,22 @@ def make_env(task: str, **options: Any) -> SimEnv:
     return env
 
 
-def _make_gym(task: str, **options: Any) -> SimGymEnv:
+GYM_METADATA: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
+"""What the gymnasium front end declares (``SimGymEnv.metadata``): 20 Hz is both tasks' control rate."""
+
+
+def _make_gym(task: str, *, render_mode: str | None = None, privileged: bool = False, **options: Any) -> SimGymEnv:
     from tvr_rl.envs.base import SimGymEnv
 
+    if render_mode is not None and render_mode not in GYM_METADATA["render_modes"]:
+        # Before building the simulation, which would otherwise open (and leak) a simulator first.
+        raise ValueError(f"render_mode must be None or one of {GYM_METADATA['render_modes']}, got {render_mode!r}")
     env = make_env(task, **options)
-    return SimGymEnv(env.sim)
+    return SimGymEnv(env.sim, render_mode=render_mode, privileged=privileged)
+
+
+# gymnasium.make reads the creator's render modes (to wrap "human" and "rgb_array_list" requests).
+_make_gym.metadata = GYM_METADATA  # type: ignore[attr-defined]
 
 
 def _register_gym(info: TaskInfo) -> None:
@@ -295,7 +306,7 @@ def _register_gym(info: TaskInfo) -> None:
 
     spec = gym.registry.get(info.gym_id)
     if spec is None:
-        gym.register(id=info.gym_id, entry_point=_make_gym, kwargs={"task": info.name}, disable_env_checker=True)
+        gym.register(id=info.gym_id, entry_point=_make_gym, kwargs={"task": info.name})
     elif spec.kwargs.get("task") != info.name:
         raise ValueError(
             f"gym_id {info.gym_id!r} of task {info.name!r} is taken in gymnasium's registry; choose another id"
@@ -303,8 +314,10 @@ def _register_gym(info: TaskInfo) -> None:
 
 
 def register_gym_envs() -> None:
-    """Register every task that has a ``gym_id`` with gymnasium (``gymnasium.make("tvr_rl/LapJoint-v0")``);
-    :func:`register_task` already does it for each task it adds."""
+    """Register every task that has a ``gym_id`` with gymnasium (``gymnasium.make("tvr_rl/LapJoint-v0",
+    render_mode="rgb_array")``); :func:`register_task` already does it for each task it adds. ``gymnasium.make``
+    takes the task's ``make_env`` options, ``render_mode`` (``None`` or ``"rgb_array"``) and ``privileged``
+    (see :class:`SimGymEnv`)."""
     for info in _TASKS.values():
         if info.gym_id is not None:
             _register_gym(info)
@@ -313,7 +326,7 @@ def register_gym_envs() -> None:
 def __getattr__(name: str) -> Any:
     # The env base classes import torch and TorchRL: only on first use, so that reading the registry (the
     # CLI's --task choices) stays cheap.
-    if name in ("KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim"):
+    if name in ("PRIVILEGED_KEYS", "KeySpec", "SimEnv", "SimGymEnv", "StepResult", "TaskSim"):
         return getattr(importlib.import_module("tvr_rl.envs.base"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
@@ -349,6 +362,8 @@ for _module in filter(None, (m.strip() for m in os.environ.get(TASK_MODULES_VAR,
     importlib.import_module(_module)
 
 __all__ = [
+    "GYM_METADATA",
+    "PRIVILEGED_KEYS",
     "TASKS",
     "TASK_MODULES_VAR",
     "KeySpec",
