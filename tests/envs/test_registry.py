@@ -95,7 +95,7 @@ def test_registered_task_gets_env_reward_groups_and_gym(registry):
     assert resolve_start_method(NAME) == "spawn"  # fork_safe defaults to False
     gym_env = gym.make("tvr_rl_test/RotationFreeLapJoint-v0", camera=False)
     obs, _ = gym_env.reset(seed=0)
-    assert gym_env.unwrapped.sim.task == NAME and obs["position"].shape == (3,)
+    assert gym_env.unwrapped.sim.task == NAME and obs["observation"].shape == (18,) and "position" not in obs
     gym_env.close()
 
 
