@@ -18,6 +18,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from tvr_rl.envs import GYM_METADATA
+
 
 @dataclass(frozen=True)
 class KeySpec:
@@ -193,7 +195,7 @@ class SimGymEnv(gym.Env):
     """
 
     # Every task controls at 20 Hz (the lap joint: 240 Hz physics, 12 substeps; the door: robosuite's control_freq).
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata = GYM_METADATA
 
     def __init__(self, sim: TaskSim, *, render_mode: str | None = None, privileged: bool = False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
