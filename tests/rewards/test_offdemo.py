@@ -135,7 +135,7 @@ def test_transform_applies_the_novelty_discount(smoke_checkpoint):
 
 
 def test_a_checkpoint_without_reference_refuses_the_discount(smoke_checkpoint, tmp_path):
-    ckpt = torch.load(smoke_checkpoint, weights_only=False)
+    ckpt = torch.load(smoke_checkpoint, weights_only=True)
     del ckpt["anchors"]["recon_ref"]
     old = tmp_path / "old.pt"
     torch.save(ckpt, old)

@@ -66,6 +66,7 @@ def test_checkpoint_round_trip(tmp_path):
             keep=2,
         )
     assert sorted(p.name for p in tmp_path.glob("frames_*")) == ["frames_000000000020", "frames_000000000030"]
+    assert torch.load(latest_checkpoint(tmp_path) / "state.pt", weights_only=True)["counters"]["env_steps"] == 30
     _, loss2, _, optimizers2 = _agent(env)
     buffer2 = make_replay_buffer(buffer_size=100, batch_size=8)
     payload = load_training_state(

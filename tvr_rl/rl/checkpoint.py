@@ -2,7 +2,7 @@
 
 Layout under ``<run_dir>/checkpoints/``::
 
-    frames_<N>/state.pt        # torch.save dict, FORMAT_VERSION below
+    frames_<N>/state.pt        # torch.save dict, FORMAT_VERSION below; torch.load(..., weights_only=True) reads it
     frames_<N>/replay_buffer/  # TensorDictReplayBuffer.dumps (storage, writer cursor, sampler)
     latest.json                # {"name": "frames_<N>", "counters": {...}}: the one to resume from
 
@@ -23,7 +23,7 @@ import torch
 from torchrl.data import ReplayBuffer
 
 from tvr_rl.io import write_json_atomic
-from tvr_rl.training.checkpoint import rng_state, set_rng_state
+from tvr_rl.training.checkpoint import load_weights_only, rng_state, set_rng_state, weights_only_refusal
 
 FORMAT_VERSION = 1
 LATEST = "latest.json"
@@ -45,6 +45,8 @@ def save_training_state(
         modules: state-dict holders, e.g. ``{"loss": sac_loss}`` (actor, critics, targets, log-alpha).
         optimizers: e.g. ``make_optimizers(...)``.
         replay_buffer: dumped whole (None: not saved, resume starts with an empty buffer).
+        extra: saved as ``payload["extra"]``: tensors, numbers, strings, lists and dicts only (``state.pt`` is read
+            with ``torch.load(weights_only=True)``).
         keep: how many checkpoints stay on disk (>= 1).
     """
     if keep < 1:
@@ -86,9 +88,11 @@ def save_training_state(
 def _read_state(path: Path) -> tuple[dict[str, Any] | None, str]:
     """``(payload, "")`` of ``path/state.pt``, or ``(None, why)`` when it cannot be read (truncated, garbled)."""
     try:
-        # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
-        payload = torch.load(path / "state.pt", map_location="cpu", weights_only=False)
+        payload = load_weights_only(path / "state.pt")
     except Exception as err:  # noqa: BLE001 - zip, pickle, EOF or OS errors of a damaged file
+        refused = weights_only_refusal(err)
+        if refused is not None:
+            return None, f"it holds an object that torch.load(weights_only=True) refuses ({refused})"
         text = str(err).strip().splitlines()
         return None, f"{type(err).__name__}: {text[0][:160] if text else 'no message'}"
     if not isinstance(payload, dict):

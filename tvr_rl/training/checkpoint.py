@@ -1,6 +1,7 @@
 """Checkpoint layout, atomic writes, anchors :math:`h(s_0), h(s_g)`, and loading a trained model back.
 
-Layout of ``checkpoint.pt`` (a ``torch.save`` dict; ``FORMAT_VERSION`` = 1)::
+Layout of ``checkpoint.pt`` (a ``torch.save`` dict of tensors, numbers, strings, lists and dicts only, so that
+``torch.load(path, weights_only=True)`` reads it; ``FORMAT_VERSION`` = 1)::
 
     {
         "format_version": 1,
@@ -10,6 +11,7 @@ Layout of ``checkpoint.pt`` (a ``torch.save`` dict; ``FORMAT_VERSION`` = 1)::
         "model": state_dict,             # TemporalVariantModel weights
         "optimizer": state_dict,         # Adam
         "rng": {"torch": ByteTensor, "numpy": tuple, "python": tuple, "cuda": list[ByteTensor] | None},
+                                         # numpy: np.random.get_state() with its key as a list of ints
         "anchors": {"h_0": Tensor[latent_dim], "h_g": Tensor[latent_dim],       # mean over demos (Eq. (1))
                     "h_0_per_demo": Tensor[D, latent_dim], "h_g_per_demo": Tensor[D, latent_dim],
                     "recon_ref": Tensor[]},  # 95th pct. reconstruction error of the training pairs (novelty)
@@ -28,11 +30,22 @@ from typing import Any
 
 import numpy as np
 import torch
+from numpy._core.multiarray import _reconstruct  # numpy 1.26 aliases numpy._core to numpy.core
 from tensordict import TensorDictBase
 
 from tvr_rl.models.assembly import TemporalVariantModel
 
 FORMAT_VERSION = 1
+
+# Checkpoints written before the numpy RNG key was stored as a list hold it as a numpy array: these are the only
+# globals their pickles name beyond torch's weights-only set (``torch.serialization.get_unsafe_globals_in_checkpoint``).
+# The names are numpy 1.x's, as pickled; under numpy 2 the same objects live in ``numpy._core``.
+_NUMPY_ARRAY_GLOBALS = [
+    (_reconstruct, "numpy.core.multiarray._reconstruct"),
+    (np.ndarray, "numpy.ndarray"),
+    (np.dtype, "numpy.dtype"),
+    type(np.dtype(np.uint32)),  # numpy.dtypes.UInt32DType, which the array's dtype is built as
+]
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
@@ -50,6 +63,27 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     return path
 
 
+def load_weights_only(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``: tensors, numbers, strings, lists and dicts, no arbitrary objects.
+
+    Checkpoints written before the numpy RNG state was stored as a list (a numpy ``uint32`` array) load too: numpy
+    arrays are the one thing allowed beyond torch's weights-only set.
+    """
+    with torch.serialization.safe_globals(_NUMPY_ARRAY_GLOBALS):
+        return torch.load(path, map_location=map_location, weights_only=True)
+
+
+def weights_only_refusal(err: BaseException) -> str | None:
+    """What ``torch.load(weights_only=True)`` refused to build (``"GLOBAL pathlib.PosixPath"``), or ``None`` when
+    ``err`` is another failure (a truncated or garbled file)."""
+    for line in str(err).splitlines():
+        if "Unsupported global:" in line:
+            return line.split("Unsupported global:", 1)[1].split(" was not an allowed global")[0].strip()[:200]
+        if "types allowlisted via `add_safe_globals`, but got " in line:
+            return line.split(", but got ", 1)[1].strip()[:200]
+    return None
+
+
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint`; accepts the file or the training ``out_dir``."""
     path = Path(path)
@@ -59,10 +93,15 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         raise FileNotFoundError(f"no checkpoint at {path}; pass the checkpoint.pt written by tvr_rl.training.train")
     if torch.device(map_location).type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"cannot load {path} onto {str(map_location)!r}: this torch sees no CUDA; pass device cpu")
-    # weights_only=False: the payload holds numpy / python RNG states next to the tensors.
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
+        ckpt = load_weights_only(path, map_location=map_location)
     except Exception as err:  # noqa: BLE001 - zip, pickle or EOF errors of a truncated or garbled file
+        refused = weights_only_refusal(err)
+        if refused is not None:
+            raise ValueError(
+                f"{path} holds an object that torch.load(weights_only=True) refuses ({refused}); a tvr_rl checkpoint "
+                "holds tensors, numbers, strings, lists and dicts only: retrain it (tvr-rl train --restart)"
+            ) from err
         raise ValueError(
             f"{path} is corrupted, torch.load failed ({type(err).__name__}: {_first_line(err)}); "
             "retrain it (tvr-rl train --restart) or restore the file"
@@ -96,7 +135,7 @@ def load_model(
     Examples:
         >>> model, anchors = load_model("models/lap_joint")  # doctest: +SKIP
         >>> h = make_embedding_module(model)(td)["embedding"]  # doctest: +SKIP
-        >>> p = 1 - (h - anchors["h_g"]).norm(dim=-1) / (anchors["h_0"] - anchors["h_g"]).norm()  # doctest: +SKIP
+        >>> p = tvr_rl.rewards.progress(h, anchors["h_0"], anchors["h_g"])  # Eq. (1)  # doctest: +SKIP
     """
     ckpt = load_checkpoint(path, map_location=device)
     model = TemporalVariantModel(**ckpt["model_config"]).to(device)
@@ -107,19 +146,23 @@ def load_model(
 
 
 def rng_state() -> dict[str, Any]:
-    """Every RNG the process uses (torch CPU and CUDA, numpy's global, python's ``random``)."""
+    """Every RNG the process uses (torch CPU and CUDA, numpy's global, python's ``random``), in types that
+    ``torch.load(weights_only=True)`` reads: numpy's ``(name, key, pos, has_gauss, cached_gaussian)`` with the
+    ``uint32`` key as a list of ints (``np.random.set_state`` takes it back as it is)."""
+    name, key, pos, has_gauss, cached_gaussian = np.random.get_state()
     return {
         "torch": torch.get_rng_state(),
-        "numpy": np.random.get_state(),
+        "numpy": (str(name), key.tolist(), int(pos), int(has_gauss), float(cached_gaussian)),
         "python": random.getstate(),
         "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
     }
 
 
 def set_rng_state(state: dict[str, Any]) -> None:
-    """Restore what :func:`rng_state` captured."""
+    """Restore what :func:`rng_state` captured (also the numpy array key of older checkpoints)."""
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
+    name, key, *rest = state["numpy"]
+    np.random.set_state((name, np.asarray(key, dtype=np.uint32), *rest))
     random.setstate(state["python"])
     if state.get("cuda") is not None and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
