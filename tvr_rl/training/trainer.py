@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -25,6 +24,7 @@ from tqdm.auto import tqdm
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
 from tvr_rl.rewards.demo_distance import demo_anchors
+from tvr_rl.rewards.progress import progress
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
@@ -193,28 +193,30 @@ def _load_demos(demos: str | os.PathLike | Sequence[TensorDictBase]) -> list[Ten
 
 @torch.no_grad()
 def progress_spearman(
-    model: TemporalVariantModel, demos: Sequence[TensorDictBase], anchors: dict[str, torch.Tensor]
+    model: TemporalVariantModel,
+    demos: Sequence[TensorDictBase],
+    anchors: dict[str, torch.Tensor],
+    distance: str = "l2",
 ) -> float:
-    """Mean over demos of Spearman's rank correlation between the progress of Eq. (1) and time along the demo.
+    """VOC (:func:`tvr_rl.rewards.metrics.value_order_correlation`) of the progress of Eq. (1)
+    (:func:`tvr_rl.rewards.progress.progress`) along the demos' stored observations: the mean over demos of
+    Spearman's rank correlation between p and time.
 
-    1.0 means the learned progress rises monotonically along every demo; NaN if it is constant.
+    1.0 means the learned progress rises monotonically along every demo; NaN if it is constant along each.
     """
-    from scipy.stats import spearmanr
+    from tvr_rl.rewards.metrics import value_order_correlation  # lazy: scipy
 
     device = next(model.parameters()).device
     h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
-    scale = (h_0 - h_g).norm().clamp_min(1e-8)
     was_training = model.training
     model.eval()
-    scores = []
+    ps = []
     for demo in demos:
         frames = demo.select(*model.static_keys)
         h = torch.cat([model.embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(64)])
-        p = 1 - (h - h_g).norm(dim=-1) / scale  # Eq. (1)
-        if len(p) > 1 and p.std() > 0:
-            scores.append(float(spearmanr(np.arange(len(p)), p.cpu().numpy()).statistic))
+        ps.append(progress(h, h_0, h_g, distance).cpu())  # Eq. (1)
     model.train(was_training)
-    return float(np.mean(scores)) if scores else math.nan
+    return value_order_correlation(ps)
 
 
 def _truncate_csv(path: Path, step: int) -> None:
