@@ -21,7 +21,7 @@ from tvr_rl.demos.collect import record_demos
 from tvr_rl.models import TemporalVariantModel
 from tvr_rl.objectives import TemporalVariantLoss, total_loss
 from tvr_rl.sampling import sample
-from tvr_rl.training.trainer import batch_indices, load_pairs, resolve_device
+from tvr_rl.training.trainer import batch_indices, load_training_pairs, resolve_device
 
 
 def main() -> None:
@@ -40,7 +40,7 @@ def main() -> None:
         record_demos("lap_joint", "expert", tmp / "demos", episodes=1, seed=0, env_options={"image_size": args.image_size}, progress=False)
         sample(tmp / "demos", tmp / "data", interval=5, branches=5, steps_per_branch=10, progress=False)
         keys = ["pixels", "depth", "force_torque", "velocity"]
-        pairs, _ = load_pairs(tmp / "data", keys)
+        pairs, _ = load_training_pairs(tmp / "data", keys)
         model = TemporalVariantModel("rgbd", image_size=args.image_size).to(device)
         loss_fn = TemporalVariantLoss(model)
         optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)

@@ -26,7 +26,7 @@ from tvr_rl.rewards.offdemo import (
 from tvr_rl.rewards.progress import DEFAULT_NOVELTY_WEIGHT, novelty, progress
 from tvr_rl.training import load_model
 from tvr_rl.training.checkpoint import reference_recon_error
-from tvr_rl.training.trainer import load_pairs
+from tvr_rl.training.trainer import load_training_pairs
 
 
 def test_rollouts_cover_every_policy_from_fixed_disjoint_seeds():
@@ -97,7 +97,7 @@ def test_novelty_discount_formula():
 
 def test_checkpoint_carries_the_reference_error_of_its_training_pairs(smoke_checkpoint, lap_joint_pairs):
     model, anchors = load_model(smoke_checkpoint)
-    pairs, _ = load_pairs(lap_joint_pairs, model.in_keys)
+    pairs, _ = load_training_pairs(lap_joint_pairs, model.in_keys)
     assert float(anchors["recon_ref"]) > 0
     torch.testing.assert_close(anchors["recon_ref"], reference_recon_error(model, pairs))
     # The reconstruction error is the decoder's MSE on one observation, as in the loss (Eq. (6)).

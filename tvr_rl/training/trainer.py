@@ -127,9 +127,9 @@ def batch_indices(seed: int, step: int, n: int, batch_size: int) -> torch.Tensor
     return torch.from_numpy(np.sort(idx))
 
 
-def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
+def load_training_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
     """The TVFS dataset in ``data_dir`` (:func:`tvr_rl.sampling.load_pairs`, a memmap: nothing is read yet),
-    narrowed to what a model reading ``keys`` trains on, and its ``meta.json``.
+    checked, narrowed to what a model reading ``keys`` trains on, and its ``meta.json``: ``(pairs, meta)``.
 
     The dataset is first checked against the checksum its ``meta.json`` records.
 
@@ -137,11 +137,10 @@ def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[Tensor
         KeyError: the dataset lacks one of ``keys`` (at ``s_t``, or at ``s_{t+1}`` for a static key).
         ValueError: the dataset's files are truncated, garbled or differ from its checksum.
     """
-    from tvr_rl.sampling.dataset import load_pairs as load_dataset
-    from tvr_rl.sampling.dataset import load_pairs_meta, verify_dataset
+    from tvr_rl.sampling.dataset import load_pairs, load_pairs_meta, verify_dataset
 
     verify_dataset(data_dir)  # a truncated or garbled file must not train a model on zeros
-    pairs, meta = load_dataset(data_dir), load_pairs_meta(data_dir)
+    pairs, meta = load_pairs(data_dir), load_pairs_meta(data_dir)
     have = set(pairs.keys(True, True))
     need = [*keys, *(("next", key) for key in keys if key not in DYNAMIC_KEYS)]
     missing = [key for key in need if key not in have]
@@ -313,7 +312,7 @@ def train(
     ).to(dev)
     loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
-    pairs, meta = load_pairs(data_dir, model.in_keys)
+    pairs, meta = load_training_pairs(data_dir, model.in_keys)
     if config["batch_size"] > pairs.shape[0]:
         raise ValueError(
             f"batch_size {config['batch_size']} is larger than the dataset {data_dir} ({pairs.shape[0]} pairs); "
