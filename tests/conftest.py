@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import pytest
@@ -9,6 +10,26 @@ import torch
 
 torch.set_num_threads(1)
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+DOOR_EXTRA = ("robosuite", "mujoco", "h5py")  # pyproject.toml's [door]
+
+
+def door_missing() -> list[str]:
+    """The modules of the [door] extra that are not installed (none: the door tests run)."""
+    return [name for name in DOOR_EXTRA if importlib.util.find_spec(name) is None]
+
+
+DOOR_SKIP_REASON = 'needs the [door] extra ({}): pip install -e ".[dev,door]"'
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``door`` skip, with the install that runs them, where the door's simulator stack is absent."""
+    missing = door_missing()
+    if missing:
+        skip = pytest.mark.skip(reason=DOOR_SKIP_REASON.format(", ".join(missing) + " not installed"))
+        for item in items:
+            if item.get_closest_marker("door") is not None:
+                item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")

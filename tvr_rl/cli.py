@@ -12,6 +12,8 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from tvr_rl.extras import MissingExtraError
+
 IMAGE_SIZES = (16, 512)  # the lap joint's bounds; `sample` checks the same
 
 
@@ -346,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError, KeyError, OSError) as err:
+    except (ValueError, FileNotFoundError, FileExistsError, KeyError, OSError, MissingExtraError) as err:
         print(f"tvr-rl {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 2
 

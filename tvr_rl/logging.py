@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from tvr_rl.extras import missing_extra
 from tvr_rl.io import atomic_write
 
 LOGGERS = ("csv", "wandb", "tensorboard")
@@ -192,7 +193,10 @@ class WandbSink:
     def __init__(
         self, run_dir: Path, *, project: str, name: str, config: dict, mode: str = "auto", group: str | None = None
     ):
-        import wandb
+        try:
+            import wandb
+        except ModuleNotFoundError as err:
+            raise missing_extra(err.name, "wandb", "logger=wandb", instead="use logger=csv") from None
 
         if mode == "auto":
             mode = os.environ.get("WANDB_MODE") or ("online" if os.environ.get("WANDB_API_KEY") else "offline")
@@ -225,10 +229,10 @@ class TensorBoardSink:
     def __init__(self, run_dir: Path):
         try:
             from torch.utils.tensorboard import SummaryWriter
-        except ImportError as err:
-            raise ImportError(
-                "logger=tensorboard needs TensorBoard: pip install tensorboard (or use logger=csv)"
-            ) from err
+        except ImportError:  # torch's own ImportError, which names no module
+            raise missing_extra(
+                "tensorboard", "tensorboard", "logger=tensorboard", instead="pip install tensorboard, or use logger=csv"
+            ) from None
         self.writer = SummaryWriter(str(run_dir / "tensorboard"))
 
     def write(self, split: str, row: dict[str, Any], step: int) -> None:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import shutil
 
-import h5py
 import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
 
 pytestmark = pytest.mark.door
+h5py = pytest.importorskip("h5py", reason='needs the [door] extra (h5py not installed): pip install -e ".[dev,door]"')
 
 
 @pytest.fixture(scope="module")

@@ -100,6 +100,7 @@ def test_collector_backends():
             make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray")
 
 
+@pytest.mark.door
 def test_the_dense_env_renders_as_the_reward_models_demos_did(tmp_path):
     """A door model trained on 'full' images gets a 'full' camera in the RL env, whatever the env's default."""
     from pathlib import Path

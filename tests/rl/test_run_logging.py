@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -50,7 +51,7 @@ def test_metric_logger_and_meta(tmp_path):
 
 
 def test_wandb_mirror_offline_without_a_key(tmp_path, monkeypatch):
-    pytest.importorskip("wandb")
+    pytest.importorskip("wandb", reason='needs the [wandb] extra: pip install -e ".[dev,wandb]"')
     monkeypatch.delenv("WANDB_API_KEY", raising=False)
     monkeypatch.delenv("WANDB_MODE", raising=False)
     logger = MetricLogger(
@@ -64,6 +65,12 @@ def test_wandb_mirror_offline_without_a_key(tmp_path, monkeypatch):
     logger.close()
     assert (tmp_path / "metrics" / "eval.csv").read_text().splitlines()[1] == "0,0.5"
     assert list((tmp_path / "wandb").glob("offline-run-*"))
+
+
+def test_wandb_missing_is_a_one_line_error(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "wandb", None)  # as if not installed
+    with pytest.raises(ImportError, match=r'^logger=wandb needs wandb, which is not installed; pip install -e "\.\[wandb\]" \(or use logger=csv\)$'):
+        MetricLogger(tmp_path, {"eval": ["env_steps"]}, backend="wandb", wandb_options={"project": "p", "name": "n", "config": {}})
 
 
 def test_tensorboard_missing_is_a_clear_error(tmp_path):

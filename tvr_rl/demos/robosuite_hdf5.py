@@ -29,13 +29,18 @@ import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import h5py
-import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
 from tvr_rl.demos.storage import load_demos_with_meta, save_demo
+from tvr_rl.extras import missing_extra
+
+try:
+    import h5py
+    import mujoco
+except ModuleNotFoundError as err:  # the [door] extra
+    raise missing_extra(err.name, "door", "robosuite's demo.hdf5 import and export (tvr_rl.demos.robosuite_hdf5)") from None
 
 DOOR_ROOT_BODY = "Door_main"
 POLICY_NAME = "robosuite_hdf5"
@@ -200,10 +205,8 @@ def export_robosuite(demos_dir: str | os.PathLike, hdf5_path: str | os.PathLike)
     ``states`` are recovered from each step's ``sim_state``; ``model_file`` is the Door model XML with the
     demo's door placement. Returns ``hdf5_path``.
     """
-    import robosuite
-    from robosuite.controllers import load_composite_controller_config
-
-    from tvr_rl.envs.door import DoorSim
+    # Through tvr_rl.envs.door, whose import error names the [door] extra when robosuite is missing.
+    from tvr_rl.envs.door import DoorSim, load_composite_controller_config, robosuite
 
     demos = load_demos_with_meta(demos_dir)
     wrong = [m.get("task") for _, m in demos if m.get("task") != "door"]

@@ -22,11 +22,17 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from typing import Any  # noqa: E402
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-import robosuite  # noqa: E402
-from robosuite.controllers import load_composite_controller_config  # noqa: E402
-from robosuite.utils.camera_utils import get_real_depth_map  # noqa: E402
+
+from tvr_rl.extras import missing_extra  # noqa: E402
+
+try:
+    import mujoco
+    import robosuite
+    from robosuite.controllers import load_composite_controller_config
+    from robosuite.utils.camera_utils import get_real_depth_map
+except ModuleNotFoundError as err:  # the door's simulator stack is the [door] extra, not a core dependency
+    raise missing_extra(err.name, "door", "the door task (tvr_rl.envs.door)") from None
 
 from tvr_rl.envs.base import KeySpec, SimEnv, StepResult, TaskSim  # noqa: E402
 from tvr_rl.envs.door_state import (  # noqa: E402

@@ -42,8 +42,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
+
+from tvr_rl.extras import missing_extra
+
+try:
+    import mujoco
+except ModuleNotFoundError as err:  # the [door] extra
+    raise missing_extra(err.name, "door", "the door task (tvr_rl.envs.door_state)") from None
 
 MAGIC = 20_260_003.0
 VERSION = 1.0

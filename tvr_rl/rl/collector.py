@@ -8,6 +8,8 @@ from functools import partial
 from torchrl.collectors import BaseCollector, Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.envs import EnvBase, ExplorationType
 
+from tvr_rl.extras import missing_extra
+
 BACKENDS = ("single", "multisync", "multiasync", "ray")
 
 
@@ -33,7 +35,7 @@ def make_collector(
         backend: ``single`` (this process; ``num_envs`` in the env makes it a ``ParallelEnv``),
             ``multisync`` / ``multiasync`` (``num_workers`` processes, TorchRL's
             ``MultiSyncCollector`` / ``MultiAsyncCollector``), ``ray`` (``num_workers`` Ray actors,
-            needs ``pip install ray``).
+            needs the ``[ray]`` extra).
         device: where the policy acts and the batches land (the envs stay on the CPU).
         seed: seed of the envs' resets, given to ``env_fn(seed=...)`` so that an env's very first reset (which a
             collector does when it builds it, before any ``set_seed``) is seeded too; process workers get
@@ -67,8 +69,8 @@ def make_collector(
         return MultiAsyncCollector(fns, policy, **common)
     try:
         import ray  # noqa: F401
-    except ImportError as err:
-        raise ImportError("collector.backend=ray needs Ray: pip install ray (or use multisync)") from err
+    except ModuleNotFoundError as err:
+        raise missing_extra(err.name, "ray", "collector.backend=ray", instead="pip install ray, or use multisync") from None
     collector = Collector(env_fn, policy, backend="ray", num_collectors=num_workers, sync=True, **common)
     if seed is not None:
         collector.set_seed(seed)
