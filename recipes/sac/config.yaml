@@ -34,7 +34,7 @@ env:
   num_envs: 1            # > 1: a ParallelEnv of this many simulators inside each collector
 
 collector:
-  backend: single        # single (this process) | multisync | multiasync (TorchRL multi-process) | ray (pip install ray)
+  backend: single        # single (this process) | multisync | multiasync (TorchRL multi-process) | ray (pip install -e ".[ray]")
   num_workers: 2         # collector processes / Ray actors for the multi-* and ray backends
   frames_per_batch: 1000 # env steps per collected batch (all envs and workers together)
   total_frames: 100000   # env steps of the whole run; a multiple of frames_per_batch

@@ -1,4 +1,4 @@
-# A Ray cluster (pip install hydra-ray-launcher; `ray start --head` first, or set address):
+# A Ray cluster (pip install -e ".[ray]"; `ray start --head` first, or set address):
 #   python recipes/sac/sac.py -m hydra/launcher=ray_cluster reward=dense,distance,sparse seed=0,1,2
 defaults:
   - ray
