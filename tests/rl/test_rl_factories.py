@@ -66,6 +66,7 @@ def test_checkpoint_round_trip(tmp_path):
             keep=2,
         )
     assert sorted(p.name for p in tmp_path.glob("frames_*")) == ["frames_000000000020", "frames_000000000030"]
+    assert torch.load(latest_checkpoint(tmp_path) / "state.pt", weights_only=True)["counters"]["env_steps"] == 30
     _, loss2, _, optimizers2 = _agent(env)
     buffer2 = make_replay_buffer(buffer_size=100, batch_size=8)
     payload = load_training_state(
@@ -99,6 +100,7 @@ def test_collector_backends():
             make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray")
 
 
+@pytest.mark.door
 def test_the_dense_env_renders_as_the_reward_models_demos_did(tmp_path):
     """A door model trained on 'full' images gets a 'full' camera in the RL env, whatever the env's default."""
     from pathlib import Path

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -25,6 +24,7 @@ from tqdm.auto import tqdm
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
 from tvr_rl.rewards.demo_distance import demo_anchors
+from tvr_rl.rewards.progress import progress
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
@@ -127,9 +127,9 @@ def batch_indices(seed: int, step: int, n: int, batch_size: int) -> torch.Tensor
     return torch.from_numpy(np.sort(idx))
 
 
-def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
+def load_training_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
     """The TVFS dataset in ``data_dir`` (:func:`tvr_rl.sampling.load_pairs`, a memmap: nothing is read yet),
-    narrowed to what a model reading ``keys`` trains on, and its ``meta.json``.
+    checked, narrowed to what a model reading ``keys`` trains on, and its ``meta.json``: ``(pairs, meta)``.
 
     The dataset is first checked against the checksum its ``meta.json`` records.
 
@@ -137,11 +137,10 @@ def load_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[Tensor
         KeyError: the dataset lacks one of ``keys`` (at ``s_t``, or at ``s_{t+1}`` for a static key).
         ValueError: the dataset's files are truncated, garbled or differ from its checksum.
     """
-    from tvr_rl.sampling.dataset import load_pairs as load_dataset
-    from tvr_rl.sampling.dataset import load_pairs_meta, verify_dataset
+    from tvr_rl.sampling.dataset import load_pairs, load_pairs_meta, verify_dataset
 
     verify_dataset(data_dir)  # a truncated or garbled file must not train a model on zeros
-    pairs, meta = load_dataset(data_dir), load_pairs_meta(data_dir)
+    pairs, meta = load_pairs(data_dir), load_pairs_meta(data_dir)
     have = set(pairs.keys(True, True))
     need = [*keys, *(("next", key) for key in keys if key not in DYNAMIC_KEYS)]
     missing = [key for key in need if key not in have]
@@ -193,28 +192,30 @@ def _load_demos(demos: str | os.PathLike | Sequence[TensorDictBase]) -> list[Ten
 
 @torch.no_grad()
 def progress_spearman(
-    model: TemporalVariantModel, demos: Sequence[TensorDictBase], anchors: dict[str, torch.Tensor]
+    model: TemporalVariantModel,
+    demos: Sequence[TensorDictBase],
+    anchors: dict[str, torch.Tensor],
+    distance: str = "l2",
 ) -> float:
-    """Mean over demos of Spearman's rank correlation between the progress of Eq. (1) and time along the demo.
+    """VOC (:func:`tvr_rl.rewards.metrics.value_order_correlation`) of the progress of Eq. (1)
+    (:func:`tvr_rl.rewards.progress.progress`) along the demos' stored observations: the mean over demos of
+    Spearman's rank correlation between p and time.
 
-    1.0 means the learned progress rises monotonically along every demo; NaN if it is constant.
+    1.0 means the learned progress rises monotonically along every demo; NaN if it is constant along each.
     """
-    from scipy.stats import spearmanr
+    from tvr_rl.rewards.metrics import value_order_correlation  # lazy: scipy
 
     device = next(model.parameters()).device
     h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
-    scale = (h_0 - h_g).norm().clamp_min(1e-8)
     was_training = model.training
     model.eval()
-    scores = []
+    ps = []
     for demo in demos:
         frames = demo.select(*model.static_keys)
         h = torch.cat([model.embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(64)])
-        p = 1 - (h - h_g).norm(dim=-1) / scale  # Eq. (1)
-        if len(p) > 1 and p.std() > 0:
-            scores.append(float(spearmanr(np.arange(len(p)), p.cpu().numpy()).statistic))
+        ps.append(progress(h, h_0, h_g, distance).cpu())  # Eq. (1)
     model.train(was_training)
-    return float(np.mean(scores)) if scores else math.nan
+    return value_order_correlation(ps)
 
 
 def _truncate_csv(path: Path, step: int) -> None:
@@ -311,7 +312,7 @@ def train(
     ).to(dev)
     loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
-    pairs, meta = load_pairs(data_dir, model.in_keys)
+    pairs, meta = load_training_pairs(data_dir, model.in_keys)
     if config["batch_size"] > pairs.shape[0]:
         raise ValueError(
             f"batch_size {config['batch_size']} is larger than the dataset {data_dir} ({pairs.shape[0]} pairs); "
