@@ -26,6 +26,9 @@ from tvr_rl.analysis.stats import aggregate_fn, bootstrap_ci, probability_of_imp
 
 REWARD_ORDER = ("dense", "distance", "sparse")
 REWARD_COLORS = {"dense": "tab:blue", "distance": "tab:orange", "sparse": "tab:green"}
+OTHER_COLORS = ("tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+"""Colours of other reward names (variants such as ``dense_seated``), in order of appearance: never one of the
+three rewards' own."""
 
 
 def _ordered(rewards) -> list[str]:
@@ -122,6 +125,7 @@ def plot_runs(
         task_curves = [c for c in curves if c.task == task]
         grid = common_grid(task_curves)
         finals: dict[str, np.ndarray] = {}
+        others = iter(OTHER_COLORS * 4)
         for reward in _ordered({c.reward for c in task_curves}):
             group = sorted((c for c in task_curves if c.reward == reward), key=lambda c: c.seed)
             agg = aggregate_curve(
@@ -133,7 +137,7 @@ def plot_runs(
                 seed=int(rng.integers(2**31)),
                 min_seeds=min_seeds,
             )
-            color = REWARD_COLORS.get(reward)
+            color = REWARD_COLORS.get(reward) or next(others, None)
             full = agg["seeds"] == len(group)
             solid = np.where(full, agg["value"], np.nan)
             ax.plot(grid, solid, color=color, label=f"{reward} ({len(group)} seeds)")
