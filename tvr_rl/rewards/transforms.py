@@ -212,8 +212,8 @@ class ProgressRewardTransform(_ObservationReward):
                 f"got demo_ref={demo_ref}, out_keys={embedding.out_keys}"
             )
         if demo_weight > 0 and novelty_weight > 0 and self.error_key == "demo_error":
-            raise ValueError("demo_weight > 0 goes with the reconstruction novelty (novelty='recon'), not novelty='demo', "
-                             "which already discounts by the demo distance everywhere; pass demo_weight=0")
+            raise ValueError("demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
+                             "distance everywhere); pass one of them")
         super().__init__(list(embedding.in_keys), out_key)
         self.embedding_key: NestedKey = embedding.out_keys[0]
         self.embedding = embedding.eval()
@@ -246,11 +246,9 @@ class ProgressRewardTransform(_ObservationReward):
         if demo_weight > 0 and "demo_ref" not in anchors:
             raise ValueError(f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
                              "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)")
-        if demo_weight > 0 and novelty == "demo":
-            raise ValueError("demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
-                             "distance everywhere); pass one of them")
         if demo_weight > 0:
-            module = make_demo_novelty_module(model, frames_from_anchors(anchors), with_recon=weight > 0)
+            # beside the recon novelty; with novelty="demo" the constructor refuses the pair (one demo error)
+            module = make_demo_novelty_module(model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon")
         elif weight == 0:
             module = make_embedding_module(model)
         elif novelty == "recon":
