@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
 from tvr_rl.demos import load_demos
@@ -111,3 +112,21 @@ def test_the_near_goal_demo_discount_refuses_what_it_cannot_do(checkpoint_withou
         ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=-1)
     alone = ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty_weight=0, demo_weight=1)
     assert alone.novelty_weight == 0.0 and alone.demo_weight == 1.0  # Eq. (1) with the near-goal discount only
+
+
+def test_the_demo_tolerance_tightens_the_near_goal_discount(demo_checkpoint):
+    """demo_tolerance kappa (ours): the demo distance is free up to kappa * demo_ref; smaller kappa, earlier discount."""
+    anchors = load_checkpoint(demo_checkpoint)["anchors"]
+    loose = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0)
+    tight = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0.2)
+    torch.testing.assert_close(loose.demo_ref, anchors["demo_ref"].float())
+    torch.testing.assert_close(tight.demo_ref, 0.2 * anchors["demo_ref"].float())
+    # the demo's own seated frame (distance 0) pays the same; a state beside the demos' frames pays less
+    demo_pixels, demo_depth = anchors["demo_pixels"], anchors["demo_depth"]
+    shifted = torch.roll(demo_pixels[-1], shifts=2, dims=1)  # the goal image moved by 2 pixels
+    td = TensorDict({"pixels": torch.stack([demo_pixels[-1], shifted]), "depth": demo_depth[-1].expand(2, *demo_depth.shape[1:])}, [2])
+    p_loose, p_tight = loose.progress_of(td).squeeze(-1), tight.progress_of(td).squeeze(-1)
+    torch.testing.assert_close(p_tight[0], p_loose[0])
+    assert p_tight[1] < p_loose[1]
+    with pytest.raises(ValueError, match="demo_tolerance must be a finite number > 0.*got 0"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0)

@@ -28,6 +28,21 @@ def check_demo_weight(demo_weight: float | None) -> float:
     return float(demo_weight)
 
 
+DEFAULT_DEMO_TOLERANCE = 1.0
+"""kappa of the near-goal demo discount for ``demo_tolerance=None``: the demo distance is free up to
+``kappa * anchors["demo_ref"]`` (the 95th percentile of the training pairs' distance to the nearest demo frame)."""
+
+
+def check_demo_tolerance(demo_tolerance: float | None) -> float:
+    """``demo_tolerance`` (kappa of the near-goal demo discount, ours) as a float; ``None`` is 1. One-line error unless > 0."""
+    if demo_tolerance is None:
+        return DEFAULT_DEMO_TOLERANCE
+    if not (float(demo_tolerance) > 0 and math.isfinite(float(demo_tolerance))):
+        raise ValueError(f"demo_tolerance must be a finite number > 0 (1: the demo distance is free up to demo_ref, "
+                         f"smaller: a tighter match to the demos' frames), got {demo_tolerance}")
+    return float(demo_tolerance)
+
+
 def check_novelty_weight(novelty_weight: float) -> float:
     """``novelty_weight`` as a float, or a one-line ``ValueError`` unless it is a finite number >= 0."""
     if not (float(novelty_weight) >= 0 and math.isfinite(float(novelty_weight))):

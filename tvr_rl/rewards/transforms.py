@@ -23,6 +23,7 @@ from tvr_rl.envs import TASKS
 from tvr_rl.rewards.progress import (
     DISTANCES,
     NOVELTY_REF_KEY,
+    check_demo_tolerance,
     check_demo_weight,
     check_novelty,
     check_novelty_weight,
@@ -137,7 +138,8 @@ class ProgressRewardTransform(_ObservationReward):
         demo_weight: v of the near-goal demo discount ``- v * clip(p, 0, 1) * max(0, ln(e_demo / demo_ref))`` (ours,
             :func:`tvr_rl.rewards.progress.progress`): needs ``embedding`` to write ``"demo_error"``
             (``make_demo_novelty_module(..., with_recon=True)`` beside the reconstruction novelty). 0: off.
-        demo_ref: its reference distance (``anchors["demo_ref"]``).
+        demo_ref: its reference distance (``anchors["demo_ref"]``; ``from_checkpoint(..., demo_tolerance=kappa)``
+            passes ``kappa * anchors["demo_ref"]``: with kappa < 1 the discount starts closer to the demos' frames).
         chunk_size: most images per forward pass of the encoder (a relabel of a collected batch runs in
             chunks of this size: batched inference at a bounded memory).
 
@@ -243,6 +245,7 @@ class ProgressRewardTransform(_ObservationReward):
         novelty = check_novelty(options.pop("novelty", None) or "recon")
         weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path, novelty)
         demo_weight = check_demo_weight(options.pop("demo_weight", None))
+        demo_tolerance = check_demo_tolerance(options.pop("demo_tolerance", None))
         if demo_weight > 0 and "demo_ref" not in anchors:
             raise ValueError(f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
                              "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)")
@@ -258,7 +261,7 @@ class ProgressRewardTransform(_ObservationReward):
         transform = cls(
             module, anchors["h_0"], anchors["h_g"], task=task, novelty_weight=weight,
             recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]), demo_weight=demo_weight,
-            demo_ref=anchors.get("demo_ref"), **options,
+            demo_ref=anchors["demo_ref"] * demo_tolerance if "demo_ref" in anchors else None, **options,
         )
         return transform if device is None else transform.to(device)
 

@@ -98,12 +98,13 @@ def make_batched_reward(
     novelty_weight: float | None = None,
     novelty: str | None = None,
     demo_weight: float | None = None,
+    demo_tolerance: float | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
     return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
                                                novelty_weight=novelty_weight, novelty=novelty,
-                                               demo_weight=demo_weight))
+                                               demo_weight=demo_weight, demo_tolerance=demo_tolerance))
 
 
 def base_env_options(
@@ -138,6 +139,7 @@ def make_environment(
     novelty_weight: float | None = None,
     novelty: str | None = None,
     demo_weight: float | None = None,
+    demo_tolerance: float | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -158,6 +160,8 @@ def make_environment(
             reconstruction error) or ``"demo"`` (the image distance to the nearest demo frame).
         demo_weight: ``dense`` only: v of the near-goal demo discount (ours; ``None``/0: off; see
             :func:`tvr_rl.rewards.progress.progress`).
+        demo_tolerance: ``dense`` only: kappa of that discount (ours; ``None``: 1): the demo distance is free up
+            to ``kappa * anchors["demo_ref"]``.
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -201,7 +205,8 @@ def make_environment(
         base: EnvBase = make_env(task, **options)
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
-    dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight}
+    dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight,
+                      "demo_tolerance": demo_tolerance}
                      if reward == "dense" else {})
     reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
     batched = reward == "dense" and reward_mode == "batched"
