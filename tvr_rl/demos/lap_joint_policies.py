@@ -1,8 +1,10 @@
 """Scripted lap-joint demonstrators: an expert, a hesitant (inexpert) one, and one that jams.
 
 All three read only the policy ``observation`` (B's pose relative to the seat), so they would work
-on any env that exposes it. The strategy follows what seats reliably (``shared/NOTES-simulators.md``):
-align about 4 cm above the seat, then descend slowly while holding the alignment.
+on any env that exposes it. The strategy is what seats reliably in this simulation (docs/tasks/lap_joint.md,
+"Demonstrators"): align about 4 cm above the seat, then descend while holding the alignment, slowly (0.6 mm a step)
+from just above where B's shoulders reach A's. At the default 2 mm clearance a lateral offset of 1 mm still seats
+and 1.5 mm jams on A's shoulders.
 """
 
 from __future__ import annotations
