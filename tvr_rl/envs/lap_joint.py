@@ -399,8 +399,7 @@ class LapJointEnv(SimEnv):
         device: where the tensordicts live.
 
     Examples:
-        >>> env = LapJointEnv(image_size=64)
-        >>> env.set_seed(0)
+        >>> env = LapJointEnv(image_size=64, seed=0)
         >>> td = env.rollout(3)
         >>> td["next", "force_torque"].shape
         torch.Size([3, 32, 6])

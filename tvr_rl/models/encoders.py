@@ -199,8 +199,9 @@ class DynamicEncoder(nn.Module):
 
     Examples:
         >>> enc = DynamicEncoder()
-        >>> enc(torch.randn(5, 32, 6), torch.randn(5, 6)).detach().norm(dim=-1)
-        tensor([1.0000, 1.0000, 1.0000, 1.0000, 1.0000])
+        >>> h = enc(torch.randn(5, 32, 6), torch.randn(5, 6))
+        >>> h.shape, torch.allclose(h.norm(dim=-1), torch.ones(5))
+        (torch.Size([5, 64]), True)
     """
 
     def __init__(self, latent_dim: int = 64, window: int = 32, ft_channels: int = 6, velocity_dim: int = 6) -> None:

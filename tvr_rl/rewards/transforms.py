@@ -157,10 +157,16 @@ class ProgressRewardTransform(_ObservationReward):
     is the SAC recipe's default, ``reward_mode=batched``).
 
     Examples:
+        With the lap-joint model committed with the docs (run from the repository root; any ``tvr-rl train``
+        output works the same):
+
         >>> from tvr_rl.envs import make_env
         >>> from torchrl.envs import TransformedEnv
-        >>> reward = ProgressRewardTransform.from_checkpoint("models/lap_joint")  # doctest: +SKIP
-        >>> env = TransformedEnv(make_env("lap_joint", image_size=64), reward)  # doctest: +SKIP
+        >>> reward = ProgressRewardTransform.from_checkpoint("docs/results/models/lap_joint")
+        >>> env = TransformedEnv(make_env("lap_joint", image_size=64, seed=0), reward)
+        >>> td = env.rollout(3)
+        >>> td["next", "reward"].shape, td["next", "env_reward"].shape
+        (torch.Size([3, 1]), torch.Size([3, 1]))
     """
 
     def __init__(

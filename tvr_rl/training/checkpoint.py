@@ -133,9 +133,18 @@ def load_model(
         ``anchors["h_0_per_demo"]`` / ``["h_g_per_demo"]`` are ``[D, latent_dim]``.
 
     Examples:
-        >>> model, anchors = load_model("models/lap_joint")  # doctest: +SKIP
-        >>> h = make_embedding_module(model)(td)["embedding"]  # doctest: +SKIP
-        >>> p = tvr_rl.rewards.progress(h, anchors["h_0"], anchors["h_g"])  # Eq. (1)  # doctest: +SKIP
+        The lap-joint model committed with the docs (run from the repository root; any ``tvr-rl train`` output
+        works the same):
+
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tvr_rl.models import make_embedding_module
+        >>> from tvr_rl.rewards import progress
+        >>> model, anchors = load_model("docs/results/models/lap_joint")
+        >>> td = TensorDict({"pixels": torch.zeros(2, 64, 64, 3, dtype=torch.uint8), "depth": torch.ones(2, 64, 64, 1)}, [2])
+        >>> h = make_embedding_module(model)(td)["embedding"]
+        >>> progress(h, anchors["h_0"], anchors["h_g"]).shape  # Eq. (1)
+        torch.Size([2])
     """
     ckpt = load_checkpoint(path, map_location=device)
     model = TemporalVariantModel(**ckpt["model_config"]).to(device)
