@@ -34,9 +34,11 @@ def make_collector(
         init_random_frames: the first steps act uniformly at random (SAC warm-up).
         backend: ``single`` (this process; ``num_envs`` in the env makes it a ``ParallelEnv``),
             ``multisync`` / ``multiasync`` (``num_workers`` processes, TorchRL's
-            ``MultiSyncCollector`` / ``MultiAsyncCollector``), ``ray`` (``num_workers`` Ray actors,
-            needs the ``[ray]`` extra).
-        device: where the policy acts and the batches land (the envs stay on the CPU).
+            ``MultiSyncCollector`` / ``MultiAsyncCollector``), ``ray`` (``num_workers`` Ray actors, each with
+            one env, acting with a CPU copy of ``policy``; :class:`~tvr_rl.rl.ray_collector.LearnerRayCollector`;
+            needs the ``[ray]`` extra and a Ray cluster: ``RAY_ADDRESS``, else a new local Ray instance).
+        device: where the policy acts and the batches land (the envs stay on the CPU); ``ray``: where the
+            learner's policy is (the actors act on their CPUs and the batches land on the CPU).
         seed: seed of the envs' resets, given to ``env_fn(seed=...)`` so that an env's very first reset (which a
             collector does when it builds it, before any ``set_seed``) is seeded too; process workers get
             ``seed + 2**24 * i`` (far from the evaluation seeds). ``None``: unseeded envs (call ``collector.set_seed``).
@@ -71,7 +73,25 @@ def make_collector(
         import ray  # noqa: F401
     except ModuleNotFoundError as err:
         raise missing_extra(err.name, "ray", "collector.backend=ray", instead="pip install ray, or use multisync") from None
-    collector = Collector(env_fn, policy, backend="ray", num_collectors=num_workers, sync=True, **common)
-    if seed is not None:
-        collector.set_seed(seed)
-    return collector
+    if frames_per_batch % num_workers:
+        raise ValueError(
+            f"collector.frames_per_batch={frames_per_batch} must be a multiple of collector.num_workers={num_workers} "
+            "for backend 'ray' (each Ray actor collects an equal share of every batch)"
+        )
+    from tvr_rl.rl.ray_collector import LearnerRayCollector
+
+    return LearnerRayCollector(
+        fns,
+        policy,
+        sync=True,
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        init_random_frames=init_random_frames,
+        exploration_type=ExplorationType.RANDOM,
+        # The actors act on their CPUs (a CPU copy of the policy); the learner moves each batch where it trains.
+        env_device="cpu",
+        policy_device="cpu",
+        storing_device="cpu",
+        collector_kwargs={"auto_register_policy_transforms": False},
+        remote_configs={"num_cpus": 1, "num_gpus": 0},  # one core per actor, no GPU (TorchRL's default wants 0.2)
+    )
