@@ -203,8 +203,12 @@ def make_environment(
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
     dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight}
                      if reward == "dense" else {})
-    reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
     batched = reward == "dense" and reward_mode == "batched"
+    # batched: the transform only names the keys to keep (BatchedReward runs the model on the learner), so it loads
+    # on the CPU: a collector worker without a GPU (collector.backend=ray, device=cuda) can build this env too.
+    reward_transform = make_reward_transform(
+        reward, task=task, reward_model=reward_model, device="cpu" if batched else device, **dense_options
+    )
     keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS
     emitted = list(base.observation_spec.keys())
     dropped = [key for key in emitted if key not in keep]
