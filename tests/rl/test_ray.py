@@ -106,6 +106,8 @@ def test_ray_actors_act_with_the_learners_current_weights(ray_cluster, monkeypat
     env = env_fn()
     actor, _ = make_sac_agent(env.observation_spec["observation"].shape[-1], env.action_spec, hidden_sizes=(16, 16))
     env.close()
+    with pytest.raises(ValueError, match="frames_per_batch=25 must be a multiple of collector.num_workers=2"):
+        make_collector(env_fn, actor, frames_per_batch=25, total_frames=50, backend="ray", num_workers=2)
     collector = make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray", num_workers=2, seed=0)
     try:
         batches = iter(collector)
