@@ -65,6 +65,7 @@ nav:
       - Rewards: rewards.md
       - Evaluate: evaluate.md
       - Recipes: recipes.md
+      - Scale-out (Ray): scale-out.md
   - Results:
       - Reward quality: results/reward_quality.md
       - SAC on the lap joint: results/lap_joint_sac.md
