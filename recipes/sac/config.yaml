@@ -16,6 +16,7 @@ reward_mode: batched     # reward=dense: batched (once per collected batch, imag
 novelty: null            # reward=dense: the novelty measure (ours): null/recon (reconstruction error) | demo (distance to the demo frames)
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)
 demo_weight: null        # reward=dense: v of the near-goal demo discount - v * clip(p,0,1) * demo novelty (ours); null/0: off
+demo_mode: null          # reward=dense: how that discount applies (ours): null/subtract | scale (Eq. (1) x exp(-v * demo novelty))
 demo_tolerance: null     # reward=dense: kappa of that discount: the demo distance is free up to kappa * demo_ref (ours); null: 1
 logger: csv              # csv (always written) | wandb (CSV + wandb mirror) | tensorboard (CSV + event files)
 resume: true             # true: an existing run with a checkpoint continues; false: an existing run is an error

@@ -184,6 +184,7 @@ def main(cfg: DictConfig) -> None:
         novelty=cfg.novelty,
         demo_weight=cfg.demo_weight,
         demo_tolerance=cfg.demo_tolerance,
+        demo_mode=cfg.demo_mode,
         reward_mode=cfg.reward_mode,
         image_size=cfg.env.image_size,
         horizon=cfg.env.horizon,
@@ -195,7 +196,8 @@ def main(cfg: DictConfig) -> None:
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched_reward = (
         make_batched_reward(cfg.task, reward_model, novelty_weight=cfg.novelty_weight, novelty=cfg.novelty,
-                            demo_weight=cfg.demo_weight, demo_tolerance=cfg.demo_tolerance, device=cfg.device)
+                            demo_weight=cfg.demo_weight, demo_tolerance=cfg.demo_tolerance,
+                            demo_mode=cfg.demo_mode, device=cfg.device)
         if cfg.reward == "dense" and cfg.reward_mode == "batched"
         else None
     )

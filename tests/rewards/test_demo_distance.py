@@ -130,3 +130,16 @@ def test_the_demo_tolerance_tightens_the_near_goal_discount(demo_checkpoint):
     assert p_tight[1] < p_loose[1]
     with pytest.raises(ValueError, match="demo_tolerance must be a finite number > 0.*got 0"):
         ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0)
+
+
+def test_the_scaled_demo_discount_multiplies_eq1(demo_checkpoint):
+    """demo_mode="scale" (ours): clip(Eq. (1), 0) * exp(-v * demo novelty) - w * recon novelty; below 0, Eq. (1) as is."""
+    err, ref = torch.tensor([4.0, 4.0, 4.0]), torch.tensor(1.0)
+    h_0, h_g = torch.zeros(2), torch.tensor([1.0, 0.0])
+    h = torch.stack([torch.tensor([-0.5, 0.0]), torch.tensor([0.5, 0.0]), h_g])  # p = -0.5, 0.5, 1
+    scaled = progress(h, h_0, h_g, demo_error=err, demo_ref=ref, demo_weight=1.0, demo_mode="scale")
+    torch.testing.assert_close(scaled, torch.tensor([-0.5, 0.5 / 4.0, 1.0 / 4.0]))  # exp(-ln 4) = 1/4
+    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="scale")
+    assert reward.demo_mode == "scale"
+    with pytest.raises(ValueError, match="demo_mode must be one of.*got 'times'"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="times")

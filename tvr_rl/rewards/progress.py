@@ -28,6 +28,10 @@ def check_demo_weight(demo_weight: float | None) -> float:
     return float(demo_weight)
 
 
+DEMO_MODES = ("subtract", "scale")
+"""How the near-goal demo discount applies (ours): ``subtract``, ``p - v * clip(p, 0, 1) * novelty_demo``;
+``scale``, Eq. (1)'s positive part times ``exp(-v * novelty_demo)`` (a misaligned state still gains by
+approaching; it gains less than the aligned one)."""
 DEFAULT_DEMO_TOLERANCE = 1.0
 """kappa of the near-goal demo discount for ``demo_tolerance=None``: the demo distance is free up to
 ``kappa * anchors["demo_ref"]`` (the 95th percentile of the training pairs' distance to the nearest demo frame)."""
@@ -41,6 +45,16 @@ def check_demo_tolerance(demo_tolerance: float | None) -> float:
         raise ValueError(f"demo_tolerance must be a finite number > 0 (1: the demo distance is free up to demo_ref, "
                          f"smaller: a tighter match to the demos' frames), got {demo_tolerance}")
     return float(demo_tolerance)
+
+
+def check_demo_mode(demo_mode: str | None) -> str:
+    """``demo_mode`` of the near-goal demo discount; ``None`` is ``"subtract"``. One-line error otherwise."""
+    if demo_mode is None:
+        return "subtract"
+    if demo_mode not in DEMO_MODES:
+        raise ValueError(f"demo_mode must be one of {list(DEMO_MODES)} (subtract: p - v * clip(p,0,1) * demo novelty; "
+                         f"scale: Eq. (1) times exp(-v * demo novelty)), got {demo_mode!r}")
+    return demo_mode
 
 
 def check_novelty_weight(novelty_weight: float) -> float:
@@ -111,6 +125,7 @@ def progress(
     demo_error: torch.Tensor | None = None,
     demo_ref: torch.Tensor | float | None = None,
     demo_weight: float = 0.0,
+    demo_mode: str = "subtract",
 ) -> torch.Tensor:
     """p = 1 - d(h, h_g) / d(h_0, h_g)  (Eq. (1)); 0 at the start anchor, 1 at the goal anchor.
 
@@ -131,6 +146,10 @@ def progress(
             (:mod:`tvr_rl.rewards.demo_distance`) weighted by Eq. (1) itself: near the goal, where Eq. (1) pays
             for an off-centre or turned part as much as for the aligned one, the states unlike the demos' frames
             lose their progress; far from the goal (p ~ 0), where every image is unlike them, it is silent.
+        demo_mode: ``"subtract"`` (above) or ``"scale"`` (ours): Eq. (1)'s positive part is multiplied by
+            ``exp(-v * novelty_demo)`` instead, ``p - clip(p_Eq1, 0) * (1 - exp(-v * novelty_demo))``: an
+            off-path state gains less by approaching the goal than an on-path one, but still gains (the
+            subtracted form can make approaching off the path cost, and a policy then stays away).
 
     Returns:
         progress ``[...]`` (not clipped: states farther from the goal than the start give p < 0).
@@ -149,5 +168,9 @@ def progress(
                 f"demo_weight={demo_weight} needs demo_error and demo_ref (a checkpoint's anchors['demo_ref']); "
                 "pass demo_weight=0 to go without the near-goal demo discount"
             )
-        p = p - demo_weight * p_eq1.clamp(0.0, 1.0) * novelty(demo_error, demo_ref)
+        demo_novelty = novelty(demo_error, demo_ref)
+        if check_demo_mode(demo_mode) == "subtract":
+            p = p - demo_weight * p_eq1.clamp(0.0, 1.0) * demo_novelty
+        else:
+            p = p - p_eq1.clamp_min(0.0) * (1.0 - torch.exp(-demo_weight * demo_novelty))
     return p

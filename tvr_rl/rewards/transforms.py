@@ -23,6 +23,7 @@ from tvr_rl.envs import TASKS
 from tvr_rl.rewards.progress import (
     DISTANCES,
     NOVELTY_REF_KEY,
+    check_demo_mode,
     check_demo_tolerance,
     check_demo_weight,
     check_novelty,
@@ -138,6 +139,8 @@ class ProgressRewardTransform(_ObservationReward):
         demo_weight: v of the near-goal demo discount ``- v * clip(p, 0, 1) * max(0, ln(e_demo / demo_ref))`` (ours,
             :func:`tvr_rl.rewards.progress.progress`): needs ``embedding`` to write ``"demo_error"``
             (``make_demo_novelty_module(..., with_recon=True)`` beside the reconstruction novelty). 0: off.
+        demo_mode: how that discount applies (ours): ``"subtract"`` or ``"scale"``
+            (:func:`tvr_rl.rewards.progress.progress`).
         demo_ref: its reference distance (``anchors["demo_ref"]``; ``from_checkpoint(..., demo_tolerance=kappa)``
             passes ``kappa * anchors["demo_ref"]``: with kappa < 1 the discount starts closer to the demos' frames).
         chunk_size: most images per forward pass of the encoder (a relabel of a collected batch runs in
@@ -186,6 +189,7 @@ class ProgressRewardTransform(_ObservationReward):
         recon_ref: torch.Tensor | float | None = None,
         demo_weight: float = 0.0,
         demo_ref: torch.Tensor | float | None = None,
+        demo_mode: str = "subtract",
         chunk_size: int = 64,
     ):
         if distance not in DISTANCES:
@@ -235,6 +239,7 @@ class ProgressRewardTransform(_ObservationReward):
         self.novelty = "demo" if self.error_key == "demo_error" else "recon"
         self.chunk_size = int(chunk_size)
         self.demo_weight = demo_weight
+        self.demo_mode = check_demo_mode(demo_mode)
         self.register_buffer("demo_ref", torch.as_tensor(1.0 if demo_ref is None else demo_ref, dtype=torch.float32))
         self.register_buffer("recon_ref", torch.as_tensor(1.0 if recon_ref is None else recon_ref, dtype=torch.float32))
 
@@ -299,7 +304,7 @@ class ProgressRewardTransform(_ObservationReward):
             recon_error=out.get(self.error_key, None) if self.error_key else None,
             recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
             demo_error=out.get("demo_error", None) if self.demo_weight else None,
-            demo_ref=self.demo_ref, demo_weight=self.demo_weight,
+            demo_ref=self.demo_ref, demo_weight=self.demo_weight, demo_mode=self.demo_mode,
         )
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:

@@ -99,12 +99,14 @@ def make_batched_reward(
     novelty: str | None = None,
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
+    demo_mode: str | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
     return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
                                                novelty_weight=novelty_weight, novelty=novelty,
-                                               demo_weight=demo_weight, demo_tolerance=demo_tolerance))
+                                               demo_weight=demo_weight, demo_tolerance=demo_tolerance,
+                                               demo_mode=demo_mode))
 
 
 def base_env_options(
@@ -140,6 +142,7 @@ def make_environment(
     novelty: str | None = None,
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
+    demo_mode: str | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -162,6 +165,7 @@ def make_environment(
             :func:`tvr_rl.rewards.progress.progress`).
         demo_tolerance: ``dense`` only: kappa of that discount (ours; ``None``: 1): the demo distance is free up
             to ``kappa * anchors["demo_ref"]``.
+        demo_mode: ``dense`` only: how that discount applies, ``"subtract"`` (``None``) or ``"scale"`` (ours).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -206,7 +210,7 @@ def make_environment(
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
     dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight,
-                      "demo_tolerance": demo_tolerance}
+                      "demo_tolerance": demo_tolerance, "demo_mode": demo_mode}
                      if reward == "dense" else {})
     batched = reward == "dense" and reward_mode == "batched"
     # batched: the transform only names the keys to keep (BatchedReward runs the model on the learner), so it loads
