@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from tvr_rl.extras import missing_extra
 from tvr_rl.io import atomic_write
@@ -55,6 +56,20 @@ PACKAGES = (
     "hydra-core",
     "wandb",
 )
+
+
+def progress_bar(
+    total: int | None, *, initial: int = 0, enabled: bool | str = True, desc: str | None = None, unit: str = "it"
+) -> tqdm:
+    """A tqdm bar on stderr (rate, elapsed and ETA; callers add their own fields with ``set_postfix``).
+
+    ``enabled``: ``True`` / ``False``, or ``"auto"``: shown only when stderr is a terminal (so the logs of a sweep's
+    jobs do not fill with redrawn bars). Its ``write(text, file=sys.stdout)`` prints a line above the bar.
+    """
+    if enabled not in (True, False, "auto"):
+        raise ValueError(f"a progress bar is enabled by true, false or auto (on a terminal only), got {enabled!r}")
+    disable = None if enabled == "auto" else not enabled  # tqdm: None = off unless a terminal
+    return tqdm(total=total, initial=initial, disable=disable, desc=desc, unit=unit, dynamic_ncols=True, file=sys.stderr)
 
 
 def run_directory(runs_dir: str | os.PathLike, experiment: str, task: str, reward: str, seed: int) -> Path:

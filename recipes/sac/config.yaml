@@ -17,6 +17,7 @@ novelty: null            # reward=dense: the novelty measure (ours): null/recon 
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)
 demo_weight: null        # reward=dense: v of the near-goal demo discount - v * clip(p,0,1) * demo novelty (ours); null/0: off
 logger: csv              # csv (always written) | wandb (CSV + wandb mirror) | tensorboard (CSV + event files)
+progress_bar: auto       # a bar on stderr (env steps, fps, last eval's success, ETA): auto (on a terminal only) | true | false
 resume: true             # true: an existing run with a checkpoint continues; false: an existing run is an error
 device: cpu              # where the networks and the learned reward run (cpu | cuda)
 num_threads: 1           # torch intra-op threads of this process (collector workers use 1)

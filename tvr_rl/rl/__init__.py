@@ -2,8 +2,9 @@
 
 The vocabulary follows TorchRL's sota SAC: :func:`make_environment`, :func:`make_collector`,
 :func:`make_replay_buffer`, :func:`make_sac_agent`, :func:`make_loss_module`, :func:`make_optimizers`,
-plus :func:`evaluate` (fixed seeds, deterministic policy, whole episodes) and resumable checkpoints.
-``recipes/sac/sac.py`` assembles them into the training loop.
+plus :func:`evaluate` (fixed seeds, deterministic policy, whole episodes), resumable checkpoints, starting or
+resuming a run directory (:func:`open_run`, :func:`restore_run`) and the loop's statistics (:class:`TrainingWindow`,
+:class:`PhaseTimers`). ``recipes/sac/sac.py`` assembles them into the training loop.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from tvr_rl.rl.env import (
 )
 from tvr_rl.rl.evaluation import EVAL_METRICS, EVAL_SEED_OFFSET, evaluate, evaluation_seeds
 from tvr_rl.rl.replay import make_replay_buffer
+from tvr_rl.rl.resume import LoopCounters, RunStart, config_changes, open_run, restore_run, training_env_seed
+from tvr_rl.rl.statistics import UPDATE_KEYS, WINDOW_COLUMNS, LoopProgress, PhaseTimers, TrainingWindow
 
 __all__ = [
     "BACKENDS",
@@ -30,9 +33,17 @@ __all__ = [
     "EVAL_METRICS",
     "EVAL_SEED_OFFSET",
     "KEEP_KEYS",
+    "LoopCounters",
+    "LoopProgress",
+    "PhaseTimers",
     "REWARD_MODES",
+    "RunStart",
+    "TrainingWindow",
+    "UPDATE_KEYS",
+    "WINDOW_COLUMNS",
     "base_env_options",
     "check_reward_mode",
+    "config_changes",
     "environment_factory",
     "evaluate",
     "evaluation_seeds",
@@ -45,6 +56,9 @@ __all__ = [
     "make_optimizers",
     "make_replay_buffer",
     "make_sac_agent",
+    "open_run",
+    "restore_run",
     "sac_update",
     "save_training_state",
+    "training_env_seed",
 ]
