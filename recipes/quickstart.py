@@ -134,6 +134,7 @@ def main() -> int:
             cmd = [
                 sys.executable, str(HERE / "sac" / "sac.py"), "preset=quickstart", f"task={TASK}", f"reward={reward}",
                 f"seed={seed}", "experiment=quickstart", f"runs_dir={runs}", f"collector.total_frames={args.sac_frames}",
+                "progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines instead
             ]
             if reward == "dense":
                 cmd.append(f"reward_model={model}")

@@ -86,3 +86,19 @@ def test_the_same_seed_gives_the_same_run(tmp_path):
         runs.append({f: [{k: v for k, v in row.items() if not k.startswith("time") and k not in ("fps", "updates_per_s")}
                          for row in read_rows(metrics / f)] for f in ("train.csv", "eval.csv")})
     assert runs[0] == runs[1]  # every loss, reward and evaluation number, row by row
+
+
+def test_progress_bar_shows_fps_success_and_eta(tmp_path):
+    args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100", f"runs_dir={tmp_path}")
+    result = run_recipe(*args, "progress_bar=true", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    last = result.stderr.replace("\r", "\n").strip().splitlines()[-1]
+    # e.g. "sac: 100%|██████████| 200/200 [00:02<00:00, 88.1frame/s, success=0.00, fps=82]": elapsed<ETA, rate
+    assert last.startswith("sac: 100%") and "200/200" in last and "<" in last and "frame/s" in last, last
+    assert "success=" in last and "fps=" in last, last
+    assert "[eval] env_steps=200 success_rate=" in result.stdout  # evaluation lines stay on stdout
+    # auto (the default): no bar when stderr is not a terminal, as in a sweep's log files
+    result = run_recipe(*args, "experiment=auto", cwd=tmp_path)
+    assert result.returncode == 0 and "frame/s" not in result.stderr
+    result = run_recipe(*args, "experiment=bad", "progress_bar=sometimes", cwd=tmp_path)
+    assert result.returncode != 0 and "progress_bar='sometimes' must be auto" in result.stderr
