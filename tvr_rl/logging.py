@@ -270,6 +270,8 @@ class MetricLogger:
         backend: ``csv``, ``wandb`` or ``tensorboard`` (the latter two also write the CSVs).
         step_key: the column that orders rows (``env_steps``), used as the mirrors' step and by :meth:`truncate`.
         wandb_options: ``project``, ``name``, ``group``, ``mode``, ``config`` for :class:`WandbSink`.
+        metrics_dir: the CSV files' folder, relative to ``run_dir`` (``"."``: ``run_dir`` itself, as ``tvr-rl train``
+            writes ``train.csv`` beside its checkpoint).
     """
 
     def __init__(
@@ -280,6 +282,7 @@ class MetricLogger:
         backend: str = "csv",
         step_key: str = "env_steps",
         wandb_options: dict | None = None,
+        metrics_dir: str = "metrics",
     ):
         if backend not in LOGGERS:
             raise ValueError(f"unknown logger {backend!r}; valid loggers: {list(LOGGERS)}")
@@ -288,7 +291,8 @@ class MetricLogger:
         for split, cols in columns.items():
             if step_key not in cols:
                 raise ValueError(f"split {split!r} must have a {step_key!r} column, got {list(cols)}")
-        self.csv = {split: CSVSink(self.run_dir / "metrics" / f"{split}.csv", cols) for split, cols in columns.items()}
+        folder = self.run_dir / metrics_dir
+        self.csv = {split: CSVSink(folder / f"{split}.csv", cols) for split, cols in columns.items()}
         self.mirror: WandbSink | TensorBoardSink | None = None
         if backend == "wandb":
             self.mirror = WandbSink(self.run_dir, **(wandb_options or {}))

@@ -7,7 +7,6 @@ under ``"next"``) and ``data_dir/meta.json``; writes ``out_dir/train.csv``, ``ou
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import time
@@ -19,8 +18,9 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tqdm.auto import tqdm
 
+from tvr_rl.analysis.training import LOSS_CURVE, plot_loss_curve
+from tvr_rl.logging import MetricLogger, progress_bar
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
 from tvr_rl.rewards.demo_distance import demo_anchors
@@ -105,7 +105,9 @@ def resolve_device(device: str | torch.device) -> torch.device:
         raise ValueError(f"device {device!r} is not a torch device; pass auto, cpu, cuda or cuda:<index>") from None
     if dev.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"device {str(device)!r} needs CUDA, which this torch does not see; pass --device cpu or auto")
+            raise ValueError(
+                f"device {str(device)!r} needs CUDA, which this torch does not see; pass --device cpu or auto"
+            )
         if dev.index is not None and dev.index >= torch.cuda.device_count():
             raise ValueError(
                 f"device {str(device)!r}: there are {torch.cuda.device_count()} CUDA device(s); pass cuda:0 .. "
@@ -218,14 +220,92 @@ def progress_spearman(
     return value_order_correlation(ps)
 
 
-def _truncate_csv(path: Path, step: int) -> None:
-    """Drop rows logged after ``step`` (a run killed after its last checkpoint logged steps it will redo)."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
-        writer.writeheader()
-        writer.writerows(row for row in rows if int(row["step"]) <= step)
+def _build_model(config: dict[str, Any], device: torch.device):
+    """The model of ``config`` with its initial weights from ``config["seed"]``, its loss and its optimizer."""
+    torch.manual_seed(config["seed"])  # the only randomness: the initial weights
+    model = TemporalVariantModel(
+        modalities=config["modalities"],
+        latent_dim=config["latent_dim"],
+        image_size=config["image_size"],
+        depth_scale=config["depth_scale"],
+    ).to(device)
+    loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
+    return model, loss_fn, optimizer
+
+
+def _load_inputs(data_dir, demos, model: TemporalVariantModel, config: dict[str, Any]):
+    """The TVFS pairs and the demos, checked against the model and each other: ``(pairs, demos)``; records
+    ``data_dir``, ``num_pairs``, ``data_meta`` and ``demos_digest`` in ``config``."""
+    pairs, meta = load_training_pairs(data_dir, model.in_keys)
+    if config["batch_size"] > pairs.shape[0]:
+        raise ValueError(
+            f"batch_size {config['batch_size']} is larger than the dataset {data_dir} ({pairs.shape[0]} pairs); "
+            f"pass a batch size <= {pairs.shape[0]} or sample more pairs"
+        )
+    demo_list = _load_demos(demos)
+    _check_image_sizes(pairs, demo_list, model.static_keys, data_dir, demos)
+    config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
+    config["demos_digest"] = demos_digest(demo_list, model.static_keys)
+    return pairs, demo_list
+
+
+def _checkpoint_payload(step, config, model, optimizer, demo_list, pairs, metrics, elapsed) -> dict[str, Any]:
+    """What ``checkpoint.pt`` holds (layout in :mod:`tvr_rl.training.checkpoint`): weights, optimizer and RNG state
+    to resume, and the anchors of Eq. (1) and the novelty references from the current weights."""
+    return {
+        "format_version": FORMAT_VERSION,
+        "step": step,
+        "config": config,
+        "model_config": model.config,
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "rng": rng_state(),
+        "anchors": {
+            **compute_anchors(model, demo_list),
+            "recon_ref": reference_recon_error(model, pairs),
+            **demo_anchors(model, demo_list, pairs),  # the demo-distance novelty (ours)
+        },
+        "metrics": metrics,
+        "elapsed_s": elapsed,
+    }
+
+
+def _check_resumable(ckpt: dict[str, Any], ckpt_path: Path, config: dict[str, Any], data_dir, demos) -> None:
+    """A checkpoint continues only with its dataset, its demos and the settings of :data:`_RESUME_FIXED`."""
+    old_data = (ckpt["config"].get("data_meta") or {}).get("checksum")
+    new_data = (config["data_meta"] or {}).get("checksum")
+    if old_data is not None and old_data != new_data:
+        raise ValueError(
+            f"{ckpt_path} was trained on another dataset (checksum {old_data[:12]}…, {data_dir} has "
+            f"{str(new_data)[:12]}…); pass its dataset, another out_dir, or resume=False (--restart)"
+        )
+    old_demos = ckpt["config"].get("demos_digest")
+    if old_demos is not None and old_demos != config["demos_digest"]:
+        raise ValueError(
+            f"{ckpt_path} was trained with other demos than {demos} (their anchors differ); pass the same demos, "
+            "another out_dir, or resume=False (--restart)"
+        )
+    changed = {k: (ckpt["config"][k], config[k]) for k in _RESUME_FIXED if ckpt["config"].get(k) != config[k]}
+    if changed:
+        raise ValueError(
+            f"{ckpt_path} was trained with other settings {{option: (checkpoint, now)}} = {changed}; "
+            "pass the checkpoint's values, another out_dir, or resume=False to start over"
+        )
+
+
+def _log_row(step: int, metrics: dict[str, float | None], config: dict[str, Any], it_per_s: float, elapsed: float):
+    """A row of ``train.csv``, rounded as the log has always been: losses to 6 significant digits, ``it_per_s`` to 4,
+    ``elapsed_s`` to 0.01 s, ``eval_spearman`` to 4 decimals (None: not evaluated at this step)."""
+    spearman = metrics["eval_spearman"]
+    return {
+        "step": step,
+        **{key: float(f"{metrics[key]:.6g}") for key in ("loss", "loss_recon", "loss_temporal")},
+        "lr": config["lr"],
+        "it_per_s": float(f"{it_per_s:.4g}"),
+        "elapsed_s": round(elapsed, 2),
+        "eval_spearman": None if spearman is None else round(spearman, 4),
+    }
 
 
 def train(
@@ -249,6 +329,8 @@ def train(
     log_every: int | None = None,
     resume: bool = True,
     progress: bool = True,
+    logger: str = "csv",
+    wandb_options: dict[str, Any] | None = None,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
 ) -> TrainResult:
     """Train :math:`\\mathbf{E^s}, \\mathbf{\\bar E^d}, \\mathbf{D^s}` with the hybrid loss (Section III-B, Eq. (8)).
@@ -257,7 +339,7 @@ def train(
         data_dir: folder with ``pairs/`` (TensorDict memmap ``[N]``) and ``meta.json``.
         demos: a demo folder (read with :func:`tvr_rl.demos.load_demos`) or a list of TensorDicts ``[T]``; their
             first and last observations give the anchors :math:`h(s_0), h(s_g)` (Eq. (1)).
-        out_dir: receives ``train.csv``, ``config.json`` and ``checkpoint.pt``.
+        out_dir: receives ``train.csv``, ``config.json``, ``checkpoint.pt`` and ``loss_curve.png``.
         preset: ``"smoke"``, ``"default"`` or ``"paper"`` (see :data:`PRESETS`); the arguments below override it
             when not ``None``.
         iterations: total optimizer steps (a resumed run continues up to it).
@@ -271,11 +353,16 @@ def train(
         device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``, ...
         seed: seeds the weights and the batch order (batch ``k`` is a function of ``(seed, k)``).
         eval_every: steps between evaluations (progress-vs-time Spearman on the demos, column ``eval_spearman``).
-        checkpoint_every: steps between checkpoints (one is always written at the end).
+        checkpoint_every: steps between checkpoints (one is always written at the end); ``loss_curve.png`` is
+            redrawn with each.
         log_every: steps between CSV rows.
         resume: continue from ``out_dir/checkpoint.pt`` if present (bit-exact on CPU); ``False`` starts over and
             overwrites ``out_dir``'s log and checkpoint.
-        progress: show a tqdm bar (loss, it/s).
+        progress: show a tqdm bar (loss, it/s, ETA).
+        logger: ``csv`` (``train.csv`` only), ``wandb`` or ``tensorboard`` (``train.csv`` and a mirror of it:
+            :class:`tvr_rl.logging.MetricLogger`, the SAC recipe's logger; TensorBoard files in ``out_dir/tensorboard``).
+        wandb_options: for ``logger="wandb"``: ``project`` (default ``tvr_rl``), ``mode`` (default ``auto``: online
+            only with ``WANDB_API_KEY``), ``name`` (default ``train/<out_dir name>``), ``group`` (default ``train``).
         on_step: called as ``on_step(step, losses)`` after every step (for tests and custom monitoring).
 
     Returns:
@@ -301,90 +388,40 @@ def train(
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out_dir {out_dir} is a file; pass a folder for checkpoint.pt, train.csv and config.json")
-    ckpt_path, csv_path = out_dir / "checkpoint.pt", out_dir / "train.csv"
+    ckpt_path, csv_path, curve_path = out_dir / "checkpoint.pt", out_dir / "train.csv", out_dir / LOSS_CURVE
 
-    torch.manual_seed(config["seed"])  # the only randomness: the initial weights
-    model = TemporalVariantModel(
-        modalities=config["modalities"],
-        latent_dim=config["latent_dim"],
-        image_size=config["image_size"],
-        depth_scale=config["depth_scale"],
-    ).to(dev)
-    loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
-    pairs, meta = load_training_pairs(data_dir, model.in_keys)
-    if config["batch_size"] > pairs.shape[0]:
-        raise ValueError(
-            f"batch_size {config['batch_size']} is larger than the dataset {data_dir} ({pairs.shape[0]} pairs); "
-            f"pass a batch size <= {pairs.shape[0]} or sample more pairs"
-        )
-    demo_list = _load_demos(demos)
-    _check_image_sizes(pairs, demo_list, model.static_keys, data_dir, demos)
-    config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
-    config["demos_digest"] = demos_digest(demo_list, model.static_keys)
+    # ---- model, loss, optimizer; then the inputs, checked against the model before anything is written
+    model, loss_fn, optimizer = _build_model(config, dev)
+    pairs, demo_list = _load_inputs(data_dir, demos, model, config)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
 
+    # ---- resume from out_dir/checkpoint.pt, or start over (stale files would be mistaken for this run's)
     step, elapsed = 0, 0.0
     metrics: dict[str, float | None] = {}
-    if resume and ckpt_path.is_file():
+    resuming = resume and ckpt_path.is_file()
+    if resuming:
         ckpt = load_checkpoint(ckpt_path, map_location=dev)
-        changed = {k: (ckpt["config"][k], config[k]) for k in _RESUME_FIXED if ckpt["config"].get(k) != config[k]}
-        old_data = (ckpt["config"].get("data_meta") or {}).get("checksum")
-        if old_data is not None and old_data != (meta or {}).get("checksum"):
-            raise ValueError(
-                f"{ckpt_path} was trained on another dataset (checksum {old_data[:12]}…, {data_dir} has "
-                f"{str((meta or {}).get('checksum'))[:12]}…); pass its dataset, another out_dir, or resume=False (--restart)"
-            )
-        old_demos = ckpt["config"].get("demos_digest")
-        if old_demos is not None and old_demos != config["demos_digest"]:
-            raise ValueError(
-                f"{ckpt_path} was trained with other demos than {demos} (their anchors differ); pass the same demos, "
-                "another out_dir, or resume=False (--restart)"
-            )
-        if changed:
-            raise ValueError(
-                f"{ckpt_path} was trained with other settings {{option: (checkpoint, now)}} = {changed}; "
-                "pass the checkpoint's values, another out_dir, or resume=False to start over"
-            )
+        _check_resumable(ckpt, ckpt_path, config, data_dir, demos)
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         set_rng_state(ckpt["rng"])
         step, elapsed, metrics = ckpt["step"], ckpt.get("elapsed_s", 0.0), ckpt.get("metrics", {})
-        if csv_path.is_file():
-            _truncate_csv(csv_path, step)
-    else:  # a fresh start: stale files would be mistaken for this run's
-        csv_path.unlink(missing_ok=True)
-        ckpt_path.unlink(missing_ok=True)
+    else:
+        for stale in (csv_path, ckpt_path, curve_path):
+            stale.unlink(missing_ok=True)
     (out_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
+    log = _training_logger(out_dir, logger, wandb_options, config)
+    if resuming:
+        log.truncate(step)  # rows logged after the checkpoint: the resumed run logs those steps again
 
     def checkpoint() -> None:
         save_checkpoint(
-            ckpt_path,
-            {
-                "format_version": FORMAT_VERSION,
-                "step": step,
-                "config": config,
-                "model_config": model.config,
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "rng": rng_state(),
-                "anchors": {
-                    **compute_anchors(model, demo_list),
-                    "recon_ref": reference_recon_error(model, pairs),
-                    **demo_anchors(model, demo_list, pairs),  # the demo-distance novelty (ours)
-                },
-                "metrics": metrics,
-                "elapsed_s": elapsed,
-            },
+            ckpt_path, _checkpoint_payload(step, config, model, optimizer, demo_list, pairs, metrics, elapsed)
         )
+        plot_loss_curve(csv_path, curve_path)
 
-    new_file = not csv_path.is_file()
-    csv_file = open(csv_path, "a", newline="")
-    writer = csv.DictWriter(csv_file, fieldnames=CSV_COLUMNS)
-    if new_file:
-        writer.writeheader()
-        csv_file.flush()
-    bar = tqdm(total=config["iterations"], initial=step, disable=not progress, desc="train", dynamic_ncols=True)
+    # ---- the loop: batch (a function of seed and step) -> loss -> step -> log / evaluate / checkpoint
+    bar = progress_bar(config["iterations"], initial=step, enabled=progress, desc="train")
     model.train()
     n, total = int(pairs.shape[0]), int(config["iterations"])
     t_row, step_row = time.perf_counter(), step
@@ -411,25 +448,29 @@ def train(
                 metrics["eval_spearman"] = progress_spearman(model, demo_list, compute_anchors(model, demo_list))
             if log_now or eval_now:
                 now = time.perf_counter()
-                row = {
-                    "step": step,
-                    **{key: f"{metrics[key]:.6g}" for key in ("loss", "loss_recon", "loss_temporal")},
-                    "lr": config["lr"],
-                    "it_per_s": f"{(step - step_row) / max(now - t_row, 1e-9):.4g}",
-                    "elapsed_s": f"{elapsed:.2f}",
-                    "eval_spearman": "" if metrics["eval_spearman"] is None else f"{metrics['eval_spearman']:.4f}",
-                }
-                writer.writerow(row)
-                csv_file.flush()
+                row = _log_row(step, metrics, config, (step - step_row) / max(now - t_row, 1e-9), elapsed)
+                log.log("train", row)
                 t_row, step_row = now, step
-                bar.set_postfix(loss=row["loss"], temporal=row["loss_temporal"], refresh=False)
+                bar.set_postfix(loss=f"{row['loss']:.6g}", temporal=f"{row['loss_temporal']:.6g}", refresh=False)
             if step % config["checkpoint_every"] == 0 or step == total:
                 checkpoint()
             if on_step is not None:
                 on_step(step, metrics)
     finally:
         bar.close()
-        csv_file.close()
+        log.close()
     if not ckpt_path.is_file():  # resumed with nothing left to do, from a run whose checkpoint is gone
         checkpoint()
+    elif not curve_path.is_file():  # resumed with nothing left to do, from a run of before the curve
+        plot_loss_curve(csv_path, curve_path)
     return TrainResult(checkpoint=ckpt_path, step=step, metrics=metrics)
+
+
+def _training_logger(out_dir: Path, backend: str, wandb_options: dict[str, Any] | None, config: dict[str, Any]):
+    """``out_dir/train.csv`` (:data:`CSV_COLUMNS`, ordered by ``step``) and the ``backend``'s mirror of it."""
+    options = {"project": "tvr_rl", "mode": "auto", "name": f"train/{out_dir.name}", "group": "train"}
+    options.update(wandb_options or {})
+    options["config"] = json.loads(json.dumps(config, default=str))  # plain values for wandb
+    return MetricLogger(
+        out_dir, {"train": CSV_COLUMNS}, backend=backend, step_key="step", metrics_dir=".", wandb_options=options
+    )
