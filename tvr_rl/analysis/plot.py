@@ -114,51 +114,18 @@ def plot_runs(
     curves = load_curves(experiment_dir, metric)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    fn = aggregate_fn(aggregate)
     tasks = sorted({c.task for c in curves})
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)  # one stream, drawn in a fixed order: the same inputs give the same CIs
+    stats = {"aggregate": aggregate, "n_boot": n_boot, "confidence": confidence}
     rows: list[dict] = []
     improvement: dict[str, dict[str, tuple[float, float, float]]] = {}
 
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.5 * len(tasks), 4), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         task_curves = [c for c in curves if c.task == task]
-        grid = common_grid(task_curves)
-        finals: dict[str, np.ndarray] = {}
-        others = iter(OTHER_COLORS * 4)
-        for reward in _ordered({c.reward for c in task_curves}):
-            group = sorted((c for c in task_curves if c.reward == reward), key=lambda c: c.seed)
-            agg = aggregate_curve(
-                group,
-                grid,
-                aggregate=aggregate,
-                n_boot=n_boot,
-                confidence=confidence,
-                seed=int(rng.integers(2**31)),
-                min_seeds=min_seeds,
-            )
-            color = REWARD_COLORS.get(reward) or next(others, None)
-            full = agg["seeds"] == len(group)
-            solid = np.where(full, agg["value"], np.nan)
-            ax.plot(grid, solid, color=color, label=f"{reward} ({len(group)} seeds)")
-            ax.plot(grid, agg["value"], color=color, linestyle="--", linewidth=1.0)  # includes the partial part
-            ax.fill_between(grid, agg["low"], agg["high"], color=color, alpha=0.2, linewidth=0)
-            finals[reward] = np.array([final_value(c, final_window) for c in group])
-            final = fn(finals[reward])
-            lo, hi = bootstrap_ci(finals[reward], fn, n_boot=n_boot, confidence=confidence, rng=rng)
-            row = {
-                "task": task,
-                "reward": reward,
-                "seeds": len(group),
-                "env_steps_min": int(min(c.env_steps[-1] for c in group)),
-                "env_steps_max": int(max(c.env_steps[-1] for c in group)),
-                f"final_{aggregate}": final,
-                "final_ci_low": lo,
-                "final_ci_high": hi,
-            }
-            for t in thresholds:
-                row[f"steps_to_{round(100 * t)}"] = steps_to_reach(agg, t)
-            rows.append(row)
+        task_rows, finals = _plot_task(
+            ax, task_curves, rng, thresholds=thresholds, final_window=final_window, min_seeds=min_seeds, **stats
+        )
         improvement[task] = {}
         if reference in finals:
             for other in finals:
@@ -166,10 +133,10 @@ def plot_runs(
                     improvement[task][other] = probability_of_improvement_ci(
                         finals[reference], finals[other], n_boot=n_boot, confidence=confidence, rng=rng
                     )
-        for row in rows:
-            if row["task"] == task:
-                p = improvement[task].get(row["reward"])
-                row[f"p_{reference}_better"], row["p_ci_low"], row["p_ci_high"] = p if p else (None, None, None)
+        for row in task_rows:
+            p = improvement[task].get(row["reward"])
+            row[f"p_{reference}_better"], row["p_ci_low"], row["p_ci_high"] = p if p else (None, None, None)
+        rows += task_rows
         ax.set_title(task)
         ax.set_xlabel("env steps")
         ax.set_ylabel(f"{metric} ({aggregate}, {round(100 * confidence)}% CI)")
@@ -182,13 +149,7 @@ def plot_runs(
     fig.savefig(png, dpi=120)
     plt.close(fig)
 
-    csv_path = out / "summary.csv"
-    columns = list(rows[0])
-    with open(csv_path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in rows)
-
+    csv_path = _write_summary_csv(rows, out / "summary.csv")
     md = out / "summary.md"
     md.write_text(
         _markdown(
@@ -206,6 +167,69 @@ def plot_runs(
         )
     )
     return {"curves_png": png, "summary_md": md, "summary_csv": csv_path, "rows": rows, "improvement": improvement}
+
+
+def _plot_task(
+    ax,
+    task_curves: list[Curve],
+    rng: np.random.Generator,
+    *,
+    aggregate: str,
+    n_boot: int,
+    confidence: float,
+    thresholds: tuple[float, ...],
+    final_window: int,
+    min_seeds: int,
+) -> tuple[list[dict], dict[str, np.ndarray]]:
+    """One task's panel: per reward, the aggregate curve (solid where every seed reached the step, dashed where not)
+    with its CI band; returns the task's summary rows and each reward's final values per seed."""
+    fn = aggregate_fn(aggregate)
+    grid = common_grid(task_curves)
+    rows: list[dict] = []
+    finals: dict[str, np.ndarray] = {}
+    others = iter(OTHER_COLORS * 4)
+    for reward in _ordered({c.reward for c in task_curves}):
+        group = sorted((c for c in task_curves if c.reward == reward), key=lambda c: c.seed)
+        agg = aggregate_curve(
+            group,
+            grid,
+            aggregate=aggregate,
+            n_boot=n_boot,
+            confidence=confidence,
+            seed=int(rng.integers(2**31)),
+            min_seeds=min_seeds,
+        )
+        color = REWARD_COLORS.get(reward) or next(others, None)
+        full = agg["seeds"] == len(group)
+        solid = np.where(full, agg["value"], np.nan)
+        ax.plot(grid, solid, color=color, label=f"{reward} ({len(group)} seeds)")
+        ax.plot(grid, agg["value"], color=color, linestyle="--", linewidth=1.0)  # includes the partial part
+        ax.fill_between(grid, agg["low"], agg["high"], color=color, alpha=0.2, linewidth=0)
+        finals[reward] = np.array([final_value(c, final_window) for c in group])
+        lo, hi = bootstrap_ci(finals[reward], fn, n_boot=n_boot, confidence=confidence, rng=rng)
+        row = {
+            "task": group[0].task,
+            "reward": reward,
+            "seeds": len(group),
+            "env_steps_min": int(min(c.env_steps[-1] for c in group)),
+            "env_steps_max": int(max(c.env_steps[-1] for c in group)),
+            f"final_{aggregate}": fn(finals[reward]),
+            "final_ci_low": lo,
+            "final_ci_high": hi,
+        }
+        for t in thresholds:
+            row[f"steps_to_{round(100 * t)}"] = steps_to_reach(agg, t)
+        rows.append(row)
+    return rows, finals
+
+
+def _write_summary_csv(rows: list[dict], path: Path) -> Path:
+    """``summary.csv``: one row per (task, reward), empty cells for None."""
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in rows)
+    return path
 
 
 def _markdown(
