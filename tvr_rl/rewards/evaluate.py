@@ -30,6 +30,7 @@ import torch
 from tensordict import TensorDictBase
 
 from tvr_rl.io import atomic_write
+from tvr_rl.logging import progress_bar
 from tvr_rl.rewards.metrics import (
     auroc,
     correlation_with_ground_truth,
@@ -259,6 +260,7 @@ def evaluate(
     novelty: str = "recon",
     rollouts: int | None = None,
     rollout_horizon: int | None = None,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate a learned dense reward (Section IV-A) and write ``metrics.json``, ``progress.csv`` and two figures.
 
@@ -284,6 +286,7 @@ def evaluate(
             (:mod:`tvr_rl.rewards.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
             ``reward_landscape.png``; ``None`` skips them.
         rollout_horizon: steps per off-demo rollout (default: the task's in ``offdemo.DEFAULT_HORIZON``).
+        progress: show progress bars (trajectories scored, off-demo rollouts) on stderr.
 
     Returns:
         the dict written to ``metrics.json`` (NaN written as ``null``):
@@ -310,25 +313,78 @@ def evaluate(
         raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
     ckpt_path = resolve_checkpoint(model)
     ckpt = load_checkpoint(ckpt_path, map_location="cpu")
-    step = int(ckpt.get("step", 0))
     net, anchors = load_model(ckpt_path, device=device)
     novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
 
-    loaded = [(*item, "demos") for item in _load_trajectories(demos)]
-    if failures is not None:
-        loaded += [(*item, "failures") for item in _load_trajectories(failures)]
-    for name, demo, _, _ in loaded:
-        check_demo_matches_model(net, demo, name, allow_resize)
+    # ---- the trajectories, checked against the model before anything is computed or written
+    loaded = _load_checked(net, demos, failures, allow_resize)
     task = checkpoint_task(ckpt["config"]) or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
         from tvr_rl.rewards.offdemo import check_rollout_args
 
         check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
-    trajectories = [
-        _trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight, novelty)
-        for name, demo, meta, src in loaded
-    ]
 
+    # ---- p of Eq. (1) along each trajectory, and the scores over them
+    trajectories = []
+    with progress_bar(len(loaded), enabled=progress, desc="evaluate", unit="trajectory") as bar:
+        for name, demo, meta, src in loaded:
+            trajectories.append(_trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight, novelty))
+            bar.update(1)
+    metrics = demo_metrics(trajectories, tolerance, demos=demos, failures=failures)
+
+    # ---- the report: figures, progress.csv, the off-demo rollouts, metrics.json
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figures = _write_figures(trajectories, out_dir, reward_label(novelty_weight))
+    _write_csv(trajectories, out_dir / "progress.csv")
+    if rollouts is not None:
+        env_options = loaded[0][2].get("env_options", {})
+        metrics.update(
+            _offdemo(net, anchors, task, int(rollouts), rollout_horizon, env_options, distance, novelty_weight, out_dir,
+                     novelty, progress)
+        )
+    metrics.update(
+        {
+            "model": str(ckpt_path),
+            "step": int(ckpt.get("step", 0)),
+            "model_config": net.config,
+            "distance": distance,
+            "tolerance": tolerance,
+            "novelty_weight": novelty_weight,
+            "novelty": novelty,
+            "demos": str(demos),
+            "failures": None if failures is None else str(failures),
+            "figures": figures,
+            "csv": "progress.csv",
+        }
+    )
+    metrics = _json_safe(metrics)
+    _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
+    return metrics
+
+
+def _load_checked(net, demos, failures, allow_resize: bool) -> list[tuple[str, TensorDictBase, dict, str]]:
+    """``(name, demo, meta, source)`` of every trajectory in ``demos`` (source ``"demos"``) and ``failures``
+    (``"failures"``), each checked to hold the model's modalities at its image size."""
+    loaded = [(*item, "demos") for item in _load_trajectories(demos)]
+    if failures is not None:
+        loaded += [(*item, "failures") for item in _load_trajectories(failures)]
+    for name, demo, _, _ in loaded:
+        check_demo_matches_model(net, demo, name, allow_resize)
+    return loaded
+
+
+def demo_metrics(
+    trajectories: list[Trajectory],
+    tolerance: float = 0.0,
+    *,
+    demos: str | os.PathLike = "demos",
+    failures: str | os.PathLike | None = None,
+) -> dict[str, Any]:
+    """The on-demo scores of :func:`evaluate` over scored trajectories: VOC and monotonicity over the successful
+    trajectories of ``demos``, correlation with ground truth over all, AUROC of the final p (successful vs failed),
+    per-trajectory scores; ``voc_reason`` / ``auroc_reason`` say why one is missing (``demos``, ``failures``: the
+    folders, for those sentences)."""
     ours = [traj for traj in trajectories if traj.source == "demos"]
     good = [traj for traj in ours if traj.success]
     final_success = [traj.scores["final_p"] for traj in trajectories if traj.success]
@@ -361,55 +417,31 @@ def evaluate(
         {"name": t.name, "source": t.source, "policy": t.policy, "success": t.success, "length": len(t.p), **t.scores}
         for t in trajectories
     ]
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    first_success = next((t for t in trajectories if t.success), None)
-    first_failure = next((t for t in trajectories if not t.success and t.source == "failures"), None)
-    first_failure = first_failure or next((t for t in trajectories if not t.success), None)
-    plot_success_vs_failure(first_success, first_failure, out_dir / FIGURES[0], reward_label(novelty_weight))
-    inexpert = next((t for t in ours if t.policy == "inexpert"), ours[0])
-    plot_vs_handcrafted(inexpert, out_dir / FIGURES[1], reward_label(novelty_weight))
-    _write_csv(trajectories, out_dir / "progress.csv")
-    if rollouts is not None:
-        metrics.update(
-            _offdemo(net, anchors, task, int(rollouts), rollout_horizon, loaded[0][2].get("env_options", {}),
-                     distance, novelty_weight, out_dir, novelty)
-        )
-
-    metrics.update(
-        {
-            "model": str(ckpt_path),
-            "step": step,
-            "model_config": net.config,
-            "distance": distance,
-            "tolerance": tolerance,
-            "novelty_weight": novelty_weight,
-            "novelty": novelty,
-            "demos": str(demos),
-            "failures": None if failures is None else str(failures),
-            "figures": {
-                "success_vs_failure": FIGURES[0],
-                "vs_handcrafted": FIGURES[1],
-                "vs_handcrafted_demo": inexpert.name,
-            },
-            "csv": "progress.csv",
-        }
-    )
-    metrics = _json_safe(metrics)
-    _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
 
 
+def _write_figures(trajectories: list[Trajectory], out_dir: Path, label: str) -> dict[str, str]:
+    """The paper's Fig. 4 (a successful and a failed trajectory, failures from ``failures`` first) and Fig. 5 (an
+    inexpert demo, else the first demo, against the hand-crafted rewards); returns ``metrics["figures"]``."""
+    ours = [t for t in trajectories if t.source == "demos"]
+    first_success = next((t for t in trajectories if t.success), None)
+    first_failure = next((t for t in trajectories if not t.success and t.source == "failures"), None)
+    first_failure = first_failure or next((t for t in trajectories if not t.success), None)
+    plot_success_vs_failure(first_success, first_failure, out_dir / FIGURES[0], label)
+    inexpert = next((t for t in ours if t.policy == "inexpert"), ours[0])
+    plot_vs_handcrafted(inexpert, out_dir / FIGURES[1], label)
+    return {"success_vs_failure": FIGURES[0], "vs_handcrafted": FIGURES[1], "vs_handcrafted_demo": inexpert.name}
+
+
 def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novelty_weight, out_dir: Path,
-             novelty: str = "recon") -> dict:
+             novelty: str = "recon", progress: bool = False) -> dict:
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
     from tvr_rl.rewards import offdemo
 
     # The task's settings that change what the camera sees or the physics, as the demos were recorded.
     options = {k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections")}
     runs = offdemo.offdemo_rollouts(
-        task, rollouts, image_size=int(net.config["image_size"]), horizon=horizon, env_options=options
+        task, rollouts, image_size=int(net.config["image_size"]), horizon=horizon, env_options=options, progress=progress
     )
     scores = offdemo.score_rollouts(net, anchors, runs, distance=distance, novelty_weight=novelty_weight, novelty=novelty)
     scale = float(latent_distance(anchors["h_0"], anchors["h_g"], distance))

@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from tvr_rl.logging import progress_bar
 from tvr_rl.rewards.metrics import spearman
 from tvr_rl.rewards.progress import latent_distance, progress
 
@@ -140,6 +141,7 @@ def offdemo_rollouts(
     policies: Sequence[str] = OFFDEMO_POLICIES,
     env_options: dict[str, Any] | None = None,
     split: str = "eval",
+    progress: bool = False,
 ) -> list[Rollout]:
     """Roll out each off-demo policy ``rollouts`` times from the task's reset distribution (camera on).
 
@@ -152,6 +154,7 @@ def offdemo_rollouts(
         policies: a subset of :data:`OFFDEMO_POLICIES`.
         env_options: more options of ``make_env`` (e.g. the demos' ``clearance``).
         split: the seed block, ``"eval"`` (reported) or ``"tune"`` (for choosing settings), see :data:`SPLITS`.
+        progress: show a progress bar (one step per rollout) on stderr.
 
     Returns:
         one :class:`Rollout` per (policy, index), policies in the order given.
@@ -169,6 +172,7 @@ def offdemo_rollouts(
     env = make_env(task, **{key: value for key, value in options.items() if key in valid})
     sim = env.sim
     out = []
+    bar = progress_bar(len(policies) * rollouts, enabled=progress, desc="off-demo rollouts", unit="rollout")
     try:
         for name in policies:
             for i in range(rollouts):
@@ -187,7 +191,9 @@ def offdemo_rollouts(
                     if result.terminated or result.truncated:
                         break
                 out.append(Rollout(name, seed, {key: np.stack(value) for key, value in frames.items()}))
+                bar.update(1)
     finally:
+        bar.close()
         env.close()
     return out
 
