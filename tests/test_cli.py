@@ -2,10 +2,22 @@
 
 from __future__ import annotations
 
+import argparse
+import importlib.util
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
-from tvr_rl.cli import main
+import pytest
+import torch
+
+import tvr_rl
+from tvr_rl.cli import build_parser, main
 from tvr_rl.sampling import load_pairs
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_pipeline_through_the_cli(tmp_path, lap_joint_demos, capsys):
@@ -31,3 +43,160 @@ def test_bad_input_exits_2_with_a_message(tmp_path, capsys):
     assert "tvr-rl sample: error:" in capsys.readouterr().err
     assert main(["sample", "--demos", str(tmp_path), "--out", str(tmp_path / "d"), "--interval", "0"]) == 2
     assert "interval" in capsys.readouterr().err
+
+
+# ---- the command's surface: --version, help on every option, choices from the registries, one-line errors
+def _run_cli(*argv: str) -> subprocess.CompletedProcess:
+    """``python -m tvr_rl.cli ARGV`` in a fresh process, as a user's shell runs ``tvr-rl``."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "tvr_rl.cli", *argv], capture_output=True, text=True, env=env, timeout=120)
+
+
+def _subparsers() -> dict[str, argparse.ArgumentParser]:
+    action = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def test_version():
+    result = _run_cli("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"tvr-rl {tvr_rl.__version__}"
+
+
+# `sample` is being rewritten with tvr_rl/sampling (issue 17, item 1): its options are checked there.
+NOT_HERE = {"sample"}
+
+
+def test_every_option_has_help_and_every_help_prints():
+    commands = _subparsers()
+    assert set(commands) >= {"demo", "sample", "train", "evaluate", "plot", "import-robosuite", "export-robosuite"}
+    missing = [
+        f"{name} {action.option_strings or action.dest}"
+        for name, parser in commands.items()
+        if name not in NOT_HERE
+        for action in parser._actions
+        if not action.help or action.help == argparse.SUPPRESS
+    ]
+    assert not missing, f"options without help text: {missing}"
+    for name in commands:
+        result = _run_cli(name, "--help")
+        assert result.returncode == 0, result.stderr
+        assert "%%" not in result.stdout and "%(" not in result.stdout, result.stdout
+
+
+def test_plot_help_says_95_percent():
+    out = _run_cli("plot", "--help").stdout
+    assert "95% bootstrap CIs" in " ".join(out.split()) and "%%" not in out
+
+
+def test_choices_come_from_the_registries():
+    from tvr_rl.analysis.stats import AGGREGATES
+    from tvr_rl.envs import TASKS
+    from tvr_rl.logging import LOGGERS
+    from tvr_rl.models.encoders import IMAGE_SIZES, MODALITIES
+    from tvr_rl.rewards.progress import DISTANCES, NOVELTIES
+    from tvr_rl.training.trainer import PRESETS
+
+    commands = _subparsers()
+
+    def choices(command: str, flag: str) -> list:
+        return list(next(a for a in commands[command]._actions if flag in a.option_strings).choices)
+
+    assert choices("demo", "--task") == sorted(TASKS)
+    assert choices("train", "--preset") == list(PRESETS)
+    assert choices("train", "--modalities") == list(MODALITIES)
+    assert choices("train", "--image-size") == list(IMAGE_SIZES)
+    assert choices("train", "--logger") == list(LOGGERS)
+    assert choices("evaluate", "--distance") == list(DISTANCES)
+    assert choices("evaluate", "--novelty") == list(NOVELTIES)
+    assert choices("plot", "--aggregate") == list(AGGREGATES)
+    # the help lists them, and a bad value names them
+    assert ", ".join(PRESETS) in " ".join(_run_cli("train", "--help").stdout.split())
+    result = _run_cli("train", "--data", "d", "--demos", "d", "--out", "o", "--preset", "fast")
+    assert result.returncode == 2
+    assert f"invalid choice: 'fast' (choose from {', '.join(map(repr, PRESETS))})" in result.stderr
+
+
+def test_a_checkpoint_of_another_kind_is_a_one_line_error(lap_joint_demos, tmp_path, capsys):
+    """A SAC run's state.pt passed as --model: named as what it is, with the file to pass instead."""
+    from tvr_rl.rl.checkpoint import save_training_state
+
+    net = torch.nn.Linear(3, 2)
+    path = save_training_state(tmp_path / "checkpoints", counters={"env_steps": 100}, modules={"loss": net},
+                               optimizers={}, replay_buffer=None)  # fmt: skip
+    argv = ["evaluate", "--model", str(path / "state.pt"), "--demos", str(lap_joint_demos["expert"])]
+    assert main([*argv, "--out", str(tmp_path / "report")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "is not a `tvr-rl train` checkpoint" in err and "checkpoint.pt that `tvr-rl train --out DIR` writes" in err
+
+
+def test_a_bare_key_error_is_one_line_naming_the_key(lap_joint_demos, smoke_checkpoint, tmp_path, capsys):
+    """A checkpoint whose anchors lack h_0 (written by hand, or by another version): the KeyError deep inside
+    evaluate comes out as one line that names the key and where it was read."""
+    ckpt = torch.load(smoke_checkpoint, weights_only=True)
+    del ckpt["anchors"]["h_0"]
+    (tmp_path / "model").mkdir()
+    torch.save(ckpt, tmp_path / "model" / "checkpoint.pt")
+    argv = ["evaluate", "--model", str(tmp_path / "model"), "--demos", str(lap_joint_demos["expert"])]
+    assert main([*argv, "--out", str(tmp_path / "report"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith("tvr-rl evaluate: error: missing key 'h_0' (KeyError in ") and "--help" in err
+
+
+# ---- tvr-rl train: the SAC recipe's MetricLogger, a loss curve beside the checkpoint; progress bars
+def test_train_logs_through_the_metric_logger_and_draws_its_loss_curve(lap_joint_pairs, lap_joint_demos, tmp_path, capsys):
+    from tvr_rl.logging import CSVSink
+    from tvr_rl.training import CSV_COLUMNS
+
+    model = tmp_path / "model"
+    argv = ["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out", str(model),
+            "--preset", "smoke", "--batch-size", "4", "--eval-every", "3"]  # fmt: skip
+    assert main([*argv, "--iterations", "6"]) == 0
+    bar = capsys.readouterr().err
+    assert "train: 100%" in bar and "6/6" in bar and "loss=" in bar  # the progress bar (no --quiet)
+    png = (model / "loss_curve.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 5000
+    rows = CSVSink(model / "train.csv", CSV_COLUMNS).rows()  # the MetricLogger's own reader: same header
+    assert [int(r["step"]) for r in rows] == [3, 6] and all(r["eval_spearman"] for r in rows)
+    # resuming to 9 steps redraws the curve from the whole log
+    assert main([*argv, "--iterations", "9", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert [int(r["step"]) for r in CSVSink(model / "train.csv", CSV_COLUMNS).rows()] == [3, 6, 9]
+    assert (model / "loss_curve.png").read_bytes() != png
+
+
+def test_train_mirrors_to_tensorboard_or_says_how_to_get_it(lap_joint_pairs, lap_joint_demos, tmp_path, capsys):
+    argv = ["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out",
+            str(tmp_path / "model"), "--preset", "smoke", "--iterations", "2", "--batch-size", "4", "--quiet",
+            "--logger", "tensorboard"]  # fmt: skip
+    if importlib.util.find_spec("tensorboard") is None:
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "pip install tensorboard" in err
+    else:
+        assert main(argv) == 0
+        assert list((tmp_path / "model" / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_train_mirrors_to_wandb_offline(lap_joint_pairs, lap_joint_demos, tmp_path, monkeypatch):
+    pytest.importorskip("wandb", reason='needs the [wandb] extra: pip install -e ".[dev,wandb]"')
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    argv = ["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out",
+            str(tmp_path / "model"), "--preset", "smoke", "--iterations", "2", "--batch-size", "4", "--quiet",
+            "--logger", "wandb", "--wandb-project", "tvr_rl_test"]  # fmt: skip
+    assert main(argv) == 0
+    assert list((tmp_path / "model" / "wandb").glob("offline-run-*"))
+
+
+def test_evaluate_shows_a_progress_bar_unless_quiet(lap_joint_demos, smoke_checkpoint, tmp_path, capsys):
+    argv = ["evaluate", "--model", str(smoke_checkpoint), "--demos", str(lap_joint_demos["expert"]),
+            "--failures", str(lap_joint_demos["failing"])]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err
+    assert "evaluate: 100%" in err and "2/2" in err and "trajectory" in err
+    assert main([*argv, "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    a, b = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in "ab")
+    assert {k: v for k, v in a.items() if k != "model"} == {k: v for k, v in b.items() if k != "model"}

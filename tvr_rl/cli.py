@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
 import shutil
 import sys
 import tempfile
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
+import tvr_rl
 from tvr_rl.extras import MissingExtraError
 
 IMAGE_SIZES = (16, 512)  # the lap joint's bounds; `sample` checks the same
@@ -113,11 +116,66 @@ def _task_names() -> list[str]:
     return sorted(TASKS)
 
 
+class _Registry:
+    """The names in a registry of the package, as an option's ``choices``, read when argparse first needs them.
+
+    argparse only looks at ``choices`` to check a value given on the command line and to print help (the option's
+    ``metavar`` stands in for them in the usage line, and ``%(choices)s`` in its help lists them), so the registry's
+    module (which imports torch) is imported only then: ``tvr-rl --help`` and the commands that do not use the option
+    stay fast, and the choices are never retyped.
+    """
+
+    def __init__(self, module: str, name: str, cast: Callable = str):
+        self.module, self.name, self.cast = module, name, cast
+        self._names: list | None = None
+
+    def names(self) -> list:
+        if self._names is None:
+            self._names = [self.cast(name) for name in getattr(importlib.import_module(self.module), self.name)]
+        return self._names
+
+    def __contains__(self, value) -> bool:
+        return value in self.names()
+
+    def __iter__(self):
+        return iter(self.names())
+
+    def __len__(self) -> int:
+        return len(self.names())
+
+
+PRESETS = _Registry("tvr_rl.training.trainer", "PRESETS")
+MODALITIES = _Registry("tvr_rl.models.encoders", "MODALITIES")
+MODEL_IMAGE_SIZES = _Registry("tvr_rl.models.encoders", "IMAGE_SIZES", cast=int)
+DISTANCES = _Registry("tvr_rl.rewards.progress", "DISTANCES")
+NOVELTIES = _Registry("tvr_rl.rewards.progress", "NOVELTIES")
+AGGREGATES = _Registry("tvr_rl.analysis.stats", "AGGREGATES")
+LOGGERS = ("csv", "wandb", "tensorboard")  # tvr_rl.logging.LOGGERS (importing it imports torch); a test checks
+
+
+def _add_logger_options(p) -> None:
+    """``--logger`` and the wandb settings: the metric mirror of :class:`tvr_rl.logging.MetricLogger`."""
+    p.add_argument(
+        "--logger", default="csv", choices=LOGGERS,
+        help="where the metrics go besides the CSV, which is always written: csv (only the CSV), wandb (a wandb run "
+        "mirrors it; pip install -e '.[wandb]'), tensorboard (event files in OUT/tensorboard; pip install -e "
+        "'.[tensorboard]')",
+    )
+    p.add_argument("--wandb-project", default="tvr_rl", help="wandb project of --logger wandb (default: %(default)s)")
+    p.add_argument(
+        "--wandb-mode", default="auto", choices=["auto", "online", "offline", "disabled"],
+        help="wandb mode of --logger wandb: auto is online when WANDB_API_KEY is set, else offline (default: auto)",
+    )
+
+
 def _add_demo(sub) -> None:
     p = sub.add_parser("demo", help="record scripted demonstrations", description="Record scripted demonstrations, one demo_XXXX/ per episode, plus summary.json.")
-    p.add_argument("--task", required=True, choices=_task_names())
-    p.add_argument("--policy", default="expert", help="expert, inexpert or failing")
-    p.add_argument("--episodes", type=int, default=2)
+    p.add_argument("--task", required=True, choices=_task_names(), help="the task to demonstrate (a registered task)")
+    p.add_argument(
+        "--policy", default="expert",
+        help="a scripted demonstrator of --task (default: expert; a name the task lacks is an error listing its own)",
+    )
+    p.add_argument("--episodes", type=int, default=2, help="demos to record, one episode each (default: 2)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
     p.add_argument("--image-size", type=int, default=128, help="side of the square camera images in pixels")
     p.add_argument("--no-camera", action="store_true", help="record without pixels/depth (faster)")
@@ -180,29 +238,44 @@ def _train(args: argparse.Namespace) -> int:
         key: getattr(args, key)
         for key in ("iterations", "batch_size", "lr", "lambda_temporal", "latent_dim", "modalities", "image_size", "device", "seed", "eval_every")
     }
-    result = train(args.data, args.demos, args.out, preset=args.preset, resume=not args.restart, progress=not args.quiet, **options)
+    wandb_options = {"project": args.wandb_project, "mode": args.wandb_mode}
+    result = train(
+        args.data, args.demos, args.out, preset=args.preset, resume=not args.restart, progress=not args.quiet,
+        logger=args.logger, wandb_options=wandb_options, **options,
+    )
     print(json.dumps({"checkpoint": str(result.checkpoint), "step": result.step, "metrics": result.metrics}, indent=2, default=str))
     return 0
 
 
 def _add_train(sub) -> None:
-    p = sub.add_parser("train", help="train the representation (reward model) on a TVFS dataset", description="Train E_s, E_d, D_s with the hybrid loss recon + lambda * temporal. Rerunning the same command resumes from out/checkpoint.pt.")
+    p = sub.add_parser("train", help="train the representation (reward model) on a TVFS dataset", description="Train E_s, E_d, D_s with the hybrid loss recon + lambda * temporal. Rerunning the same command resumes from out/checkpoint.pt. Options left out take the preset's values (docs/representation.md).")
     p.add_argument("--data", required=True, help="a TVFS pair dataset (tvr-rl sample --out)")
     p.add_argument("--demos", required=True, help="the demos whose first/last observations anchor Eq. (1)")
-    p.add_argument("--out", required=True, help="model directory (checkpoint.pt, train.csv, config.json)")
-    p.add_argument("--preset", default="default", choices=["smoke", "default", "paper"])
-    p.add_argument("--iterations", type=int)
-    p.add_argument("--batch-size", type=int)
-    p.add_argument("--lr", type=float)
+    p.add_argument("--out", required=True, help="model directory (checkpoint.pt, train.csv, loss_curve.png, config.json)")
+    p.add_argument(
+        "--preset", default="default", choices=PRESETS, metavar="PRESET",
+        help="named defaults of iterations, batch size, image size and eval/checkpoint intervals: %(choices)s "
+        "(default: %(default)s; docs/representation.md)",
+    )
+    p.add_argument("--iterations", type=int, help="optimizer steps in all (a resumed run continues up to them)")
+    p.add_argument("--batch-size", type=int, help="TVFS pairs per optimizer step")
+    p.add_argument("--lr", type=float, help="Adam learning rate")
     p.add_argument("--lambda-temporal", type=float, help="weight of the temporal loss (paper: 10)")
     p.add_argument("--latent-dim", type=int, help="embedding size (paper: 64)")
-    p.add_argument("--modalities", choices=["rgb", "depth", "rgbd"])
-    p.add_argument("--image-size", type=int, choices=[64, 128, 256], help="model input size (images are resized)")
+    p.add_argument(
+        "--modalities", choices=MODALITIES, metavar="MODALITIES",
+        help="the images the static encoder reads: %(choices)s",
+    )
+    p.add_argument(
+        "--image-size", type=int, choices=MODEL_IMAGE_SIZES, metavar="SIZE",
+        help="model input size, %(choices)s (images of another size are resized)",
+    )
     p.add_argument("--device", help="auto (CUDA when present), cpu, cuda, cuda:1, ...")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--eval-every", type=int)
+    p.add_argument("--seed", type=int, help="seed of the initial weights and of the batch order")
+    p.add_argument("--eval-every", type=int, help="steps between evaluations on the demos (eval_spearman in train.csv)")
     p.add_argument("--restart", action="store_true", help="discard an existing run in --out instead of resuming it")
-    p.add_argument("--quiet", action="store_true")
+    _add_logger_options(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train)
 
 
@@ -216,7 +289,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     metrics, _ = _write_staged(out, lambda staging: evaluate(
         args.model, args.demos, staging, failures=args.failures, device=args.device, distance=args.distance,
         allow_resize=args.allow_resize, novelty_weight=args.novelty_weight, novelty=args.novelty, rollouts=args.rollouts,
-        rollout_horizon=args.rollout_horizon,
+        rollout_horizon=args.rollout_horizon, progress=not args.quiet,
     ))
     keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures",
             "novelty", "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_spearman_raw",
@@ -231,8 +304,11 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--demos", required=True, help="demos to score (held-out experts, inexpert)")
     p.add_argument("--failures", help="failed trajectories (e.g. tvr-rl demo --policy failing)")
     p.add_argument("--out", required=True, help="report directory (metrics.json, progress.csv, PNGs); must not exist, or pass --overwrite")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--distance", default="l2", choices=["l2", "cosine"])
+    p.add_argument("--device", default="cpu", help="where the model runs: cpu (default), cuda, cuda:1, auto")
+    p.add_argument(
+        "--distance", default="l2", choices=DISTANCES, metavar="DISTANCE",
+        help="the latent distance d of Eq. (1): %(choices)s (default: %(default)s)",
+    )
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
     p.add_argument(
         "--novelty-weight", type=float,
@@ -240,7 +316,7 @@ def _add_evaluate(sub) -> None:
         "1 for demo; 0 = the paper's Eq. (1) alone)",
     )
     p.add_argument(
-        "--novelty", default="recon", choices=["recon", "demo"],
+        "--novelty", default="recon", choices=NOVELTIES, metavar="NOVELTY",
         help="how novelty e is measured (ours): recon = the autoencoder's reconstruction error, demo = the image "
         "distance to the nearest demo frame",
     )
@@ -251,6 +327,7 @@ def _add_evaluate(sub) -> None:
     )
     p.add_argument("--rollout-horizon", type=int, help="steps per off-demo rollout (default: 100 lap joint, 150 door)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the new report is complete)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_evaluate)
 
 
@@ -286,8 +363,8 @@ def _import_robosuite(args: argparse.Namespace) -> int:
 def _add_import_robosuite(sub) -> None:
     p = sub.add_parser("import-robosuite", help="convert a robosuite demo.hdf5 (DataCollectionWrapper layout) into tvr_rl demos")
     p.add_argument("file", help="demo.hdf5 written by robosuite's gather_demonstrations_as_hdf5")
-    p.add_argument("--out", required=True)
-    p.add_argument("--image-size", type=int, default=128)
+    p.add_argument("--out", required=True, help="the demo directory to write (demo_XXXX/ per episode)")
+    p.add_argument("--image-size", type=int, default=128, help="side of the re-rendered camera images in pixels (default: 128)")
     p.add_argument("--overwrite", action="store_true", help="replace existing demo_XXXX/ in --out (once the import is complete)")
     p.set_defaults(func=_import_robosuite)
 
@@ -302,7 +379,7 @@ def _export_robosuite(args: argparse.Namespace) -> int:
 
 def _add_export_robosuite(sub) -> None:
     p = sub.add_parser("export-robosuite", help="write tvr_rl door demos as a robosuite demo.hdf5")
-    p.add_argument("--demos", required=True)
+    p.add_argument("--demos", required=True, help="a door demo directory (tvr-rl demo --task door --out)")
     p.add_argument("--out", required=True, help="the .hdf5 file to write")
     p.set_defaults(func=_export_robosuite)
 
@@ -321,11 +398,18 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _add_plot(sub) -> None:
-    p = sub.add_parser("plot", help="learning curves and a summary table from SAC runs", description="Success rate vs env steps per reward (IQM or mean over seeds, 95%% bootstrap CIs), final performance, steps to 50%%/80%%, probability of improvement.")
+    p = sub.add_parser("plot", help="learning curves and a summary table from SAC runs", description="Success rate vs env steps per reward (IQM or mean over seeds, 95% bootstrap CIs), final performance, steps to 50%/80%, probability of improvement.")
     p.add_argument("experiment", help="RUNS_DIR/EXPERIMENT (holds <task>/<reward>/seed_<k>/metrics/eval.csv)")
     p.add_argument("--out", required=True, help="where curves.png, summary.md and summary.csv go; must not exist, or pass --overwrite")
-    p.add_argument("--metric", default="success_rate")
-    p.add_argument("--aggregate", default="iqm", choices=["iqm", "mean"])
+    p.add_argument(
+        "--metric", default="success_rate",
+        help="a column of the runs' eval.csv, a ground-truth one to compare rewards fairly (default: %(default)s; "
+        "e.g. progress_gt_final)",
+    )
+    p.add_argument(
+        "--aggregate", default="iqm", choices=AGGREGATES, metavar="AGGREGATE",
+        help="over seeds: %(choices)s (iqm: interquartile mean, robust to an outlier seed; default: %(default)s)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the new one is complete)")
     p.set_defaults(func=_plot)
@@ -338,6 +422,7 @@ COMMANDS: list[Callable] = [
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {tvr_rl.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:
         add(sub)
@@ -354,9 +439,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _one_line(err: BaseException) -> str:
-    """The message of ``err`` on one line: a KeyError's text without its quotes, an OS error with its path."""
-    if isinstance(err, KeyError) and len(err.args) == 1 and isinstance(err.args[0], str):
-        text = err.args[0]
+    """The message of ``err`` on one line: a KeyError's text without its quotes (or, for a bare key, which key is
+    missing where), an OS error with its path."""
+    if isinstance(err, KeyError) and len(err.args) == 1 and isinstance(err.args[0], str) and " " in err.args[0]:
+        text = err.args[0]  # a message of ours
+    elif isinstance(err, KeyError):
+        key = err.args[0] if len(err.args) == 1 else err.args
+        frame = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
+        where = f" (KeyError in {frame.name}, {Path(frame.filename).name}:{frame.lineno})" if frame else ""
+        text = (
+            f"missing key {key!r}{where}: an input lacks a field this command reads; check that each path is what "
+            "its option asks for (--help), or write the file again with the command that makes it"
+        )
     elif isinstance(err, OSError) and err.strerror and err.filename:
         text = f"{err.filename}: {err.strerror} (errno {err.errno}); check the path and its permissions"
     else:

@@ -19,6 +19,8 @@ CHANNELS: dict[str, int] = {"pixels": 3, "depth": 1}
 """Channels of each static key, channels-last in the TensorDict (``[..., H, W, C]``)."""
 
 MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 64, 256
+IMAGE_SIZES = (64, 128, 256)
+"""The working resolutions of the static modalities: the decoder doubles a 4x4 map up to one of them."""
 
 # Lee et al. 2019 ("Making sense of vision and touch"), image encoder: six stride-2 convolutions.
 _KERNELS = (7, 5, 5, 3, 3, 3)
@@ -34,7 +36,7 @@ def static_keys(modalities: str) -> tuple[str, ...]:
 
 def check_image_size(image_size: int) -> int:
     """Validate the working resolution of the static modalities (square, a power of two in [64, 256])."""
-    if not isinstance(image_size, int) or image_size not in (64, 128, 256):
+    if not isinstance(image_size, int) or image_size not in IMAGE_SIZES:
         raise ValueError(
             f"image_size must be 64, 128 or 256 (the decoder doubles a 4x4 map up to it), got {image_size!r}; "
             "inputs of another size are resized to image_size inside the model"

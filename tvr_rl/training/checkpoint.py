@@ -63,6 +63,10 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     return path
 
 
+REQUIRED_KEYS = ("step", "config", "model_config", "model", "anchors")
+"""What every reader of a training checkpoint needs (resume also reads ``optimizer`` and ``rng``)."""
+
+
 def load_weights_only(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Any:
     """``torch.load(path, weights_only=True)``: tensors, numbers, strings, lists and dicts, no arbitrary objects.
 
@@ -111,6 +115,12 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     version = ckpt.get("format_version")
     if version != FORMAT_VERSION:
         raise ValueError(f"{path} has checkpoint format_version {version!r}; this code reads {FORMAT_VERSION}")
+    missing = [key for key in REQUIRED_KEYS if key not in ckpt]
+    if missing:
+        raise ValueError(
+            f"{path} is not a `tvr-rl train` checkpoint: it lacks {missing} (it holds {sorted(map(str, ckpt))}); pass "
+            "the checkpoint.pt that `tvr-rl train --out DIR` writes (a SAC run's checkpoints/ hold another format)"
+        )
     return ckpt
 
 
