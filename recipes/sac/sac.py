@@ -8,7 +8,8 @@ The script reads top to bottom: config checks, run directory, seeding, env, agen
 logger, resume, collector, then the loop (collect -> store -> update -> log -> evaluate ->
 checkpoint). The factories live in ``tvr_rl.rl`` and take explicit arguments; only this script
 reads the config. Killing the run and rerunning the same command continues from the last
-checkpoint (``resume=true``). See docs/recipes.md.
+checkpoint (``resume=true``; ``tvr_rl.rl.resume``); the statistics of ``train.csv`` rows, the
+phase timers and the progress bar are in ``tvr_rl.rl.statistics``. See docs/recipes.md.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Starting or resuming a SAC run directory: the config check, the counters, the checkpoint to continue from.
 
-A run directory (:func:`tvr_rl.logging.run_directory`) holds the resolved ``config.yaml`` of its first launch.
-Rerunning the same command continues the run from its latest checkpoint; a rerun whose config differs in a key
-that changes what the run computes is refused, naming the keys. The recipe calls, in order::
+A run directory (:func:`tvr_rl.logging.run_directory`) holds the resolved ``config.yaml`` of its last launch.
+Rerunning the same command continues the run from its latest checkpoint; a rerun whose config differs from it in
+a key that changes what the run computes is refused, naming the keys. The recipe calls, in order::
 
     start = open_run(run_dir, config, resume=True, resumable=RESUMABLE, total_frames=100_000)
     ...  # build env, agent, optimizers, replay buffer, logger
