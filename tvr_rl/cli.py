@@ -150,14 +150,14 @@ MODEL_IMAGE_SIZES = _Registry("tvr_rl.models.encoders", "IMAGE_SIZES", cast=int)
 DISTANCES = _Registry("tvr_rl.rewards.progress", "DISTANCES")
 NOVELTIES = _Registry("tvr_rl.rewards.progress", "NOVELTIES")
 AGGREGATES = _Registry("tvr_rl.analysis.stats", "AGGREGATES")
-LOGGERS = ("csv", "wandb", "tensorboard")  # tvr_rl.logging.LOGGERS (importing it imports torch); a test checks
+LOGGERS = _Registry("tvr_rl.logging", "LOGGERS")
 
 
 def _add_logger_options(p) -> None:
     """``--logger`` and the wandb settings: the metric mirror of :class:`tvr_rl.logging.MetricLogger`."""
     p.add_argument(
-        "--logger", default="csv", choices=LOGGERS,
-        help="where the metrics go besides the CSV, which is always written: csv (only the CSV), wandb (a wandb run "
+        "--logger", default="csv", choices=LOGGERS, metavar="LOGGER",
+        help="where the metrics go besides the CSV, which is always written (%(choices)s): csv (only the CSV), wandb (a wandb run "
         "mirrors it; pip install -e '.[wandb]'), tensorboard (event files in OUT/tensorboard; pip install -e "
         "'.[tensorboard]')",
     )
