@@ -1,4 +1,5 @@
-"""cone_perturb and ConePolicy: the cosine bound (property tests), uniformity on the cap, edge cases."""
+"""cone_perturb: the cosine bound (property tests), uniformity on the cap, edge cases, and per-branch
+generators that draw exactly what a plain branch-by-branch implementation (kept here as the reference) draws."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from tvr_rl.sampling import ConePolicy, TemporalVariance, cone_perturb, sample_cap_cosine
+from tvr_rl.sampling import ConePolicy, TemporalVariance, cone_perturb, normalize_groups, sample_cap_cosine
+from tvr_rl.sampling.cone import _COS_TOL, _EPS, _MAX_TRIES, _as_bound, _cosine, _fit_in_box
 
 GROUPS = [[0, 1, 2], [3, 4, 5]]
 TOL = 1e-5  # float32 round-off on the realised cosine
@@ -178,6 +180,53 @@ def test_cone_policy_schedule_is_per_branch():
         policy(TensorDict({}, []))
 
 
+# ----------------------------------------------------------------------------- per-branch generators
+def _unit_orthogonal_alone(u: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    while True:
+        g = torch.randn(u.shape, generator=generator, dtype=torch.float64)
+        v = g - (g * u).sum(-1, keepdim=True) * u
+        norm = v.norm(dim=-1, keepdim=True)
+        if bool((norm > 1e-12).all()):
+            return v / norm
+
+
+def reference_cone_perturb(action, theta, generator, *, dims=None, norm="preserve", low=-1.0, high=1.0):
+    """The cone draws of one branch alone, written plainly (the package draws every branch of a seed state
+    in one pass, each from its own generator; it must draw exactly these numbers)."""
+    action_dim = action.shape[-1]
+    groups = normalize_groups(dims, action_dim)
+    theta_t = torch.as_tensor(theta, dtype=torch.float64).expand(action.shape[:-1]).clone()
+    lo, hi = (0.0, 0.0) if norm == "preserve" else norm
+    low_t, high_t = _as_bound(low, action_dim), _as_bound(high, action_dim)
+    origin_inside = bool((low_t <= 0).all() and (high_t >= 0).all())
+    demo = action.to(torch.float64).clamp(low_t, high_t)
+    out, cos_min = demo.clone(), torch.ones(theta_t.shape, dtype=torch.float64)
+    for group in groups:
+        a, g_low, g_high = demo[..., group], low_t[group], high_t[group]
+        r = a.norm(dim=-1, keepdim=True)
+        zero = r.squeeze(-1) < _EPS
+        u = a / r.clamp(min=_EPS)
+        result, todo = a.clone(), ~zero
+        for _ in range(_MAX_TRIES):
+            if not bool(todo.any()):
+                break
+            c = sample_cap_cosine(len(group), theta_t, generator).unsqueeze(-1)
+            if len(group) == 1:
+                direction = c * u
+            else:
+                v = _unit_orthogonal_alone(torch.where(zero.unsqueeze(-1), torch.ones_like(u) / len(group) ** 0.5, u), generator)
+                direction = c * u + torch.sqrt((1.0 - c * c).clamp(min=0.0)) * v
+            radius = r if norm == "preserve" else r * (lo + (hi - lo) * torch.rand(r.shape, generator=generator, dtype=torch.float64))
+            cand = _fit_in_box(radius * direction, a, g_low, g_high, origin_inside).clamp(g_low, g_high)
+            ok = _cosine(cand, a) >= torch.cos(theta_t) - _COS_TOL
+            result = torch.where((todo & ok).unsqueeze(-1), cand, result)
+            todo = todo & ~ok
+        result = torch.where(todo.unsqueeze(-1), a, result)
+        out[..., group] = result
+        cos_min = torch.minimum(cos_min, _cosine(result, a))
+    return out.to(action.dtype), cos_min.to(action.dtype)
+
+
 @pytest.mark.parametrize(
     ("dims", "norm", "low", "high"),
     [
@@ -187,27 +236,40 @@ def test_cone_policy_schedule_is_per_branch():
     ],
 )
 def test_branches_drawn_together_equal_branches_drawn_alone(dims, norm, low, high):
-    """All branches of a seed are drawn in one pass; each still gets exactly its own numbers, bit for bit."""
+    """All branches of a seed state are drawn in one pass; each still gets exactly its own numbers, bit for bit."""
     g = torch.Generator().manual_seed(7)
     actions = torch.rand(6, 9, 7, generator=g) * 2.4 - 1.2
     actions[1, :, :3] = 0.0  # a zero group
     actions[2, 0] = 0.0  # a zero action
     taus = torch.rand(6, 9, generator=g)
     taus[3] = 0.5
-    policy = ConePolicy(dims=dims, norm=norm, low=low, high=high)
-    policy.set_schedule(actions, taus, [torch.Generator().manual_seed(100 + b) for b in range(6)])
-    together = policy._batched
+    theta = TemporalVariance()(taus.double())
+    opts = {"dims": dims, "norm": norm, "low": low, "high": high}
+    together, cos = cone_perturb(actions, theta, [torch.Generator().manual_seed(100 + b) for b in range(6)], **opts)
     for b in range(6):
-        expected, cos = cone_perturb(
-            actions[b], policy.variance(taus[b].double()), torch.Generator().manual_seed(100 + b),
-            dims=dims, norm=norm, low=low, high=high,
-        )
-        policy.follow(b)
-        steps = [policy(TensorDict({}, [])) for _ in range(9)]
-        assert torch.equal(torch.stack([s["action"] for s in steps]), expected)
-        assert torch.equal(torch.stack([s["cos_sim"] for s in steps]).squeeze(-1), cos.float())
-        assert torch.equal(together[0][:, b], expected)
-    with pytest.raises(RuntimeError, match="schedule has 9 steps"):
-        policy(TensorDict({}, []))
-    with pytest.raises(RuntimeError, match="follow\\(\\) needs a batched schedule"):
-        ConePolicy().set_schedule(actions[0], taus[0], torch.Generator()).follow(0)
+        expected, expected_cos = reference_cone_perturb(actions[b], theta[b], torch.Generator().manual_seed(100 + b), **opts)
+        assert torch.equal(together[b], expected) and torch.equal(cos[b], expected_cos)
+        alone, alone_cos = cone_perturb(actions[b], theta[b], torch.Generator().manual_seed(100 + b), **opts)
+        assert torch.equal(alone, expected) and torch.equal(alone_cos, expected_cos)
+    with pytest.raises(ValueError, match="one per leading entry"):
+        cone_perturb(actions, theta, [torch.Generator()] * 5, **opts)
+
+
+def test_orthogonal_redraw_is_per_branch(monkeypatch):
+    """A draw parallel to the demo direction is drawn again for that branch alone, as the branch alone would."""
+    real_randn, calls = torch.randn, {"n": 0}
+
+    def first_draw_parallel(shape, *, generator=None, dtype=None):  # consumes its numbers, returns the axis
+        calls["n"] += 1
+        out = real_randn(shape, generator=generator, dtype=dtype)
+        return torch.tensor([0.0, 0.0, 1.0], dtype=dtype).expand(shape).clone() if calls["n"] == 1 else out
+
+    a = torch.tensor([[[0.0, 0.0, 0.5]], [[0.3, 0.0, 0.4]]])
+    monkeypatch.setattr(torch, "randn", first_draw_parallel)
+    together, _ = cone_perturb(a, 0.5, [torch.Generator().manual_seed(0), torch.Generator().manual_seed(1)])
+    calls["n"] = 0
+    expected0, _ = reference_cone_perturb(a[0], 0.5, torch.Generator().manual_seed(0))
+    monkeypatch.undo()
+    expected1, _ = reference_cone_perturb(a[1], 0.5, torch.Generator().manual_seed(1))
+    assert torch.equal(together[0], expected0) and torch.equal(together[1], expected1)
+    assert bool(torch.isfinite(together).all())

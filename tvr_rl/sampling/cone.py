@@ -1,4 +1,4 @@
-"""Cone perturbation of demo actions, and the TorchRL policy that applies it (Sec. III-A).
+"""Cone perturbation of demo actions (Sec. III-A).
 
 TVFS keeps every sampled action within a cosine-similarity bound of the demo action:
 ``cos(a_sampled, a_demo) >= cos(theta)``. :func:`cone_perturb` draws ``a_sampled`` uniformly (in
@@ -31,6 +31,7 @@ _COS_TOL = 1e-9  # float64 slack when verifying the bound after clipping
 _MAX_TRIES = 64
 
 NormLike = str | tuple[float, float]
+GeneratorLike = torch.Generator | Sequence[torch.Generator] | None
 
 
 def normalize_groups(dims: Sequence[Sequence[int]] | Sequence[int] | None, action_dim: int) -> list[list[int]]:
@@ -108,32 +109,25 @@ def sample_cap_cosine(n: int, theta: torch.Tensor, generator: torch.Generator | 
     return torch.cos(phi)
 
 
-def _unit_orthogonal(u: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-    """A uniformly random unit vector orthogonal to each unit row of ``u`` ``[*B, n]`` (``n >= 2``)."""
+def _unit_orthogonal(u: torch.Tensor, generators: Sequence, active: Sequence[int]) -> torch.Tensor:
+    """Uniformly random unit vectors orthogonal to the unit rows of ``u [B, *R, n]`` (``n >= 2``).
+
+    Row block ``b`` draws from ``generators[b]``, and only the blocks in ``active`` draw (the others get
+    zeros). A block whose draw is (numerically) parallel to ``u`` somewhere draws again, alone, so a
+    block draws exactly the same numbers whichever other blocks share its batch.
+    """
     if not bool(torch.isfinite(u).all()):  # NaN never passes the norm test below: the loop would never end
         raise ValueError("_unit_orthogonal got non-finite directions (NaN/inf demo actions); check the demo")
-    while True:
-        g = torch.randn(u.shape, generator=generator, dtype=torch.float64)
-        v = g - (g * u).sum(-1, keepdim=True) * u
-        norm = v.norm(dim=-1, keepdim=True)
-        if bool((norm > 1e-12).all()):
-            return v / norm
-
-
-def _unit_orthogonal_rows(u: torch.Tensor, generators: Sequence, active: Sequence[int]) -> torch.Tensor:
-    """:func:`_unit_orthogonal` for ``u [B, *R, n]``, row block ``b`` drawing from ``generators[b]``.
-
-    Only the blocks in ``active`` draw (the others get zeros); each draws exactly what
-    :func:`_unit_orthogonal` draws on its own, so a branch's numbers never depend on the others.
-    """
     g = torch.zeros(u.shape, dtype=torch.float64)
     for b in active:
         g[b] = torch.randn(u.shape[1:], generator=generators[b], dtype=torch.float64)
     v = g - (g * u).sum(-1, keepdim=True) * u
     norm = v.norm(dim=-1, keepdim=True)
     for b in active:
-        if not bool((norm[b] > 1e-12).all()):  # redraw this block alone, as _unit_orthogonal would
-            v[b], norm[b] = _unit_orthogonal(u[b], generators[b]), 1.0
+        while not bool((norm[b] > 1e-12).all()):
+            g_b = torch.randn(u.shape[1:], generator=generators[b], dtype=torch.float64)
+            v[b] = g_b - (g_b * u[b]).sum(-1, keepdim=True) * u[b]
+            norm[b] = v[b].norm(dim=-1, keepdim=True)
     return v / norm
 
 
@@ -176,7 +170,7 @@ def _as_bound(value: float | Sequence[float] | torch.Tensor, action_dim: int) ->
 def cone_perturb(
     action: torch.Tensor,
     theta: float | torch.Tensor,
-    generator: torch.Generator | None = None,
+    generator: GeneratorLike = None,
     *,
     dims: Sequence[Sequence[int]] | Sequence[int] | None = None,
     norm: NormLike = "preserve",
@@ -203,7 +197,11 @@ def cone_perturb(
         action: demo actions ``[*B, A]``.
         theta: half-angles in radians, a float or a tensor broadcastable to ``[*B]`` (a trailing
             singleton dimension ``[*B, 1]`` is accepted), each in ``[0, pi]``.
-        generator: ``torch.Generator`` for reproducibility (``None``: the global RNG).
+        generator: a ``torch.Generator`` for reproducibility (``None``: the global RNG), or a sequence
+            of ``B`` generators for ``action [B, *R, A]``: block ``action[b]`` then draws from
+            ``generator[b]`` exactly the numbers ``cone_perturb(action[b], theta[b], generator[b])``
+            draws alone, whatever the other blocks (TVFS draws a seed state's ``N`` branches this way,
+            in one pass, each from its own generator).
         dims: action-dimension groups perturbed independently, e.g. ``[[0, 1, 2], [3, 4, 5]]`` for
             translation and rotation; ``None``: one group of all dimensions.
         norm: ``"preserve"`` keeps each group's norm; ``(lo, hi)`` scales it by a factor drawn
@@ -217,7 +215,7 @@ def cone_perturb(
     if action.ndim == 0:
         raise ValueError("action must have a trailing action dimension [*B, A], got a scalar")
     batch, action_dim = action.shape[:-1], action.shape[-1]
-    groups, bounds = _cone_options(dims, norm, low, high, action_dim)
+    groups, bounds = cone_options(dims, norm, low, high, action_dim)
     theta_t = torch.as_tensor(theta, dtype=torch.float64)
     if theta_t.ndim == len(batch) + 1 and theta_t.shape[-1] == 1:
         theta_t = theta_t.squeeze(-1)
@@ -228,14 +226,29 @@ def cone_perturb(
         )
     _check_finite(action)
     demo = action.detach().to(torch.float64).clamp(bounds[0], bounds[1])
-    out, cos_min = _perturb_branches(demo.unsqueeze(0), theta_t.unsqueeze(0), [generator], groups, norm, bounds)
-    return out[0].to(action.dtype), cos_min[0].to(action.dtype if action.is_floating_point() else torch.float32)
+    one = generator is None or isinstance(generator, torch.Generator)
+    if one:  # one block of the whole batch
+        demo, theta_t, generators = demo.unsqueeze(0), theta_t.unsqueeze(0), [generator]
+    else:
+        generators = list(generator)
+        if len(batch) == 0 or len(generators) != batch[0]:
+            raise ValueError(
+                f"a sequence of generators needs one per leading entry of action [B, *R, A], got {len(generators)} "
+                f"for action of shape {tuple(action.shape)}"
+            )
+    out, cos_min = _perturb(demo, theta_t, generators, groups, norm, bounds)
+    if one:
+        out, cos_min = out[0], cos_min[0]
+    return out.to(action.dtype), cos_min.to(action.dtype if action.is_floating_point() else torch.float32)
 
 
-def _cone_options(
+def cone_options(
     dims, norm: NormLike, low, high, action_dim: int
 ) -> tuple[list[list[int]], tuple[torch.Tensor, torch.Tensor, bool]]:
-    """Checked options of :func:`cone_perturb`: the groups and ``(low [A], high [A], origin inside the box)``."""
+    """The checked options of :func:`cone_perturb`: the groups and ``(low [A], high [A], origin inside the box)``.
+
+    Raises ``ValueError`` for bad ``dims``, ``norm`` or bounds (what :func:`cone_perturb` would raise).
+    """
     groups = normalize_groups(dims, action_dim)
     if norm != "preserve":
         try:
@@ -250,7 +263,7 @@ def _cone_options(
     return groups, (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
 
 
-def _perturb_branches(
+def _perturb(
     demo: torch.Tensor,
     theta: torch.Tensor,
     generators: Sequence,
@@ -258,17 +271,17 @@ def _perturb_branches(
     norm: NormLike,
     bounds: tuple[torch.Tensor, torch.Tensor, bool],
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The core of :func:`cone_perturb` for ``B`` branches at once, branch ``b`` drawing from ``generators[b]``.
+    """The draws of :func:`cone_perturb` for ``B`` blocks at once, block ``b`` drawing from ``generators[b]``.
 
     ``demo [B, *R, A]`` float64, already clipped; ``theta [B, *R]`` float64, checked; ``bounds`` is
-    ``(low [A], high [A], origin inside the box)``. Every branch draws exactly the numbers
-    :func:`cone_perturb` draws for it alone, in the same order, and its rows go through the same
-    element-wise arithmetic, so the result of a branch does not depend on the others (the per-branch
-    call is kept as the reference in the tests). Returns ``(sampled [B, *R, A], cos_min [B, *R])``.
+    ``(low [A], high [A], origin inside the box)``. Every block draws exactly the numbers it would draw
+    alone, in the same order, and its rows go through the same element-wise arithmetic, so the result
+    of a block does not depend on the others (``tests/sampling/test_cone.py`` checks this against a
+    block-by-block reference). Returns ``(sampled [B, *R, A], cos_min [B, *R])``.
     """
     low_t, high_t, origin_inside = bounds
     lo, hi = (0.0, 0.0) if norm == "preserve" else (float(x) for x in norm)
-    branches = range(demo.shape[0])
+    blocks = range(demo.shape[0])
     out = demo.clone()
     cos_min = torch.ones(theta.shape, dtype=torch.float64)
     cos_bound = torch.cos(theta) - _COS_TOL
@@ -282,8 +295,8 @@ def _perturb_branches(
         result = a.clone()
         todo = ~zero
         for _ in range(_MAX_TRIES):
-            # A branch with nothing left to draw stops drawing, exactly as it would alone.
-            active = [b for b in branches if bool(todo[b].any())]
+            # A block with nothing left to draw stops drawing, exactly as it would alone.
+            active = [b for b in blocks if bool(todo[b].any())]
             if not active:
                 break
             c = torch.ones(theta.shape, dtype=torch.float64)
@@ -293,7 +306,7 @@ def _perturb_branches(
             if len(group) == 1:
                 direction = c * u
             else:
-                v = _unit_orthogonal_rows(u_draw, generators, active)
+                v = _unit_orthogonal(u_draw, generators, active)
                 direction = c * u + torch.sqrt((1.0 - c * c).clamp(min=0.0)) * v
             if norm == "preserve":
                 radius = r
@@ -455,13 +468,7 @@ class ConePolicy(TensorDictModuleBase):
         return cone_perturb(demo_action, theta, generator, dims=self.dims, norm=self.norm, low=self.low, high=self.high)
 
     def _perturb_branches(self, demo_actions: torch.Tensor, theta: torch.Tensor, generators: list):
-        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass.
-
-        ``theta`` comes from :class:`TemporalVariance`, so it is inside ``(0, pi]`` and not checked again.
-        """
-        groups, bounds = _cone_options(self.dims, self.norm, self.low, self.high, demo_actions.shape[-1])
-        _check_finite(demo_actions)
-        demo = demo_actions.detach().to(torch.float64).clamp(bounds[0], bounds[1])
-        out, cos = _perturb_branches(demo, theta.to(torch.float64), generators, groups, self.norm, bounds)
-        dtype = demo_actions.dtype
-        return out.to(dtype), cos.to(dtype if demo_actions.is_floating_point() else torch.float32)
+        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass."""
+        return cone_perturb(
+            demo_actions, theta, generators, dims=self.dims, norm=self.norm, low=self.low, high=self.high
+        )

@@ -58,7 +58,7 @@ from tvr_rl.sampling.collect import (
     _UnitContext,
     resolve_start_method,
 )
-from tvr_rl.sampling.cone import _cone_options, normalize_groups
+from tvr_rl.sampling.cone import cone_options, normalize_groups
 from tvr_rl.sampling.variance import TemporalVariance, check_theta_range
 
 
@@ -338,7 +338,7 @@ def _sample(
         if action_groups is not None
         else default_action_groups(task, action_dim)
     )
-    _cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
+    cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
     config = {
         "format_version": ds.PAIRS_FORMAT_VERSION,
         "task": task,
