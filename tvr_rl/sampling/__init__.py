@@ -11,6 +11,7 @@ from __future__ import annotations
 from tvr_rl.sampling.branches import BranchRunner, DemoActionPolicy, branch_generator
 from tvr_rl.sampling.cone import ConePolicy, cone_perturb, normalize_groups, sample_cap_cosine
 from tvr_rl.sampling.dataset import PAIRS_FORMAT_VERSION, load_pairs, load_pairs_meta, pair_loader, pairs_checksum
+from tvr_rl.sampling.transforms import RestoreState, TemporalVariantActions
 from tvr_rl.sampling.tvfs import default_action_groups, num_pairs, sample, seed_starts
 from tvr_rl.sampling.variance import KERNELS, TemporalVariance, check_theta_range
 
@@ -20,7 +21,9 @@ __all__ = [
     "BranchRunner",
     "ConePolicy",
     "DemoActionPolicy",
+    "RestoreState",
     "TemporalVariance",
+    "TemporalVariantActions",
     "branch_generator",
     "check_theta_range",
     "cone_perturb",
