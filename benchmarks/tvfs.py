@@ -4,10 +4,9 @@
    draws, writing every unit's rows and its SHA-256) against the plain ``env.reset(set_state=True)`` + ``env.step`` loop that produces the
    same branch observations with the same actions, keeping them (stacked per branch) as any
    dataset writer must; the loop that throws them away is printed too. Target: >= 0.9x.
-2. Two workers against one, end to end, with the default ``"processes"`` backend (this process and
-   one worker process, forked for the lap joint and spawned for the door; see ``start_method``) and
-   with TorchRL's ``ParallelEnv`` (lock-step). The start-up of the worker processes is also taken out by a
-   differential measurement (big run minus small run). Target: >= 1.7x on 2 cores.
+2. Two workers against one, end to end (this process and one worker process, forked for the lap joint
+   and spawned for the door; see ``start_method``). The start-up of the worker process is also taken out
+   by a differential measurement (big run minus small run). Target: >= 1.7x on 2 cores.
 
 Only branch pairs are counted (the demo's own transitions cost TVFS nothing but a copy).
 
@@ -15,13 +14,14 @@ Usage::
 
     python benchmarks/tvfs.py                       # 64 px camera, 2 demos of T = 200, I = 5, N = 5, K = 10
     python benchmarks/tvfs.py --no-camera --interval 10
-    python benchmarks/tvfs.py --task door --demos 2 --horizon 300 --interval 25 --backends processes
+    python benchmarks/tvfs.py --task door --demos 2 --horizon 300 --interval 25
                                                     # render-bound (~70 ms a step)
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import tempfile
 import time
@@ -34,7 +34,7 @@ from torchrl.envs.utils import step_mdp
 from tvr_rl.demos import load_demos, record_demo, save_demo
 from tvr_rl.demos.policies import make_policy
 from tvr_rl.envs import TASKS, make_env
-from tvr_rl.sampling import load_pairs, sample, seed_starts
+from tvr_rl.sampling import load_pairs, sample, seed_state_steps
 
 
 def plain_loop(env, demos, pairs, interval: int, branches: int, steps: int, keep: bool) -> float:
@@ -43,7 +43,7 @@ def plain_loop(env, demos, pairs, interval: int, branches: int, steps: int, keep
     for demo_id, demo in enumerate(demos):
         mine = pairs[(pairs["demo_id"].squeeze(-1) == demo_id) & ~pairs["is_demo"].squeeze(-1)]
         actions = mine["action"].reshape(-1, branches, steps, mine["action"].shape[-1])
-        for i, start in enumerate(seed_starts(demo.shape[0], interval, steps)):
+        for i, start in enumerate(seed_state_steps(demo.shape[0], interval, steps)):
             for b in range(branches):
                 td = env.reset(TensorDict({"sim_state": demo["sim_state"][start]}, []), set_state=True)
                 kept = []
@@ -74,7 +74,6 @@ def main() -> None:
     parser.add_argument("--interval", type=int, default=5)
     parser.add_argument("--branches", type=int, default=5)
     parser.add_argument("--steps", type=int, default=10)
-    parser.add_argument("--backends", nargs="+", default=["processes", "parallel_env"], choices=["processes", "parallel_env"])
     args = parser.parse_args()
     torch.set_num_threads(1)  # what sample() uses; the same for every measurement here
     options = {"image_size": args.image_size, "camera": not args.no_camera, "horizon": args.horizon}
@@ -91,7 +90,7 @@ def main() -> None:
         save_demo(demo, tmp / "small" / "demo_0000", metadata=meta)
         demos = load_demos(tmp / "demos")
         n_branch = (
-            sum(len(seed_starts(d.shape[0], args.interval, args.steps)) for d in demos) * args.branches * args.steps
+            sum(len(seed_state_steps(d.shape[0], args.interval, args.steps)) for d in demos) * args.branches * args.steps
         )
         print(
             f"{args.task} {options}, {args.demos} demos of T={args.horizon}, I={args.interval}, N={args.branches}, "
@@ -115,18 +114,19 @@ def main() -> None:
         )
 
         # 2. two workers against one.
-        small = {**opts, "interval": max(args.horizon, 1)}  # one seed: mostly start-up
-        for backend in args.backends:
-            big = timed(lambda b=backend: sample(tmp / "demos", tmp / f"w2_{b}", **opts, workers=2, backend=b))
-            little = timed(lambda b=backend: sample(tmp / "small", tmp / f"s2_{b}", **small, workers=2, backend=b))
-            little1 = timed(lambda b=backend: sample(tmp / "small", tmp / f"s1_{b}", **small, workers=1))
-            steady = (tvfs - little1) / max(big - little, 1e-9)
-            print(
-                f"TVFS, 2 workers, {backend:12s}: {n_branch / big:7.1f} pairs/s -> {tvfs / big:.2f}x end to end, "
-                f"{steady:.2f}x without the worker start-up (target >= 1.70x)"
-            )
-            same = bool((load_pairs(tmp / f"w2_{backend}")["action"] == load_pairs(tmp / "w1_0")["action"]).all())
-            print(f"   identical to the 1-worker dataset: {same}")
+        small = {**opts, "interval": max(args.horizon, 1)}  # one seed state: mostly start-up
+        big = timed(lambda: sample(tmp / "demos", tmp / "w2", **opts, workers=2))
+        little = timed(lambda: sample(tmp / "small", tmp / "s2", **small, workers=2))
+        little1 = timed(lambda: sample(tmp / "small", tmp / "s1", **small, workers=1))
+        steady = (tvfs - little1) / max(big - little, 1e-9)
+        print(
+            f"TVFS, 2 workers (end to end)     : {n_branch / big:7.1f} pairs/s -> {tvfs / big:.2f}x end to end, "
+            f"{steady:.2f}x without the worker start-up (target >= 1.70x)"
+        )
+        same = json.loads((tmp / "w2" / "meta.json").read_text())["checksum"] == json.loads(
+            (tmp / "w1_0" / "meta.json").read_text()
+        )["checksum"]
+        print(f"   identical to the 1-worker dataset (checksum): {same}")
         print(f"load average now {os.getloadavg()[0]:.2f}")
 
 

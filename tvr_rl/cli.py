@@ -157,12 +157,15 @@ def _add_sample(sub) -> None:
     p.add_argument("--theta-min", type=float, default=math.pi / 12, help="narrowest cone half-angle, radians (paper: pi/12)")
     p.add_argument("--theta-max", type=float, default=math.pi / 4, help="widest cone half-angle, radians (paper: pi/4)")
     p.add_argument("--kernel", default="quadratic", choices=["quadratic", "constant", "gaussian"], help="theta over task time")
-    p.add_argument("--workers", type=int, default=1, help="worker processes for the branches")
+    p.add_argument(
+        "--workers", type=int, default=1,
+        help="envs side by side: this process and workers - 1 worker processes (the data do not depend on it)",
+    )
     p.add_argument(
         "--start-method", default="auto", choices=["auto", "fork", "forkserver", "spawn"],
         help="how worker processes start (auto: fork on Linux where the task allows it, else spawn)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="RNG seed of the branches' perturbations (not a seed state)")
     p.add_argument("--image-size", type=int, help="re-render at another size than the demos'")
     p.add_argument("--task", choices=_task_names(), help="expected task (an error if the demos are of another)")
     p.add_argument("--overwrite", action="store_true", help="replace a complete dataset in --out")

@@ -10,9 +10,8 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tensordict import TensorDict
 
-from tvr_rl.sampling import ConePolicy, TemporalVariance, cone_perturb, normalize_groups, sample_cap_cosine
+from tvr_rl.sampling import TemporalVariance, cone_perturb, normalize_groups, sample_cap_cosine
 from tvr_rl.sampling.cone import _COS_TOL, _EPS, _MAX_TRIES, _as_bound, _cosine, _fit_in_box
 
 GROUPS = [[0, 1, 2], [3, 4, 5]]
@@ -153,31 +152,6 @@ def test_bad_arguments(kwargs, match):
         cone_perturb(torch.ones(6) * 0.1, 0.3, **kwargs)
     with pytest.raises(ValueError, match="theta must lie in \\[0, pi\\]"):
         cone_perturb(torch.ones(6) * 0.1, 4.0)
-
-
-def test_cone_policy_keys_mode():
-    policy = ConePolicy(TemporalVariance(), dims=GROUPS, generator=torch.Generator().manual_seed(0))
-    td = TensorDict({"demo_action": torch.full((8, 6), 0.3), "tau": torch.linspace(0, 1, 8).unsqueeze(-1)}, [8])
-    out = policy(td)
-    assert out["action"].shape == (8, 6) and out["theta"].shape == (8, 1) and out["cos_sim"].shape == (8, 1)
-    torch.testing.assert_close(out["theta"], TemporalVariance()(td["tau"]))
-    assert bool((out["cos_sim"] >= torch.cos(out["theta"]) - TOL).all())
-
-
-def test_cone_policy_schedule_is_per_branch():
-    """A branch's actions depend on its own generator only, not on the batch it shares (worker count)."""
-    actions = torch.rand(3, 4, 6, generator=torch.Generator().manual_seed(0)) - 0.5
-    taus = torch.linspace(0, 1, 4).expand(3, 4)
-    policy = ConePolicy(dims=GROUPS)
-    policy.set_schedule(actions, taus, [torch.Generator().manual_seed(s) for s in range(3)])
-    batched = [policy(TensorDict({}, [3]))["action"] for _ in range(4)]
-    for b in range(3):
-        policy.set_schedule(actions[b], taus[b], torch.Generator().manual_seed(b))
-        alone = [policy(TensorDict({}, []))["action"] for _ in range(4)]
-        for k in range(4):
-            assert torch.equal(alone[k], batched[k][b])
-    with pytest.raises(RuntimeError, match="schedule has 4 steps"):
-        policy(TensorDict({}, []))
 
 
 # ----------------------------------------------------------------------------- per-branch generators

@@ -14,7 +14,15 @@ from tensordict import TensorDict
 from tvr_rl.demos import load_demo, record_demo, save_demo
 from tvr_rl.demos.lap_joint_policies import POLICIES
 from tvr_rl.envs import make_env
-from tvr_rl.sampling import TemporalVariance, load_pairs, load_pairs_meta, num_pairs, pair_loader, sample, seed_starts
+from tvr_rl.sampling import (
+    TemporalVariance,
+    load_pairs,
+    load_pairs_meta,
+    num_pairs,
+    pair_loader,
+    sample,
+    seed_state_steps,
+)
 from tvr_rl.sampling import dataset as ds
 
 # Small but real: camera off (or 32 px), 30- and 23-step expert demos, interval 8, N = 2, K = 4.
@@ -57,7 +65,7 @@ def dataset(demos, tmp_path_factory):
     [(30, 8, 4, 4), (23, 8, 4, 3), (10, 50, 10, 1), (200, 50, 10, 4), (11, 5, 1, 3)],
 )
 def test_seed_formula(length, interval, k, seeds):
-    starts = seed_starts(length, interval, k)
+    starts = seed_state_steps(length, interval, k)
     assert len(starts) == (length - k) // interval + 1 == seeds
     assert starts[-1] + k <= length and starts == list(range(0, interval * seeds, interval))
     assert num_pairs(length, interval, 5, k) == length + seeds * 5 * k
@@ -119,8 +127,7 @@ def test_same_dataset_whatever_the_worker_count(camera_demos, tmp_path):
     one = sample(camera_demos, tmp_path / "w1", **OPTS, workers=1)
     two = sample(camera_demos, tmp_path / "w2", **OPTS, workers=2)  # forked workers (the lap joint's "auto")
     spawned = sample(camera_demos, tmp_path / "sp", **OPTS, workers=2, start_method="spawn")
-    lockstep = sample(camera_demos, tmp_path / "pe", **OPTS, workers=2, backend="parallel_env")
-    assert one["checksum"] == two["checksum"] == spawned["checksum"] == lockstep["checksum"]
+    assert one["checksum"] == two["checksum"] == spawned["checksum"]
     assert one["checksum"] == ds.dataset_checksum(tmp_path / "w2")
     pairs = load_pairs(tmp_path / "w2")
     assert pairs["pixels"].shape[1:] == (32, 32, 3) and pairs["next", "depth"].shape[1:] == (32, 32, 1)
@@ -130,22 +137,22 @@ def test_same_dataset_whatever_the_worker_count(camera_demos, tmp_path):
 
 def test_resume_after_a_kill(demos, dataset, tmp_path, monkeypatch):
     full = dataset[1]
-    real_write = ds.write_chunk
+    real_write = ds.write_part
     calls = {"n": 0}
 
-    def dying_write(store, name, td, offset):
+    def dying_write(writer, name, td, offset):
         if calls["n"] == 4:
-            store.open(td)[offset : offset + 3] = td[:3]  # a kill mid-write: some rows written, no marker
-            (store.chunks_dir / f".{name}.json.torn").write_text("{")
+            writer.open(td)[offset : offset + 3] = td[:3]  # a kill mid-write: some rows written, no marker
+            (writer.markers_dir / f".{name}.json.torn").write_text("{")
             raise KeyboardInterrupt("simulated kill")
         calls["n"] += 1
-        return real_write(store, name, td, offset)
+        return real_write(writer, name, td, offset)
 
-    monkeypatch.setattr(ds, "write_chunk", dying_write)
+    monkeypatch.setattr(ds, "write_part", dying_write)
     with pytest.raises(KeyboardInterrupt):
         sample(demos, tmp_path / "run", **OPTS)
     monkeypatch.undo()
-    assert len(ds.completed_chunks(tmp_path / "run" / "chunks")) == 4
+    assert len(ds.written_parts(tmp_path / "run" / "chunks")) == 4
     with pytest.raises(FileNotFoundError, match="sampling unfinished"):
         load_pairs(tmp_path / "run")
     with pytest.raises(ValueError, match="unfinished TVFS run with different \\['seed'\\]"):
@@ -167,15 +174,15 @@ def test_same_dataset_after_any_history_in_contact(tmp_path, monkeypatch):
     one = sample(tmp_path / "demos", tmp_path / "w1", **opts, workers=1)
     two = sample(tmp_path / "demos", tmp_path / "w2", **opts, workers=2)
     assert one["checksum"] == two["checksum"]
-    real_write, calls = ds.write_chunk, {"n": 0}
+    real_write, calls = ds.write_part, {"n": 0}
 
-    def dying_write(store, name, td, offset):  # killed right after the first branch unit
+    def dying_write(writer, name, td, offset):  # killed right after the first seed state's part
         if calls["n"] == 3:
             raise KeyboardInterrupt("simulated kill")
         calls["n"] += 1
-        return real_write(store, name, td, offset)
+        return real_write(writer, name, td, offset)
 
-    monkeypatch.setattr(ds, "write_chunk", dying_write)
+    monkeypatch.setattr(ds, "write_part", dying_write)
     with pytest.raises(KeyboardInterrupt):
         sample(tmp_path / "demos", tmp_path / "killed", **opts, workers=1)
     monkeypatch.undo()
@@ -231,7 +238,6 @@ def test_loader_shuffles_batches_from_the_memmap(dataset):
         ({"theta_max": 4.0}, "theta_max must be an angle in radians in \\(0, pi\\], got 4.0"),
         ({"theta_min": 0.0}, "theta_min must be an angle in radians in \\(0, pi\\], got 0.0"),
         ({"kernel": "cubic"}, "unknown kernel 'cubic'"),
-        ({"backend": "ray"}, "backend must be 'processes' or 'parallel_env', got 'ray'"),
         ({"start_method": "thread"}, "start_method must be one of \\['auto', 'fork', 'forkserver', 'spawn'\\], got 'thread'"),
         ({"task": "door"}, "holds 'lap_joint' demos but task='door'"),
         ({"steps_per_branch": 25}, "demo_0001.*shorter than steps_per_branch=25"),

@@ -1,4 +1,9 @@
-"""Temporal variant forward sampling (TVFS, Sec. III-A): variance kernels, cone perturbation, collector.
+"""Temporal variant forward sampling (TVFS, Sec. III-A): variance kernels, the cone on actions, the sampler.
+
+``TemporalVariance`` maps task time to a cone half-angle, ``cone_perturb`` draws an action in the cone,
+``TemporalVariantActions`` applies it to any TorchRL env's actions, and ``sample`` grows a pair dataset
+from recorded demos: restore a seed state ``Q_i``, roll out ``N`` branches of ``K`` steps on
+``TransformedEnv(env, TemporalVariantActions(...))``, keep every transition.
 
 Examples:
     >>> from tvr_rl.sampling import TemporalVariance, cone_perturb, sample, load_pairs  # doctest: +SKIP
@@ -8,20 +13,19 @@ Examples:
 
 from __future__ import annotations
 
-from tvr_rl.sampling.branches import BranchRunner, DemoActionPolicy, branch_generator
-from tvr_rl.sampling.cone import ConePolicy, cone_perturb, normalize_groups, sample_cap_cosine
+from tvr_rl.sampling.branches import DemoReplay, SeedState, branch_generator, sample_seed_state, tvfs_env
+from tvr_rl.sampling.cone import cone_perturb, normalize_groups, sample_cap_cosine
 from tvr_rl.sampling.dataset import PAIRS_FORMAT_VERSION, load_pairs, load_pairs_meta, pair_loader, pairs_checksum
 from tvr_rl.sampling.transforms import RestoreState, TemporalVariantActions
-from tvr_rl.sampling.tvfs import default_action_groups, num_pairs, sample, seed_starts
+from tvr_rl.sampling.tvfs import default_action_groups, num_pairs, sample, seed_state_steps
 from tvr_rl.sampling.variance import KERNELS, TemporalVariance, check_theta_range
 
 __all__ = [
     "KERNELS",
     "PAIRS_FORMAT_VERSION",
-    "BranchRunner",
-    "ConePolicy",
-    "DemoActionPolicy",
+    "DemoReplay",
     "RestoreState",
+    "SeedState",
     "TemporalVariance",
     "TemporalVariantActions",
     "branch_generator",
@@ -36,5 +40,7 @@ __all__ = [
     "pairs_checksum",
     "sample",
     "sample_cap_cosine",
-    "seed_starts",
+    "sample_seed_state",
+    "seed_state_steps",
+    "tvfs_env",
 ]

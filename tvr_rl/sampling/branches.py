@@ -1,14 +1,19 @@
-"""Branch rollouts of TVFS: one branch's job, the policies that follow its schedule, the runner, its pairs.
+"""The branches of one seed state, in the paper's three steps (Sec. III-A, Fig. 2), and their pairs.
 
-A :class:`BranchJob` is ``K`` perturbed demo steps from a recorded state; :class:`BranchRunner` runs it
-with ``env.reset(td, set_state=True)`` and ``env.rollout(K, policy, auto_reset=False)``;
-:func:`branch_pairs` and :func:`demo_pairs` turn a rollout or a demo into dataset rows with their
-metadata (:data:`META_KEYS`). :mod:`tvr_rl.sampling.tvfs` plans and writes the dataset.
+For a seed state ``Q_i`` (demo step ``t``), each of its ``N`` branches
+
+1. restores ``Q_i``: ``env.reset(TensorDict({"sim_state": Q_i}), set_state=True)``;
+2. runs ``K`` steps: ``env.rollout(K, DemoReplay(...))`` on ``TransformedEnv(env, TemporalVariantActions(...))``
+   (:func:`tvfs_env`): the demo policy proposes the demo actions ``a_demo[t + k]``, the transform turns
+   each within its cone;
+3. keeps every transition as a pair (:func:`branch_pairs`), with its metadata (:data:`META_KEYS`).
+
+:func:`sample_seed_state` does the three for the ``N`` branches, :func:`replay_demo` re-renders a demo's
+own transitions, :func:`demo_pairs` takes them as recorded. :mod:`tvr_rl.sampling.tvfs` plans the dataset.
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -17,8 +22,11 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import Compose, EnvBase, TransformedEnv
 
-from tvr_rl.sampling.cone import ConePolicy
+from tvr_rl.sampling.cone import NormLike
+from tvr_rl.sampling.transforms import RestoreState, TemporalVariantActions
+from tvr_rl.sampling.variance import TemporalVariance
 
 META_KEYS = (
     "demo_id",
@@ -41,139 +49,147 @@ def demo_tau(t: torch.Tensor | int, length: int) -> torch.Tensor:
     return t / (length - 1) if length > 1 else torch.zeros_like(t)
 
 
-def branch_generator(seed: int, demo_id: int, seed_index: int, branch_index: int) -> torch.Generator:
-    """The generator of one branch, from its identity alone (never from worker order)."""
-    state = np.random.SeedSequence([seed, demo_id, seed_index, branch_index]).generate_state(2, dtype=np.uint32)
+def branch_generator(rng_seed: int, demo_id: int, seed_index: int, branch_index: int) -> torch.Generator:
+    """The generator of one branch, from the run's RNG seed and the branch's identity alone (never worker order)."""
+    state = np.random.SeedSequence([rng_seed, demo_id, seed_index, branch_index]).generate_state(2, dtype=np.uint32)
     value = ((int(state[0]) << 32) | int(state[1])) & 0x7FFF_FFFF_FFFF_FFFF
     return torch.Generator().manual_seed(value)
 
 
-# ----------------------------------------------------------------------------- branches on an env
-def _make_env(task: str, options: dict[str, Any]):
-    from tvr_rl.envs import make_env
-
-    return make_env(task, **options)
-
-
-@dataclass
-class BranchJob:
-    """One branch: ``steps`` perturbed demo steps from demo step ``start`` of demo ``demo_id``."""
+@dataclass(frozen=True)
+class SeedState:
+    """The seed state ``Q_i``: demo step ``step`` of demo ``demo_id``, and the ``K`` demo steps its branches follow."""
 
     demo_id: int
-    seed_index: int
-    branch_index: int
-    start: int
-    sim_state: torch.Tensor  # [S] state at demo step ``start``
-    demo_actions: torch.Tensor  # [K, A]
-    taus: torch.Tensor  # [K]
-    generator: torch.Generator
+    index: int  # i: the dataset's ``seed_index``
+    step: int  # t: the demo step of Q_i
+    sim_state: torch.Tensor  # [S] what restores Q_i
+    demo_action: torch.Tensor  # [K, A] a_demo[t : t + K]
+    tau: torch.Tensor  # [K] float64, task times of those steps
+
+    @classmethod
+    def of_demo(cls, demo: TensorDictBase, demo_id: int, index: int, step: int, steps: int) -> SeedState:
+        """Seed state ``index`` of ``demo`` at demo step ``step``, for branches of ``steps`` steps."""
+        return cls(
+            demo_id,
+            index,
+            step,
+            demo.get("sim_state")[step].clone(),
+            demo.get("action")[step : step + steps].clone(),
+            demo_tau(torch.arange(step, step + steps), demo.shape[0]),
+        )
 
 
-class DemoActionPolicy(TensorDictModuleBase):
-    """Replays the demo actions of a schedule unchanged (``theta = 0``, ``cos_sim = 1``).
+class DemoReplay(TensorDictModuleBase):
+    """The demo policy of a branch: call ``k`` writes ``demo_action`` and ``tau`` of the ``k``-th demo step.
 
-    Same schedule interface as :meth:`ConePolicy.set_schedule`; used to re-render a demo's own steps.
+    Args:
+        demo_action: ``[K, A]`` the demo actions to propose, in order.
+        tau: ``[K]`` their task times (written as float32 ``[1]``).
+
+    :meth:`restart` rewinds it for the next branch.
     """
 
     in_keys: list = []
-    out_keys = ["action", "demo_action", "tau", "theta", "cos_sim"]
+    out_keys = ["demo_action", "tau"]
 
-    def __init__(self):
+    def __init__(self, demo_action: torch.Tensor, tau: torch.Tensor):
         super().__init__()
-        self._schedule = None
-        self._batched = None
-        self._step = 0
+        self.demo_action = demo_action
+        self.tau = tau.to(torch.float32).unsqueeze(-1)
+        self._k = 0
 
-    def set_schedule(self, demo_actions: torch.Tensor, taus: torch.Tensor, generators=None) -> DemoActionPolicy:
-        self._schedule, self._batched, self._step = (demo_actions, taus), (demo_actions, taus), 0
-        return self
-
-    def follow(self, branch: int) -> DemoActionPolicy:
-        """After a batched :meth:`set_schedule`, act unbatched as branch ``branch`` alone (rewound)."""
-        actions, taus = self._batched
-        self._schedule, self._step = (actions[branch], taus[branch]), 0
+    def restart(self) -> DemoReplay:
+        self._k = 0
         return self
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actions, taus = self._schedule
-        k = self._step
-        self._step += 1
-        action = actions[..., k, :]
-        ones = torch.ones(*action.shape[:-1], 1)
-        tensordict.set("action", action.clone())
-        tensordict.set("demo_action", action.clone())
-        tensordict.set("tau", taus[..., k : k + 1].to(torch.float32))
-        tensordict.set("theta", ones * 0.0)
-        tensordict.set("cos_sim", ones)
-        return tensordict
+        k = self._k
+        if k >= self.demo_action.shape[0]:
+            raise RuntimeError(f"DemoReplay has replayed its {k} steps; restart() it for the next branch")
+        self._k += 1
+        return tensordict.update({"demo_action": self.demo_action[k], "tau": self.tau[k]})
 
 
-class BranchRunner:
-    """Runs :class:`BranchJob` s on one env (``workers=1``) or a ``ParallelEnv`` of ``workers`` envs.
+def tvfs_env(
+    task: str,
+    env_options: dict[str, Any],
+    variance: TemporalVariance,
+    groups: Sequence[Sequence[int]] | None,
+    norm: NormLike = "preserve",
+) -> TransformedEnv:
+    """The env TVFS branches on: ``TransformedEnv(make_env(task, **env_options), RestoreState() + TemporalVariantActions)``."""
+    from tvr_rl.envs import make_env
 
-    Args:
-        task: the task name (for ``make_env``).
-        env_options: options the demos were recorded with (``meta.json["env_options"]``).
-        workers: branches stepped side by side (processes when > 1).
-        start_method: how the ``ParallelEnv`` starts its processes (``None``: TorchRL's default).
+    cone = TemporalVariantActions(variance, groups, norm=norm)
+    return TransformedEnv(make_env(task, **env_options), Compose(RestoreState(), cone))
+
+
+def observation_keys(env: EnvBase) -> list[str]:
+    """The observations a pair keeps: the task env's own, less ``sim_state`` (34 KB a step for the lap joint)."""
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    return [k for k in base.full_observation_spec.keys() if k != "sim_state"]
+
+
+def sample_seed_state(
+    env: TransformedEnv, seed_state: SeedState, generators: Sequence[torch.Generator]
+) -> TensorDict:
+    """The ``N * K`` pairs of the ``N = len(generators)`` branches of one seed state, branch after branch.
+
+    ``env`` is a :func:`tvfs_env`; branch ``b`` draws its actions from ``generators[b]``, all ``N`` in
+    one pass (:meth:`TemporalVariantActions.draw_branches`). Each branch restores the seed state and runs
+    ``K`` steps with ``auto_reset=False, break_when_any_done=False``, so it always has ``K`` steps.
     """
-
-    def __init__(self, task: str, env_options: dict[str, Any], workers: int, start_method: str | None = None):
-        self.workers = workers
-        if workers == 1:
-            self.env = _make_env(task, env_options)
-        else:
-            from torchrl.envs import ParallelEnv
-
-            self.env = ParallelEnv(
-                workers, functools.partial(_make_env, task, dict(env_options)), mp_start_method=start_method
+    cone = env.transform[-1]
+    steps = seed_state.demo_action.shape[0]
+    replay = DemoReplay(seed_state.demo_action, seed_state.tau)
+    cone.draw_branches(seed_state.demo_action, seed_state.tau, generators)
+    obs_keys = observation_keys(env)
+    pairs = []
+    with torch.no_grad():
+        for b in range(len(generators)):
+            start = env.reset(TensorDict({"sim_state": seed_state.sim_state}, []), set_state=True)  # 1. Q_i
+            branch = env.rollout(  # 2. K steps around the demo
+                steps, replay.restart(), tensordict=start, auto_reset=False, break_when_any_done=False,
+                trust_policy=True,  # a DemoReplay: no need to check (and wrap) it at every branch
             )
-        self.obs_keys = [k for k in self.env.full_observation_spec.keys() if k != "sim_state"]
-        self.action_dim = int(self.env.action_spec.shape[-1])
+            pairs.append(branch_pairs(branch, seed_state, b, obs_keys))  # 3. its K pairs
+    return torch.cat(pairs)
 
-    def run(self, jobs: Sequence[BranchJob], policy: ConePolicy | DemoActionPolicy) -> list[TensorDict]:
-        """Roll out ``jobs`` (all of the same length ``K``), ``workers`` at a time; one TensorDict ``[K]`` each.
 
-        Every branch starts with ``env.reset(td, set_state=True)`` and runs
-        ``env.rollout(K, policy, auto_reset=False, tensordict=reset_td)`` (no early stop on ``done``,
-        so a branch always has ``K`` steps). On one env the actions of all ``jobs`` are drawn in one
-        batched :meth:`ConePolicy.set_schedule` and the branches then run in turn (:meth:`ConePolicy.follow`).
-        """
-        if self.workers == 1:
-            # One env: draw every branch's actions in one pass, then run the branches in turn.
-            policy.set_schedule(
-                torch.stack([j.demo_actions for j in jobs]), torch.stack([j.taus for j in jobs]), [j.generator for j in jobs]
+def replay_demo(env: EnvBase, demo: TensorDictBase, demo_id: int) -> TensorDict:
+    """A demo's own ``T`` transitions, re-rendered: restore each recorded step and take its recorded action.
+
+    Same pairs as :func:`demo_pairs` (``theta = 0``, ``cos_sim = 1``, indices ``-1``), with the
+    observations ``env`` renders (another image size than the recording's).
+    """
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    length = demo.shape[0]
+    actions, states = demo.get("action"), demo.get("sim_state")
+    obs_keys = observation_keys(base)
+    pairs = []
+    with torch.no_grad():
+        for t in range(length):
+            start = base.reset(TensorDict({"sim_state": states[t].clone()}, []), set_state=True)
+            action = actions[t].clone()
+            step = base.step(start.update({"action": action, "demo_action": action.clone()}))
+            td = step.unsqueeze(0).select(*_pair_keys(obs_keys))
+            td.update(
+                _meta_td(
+                    1,
+                    demo_id=demo_id,
+                    seed_index=-1,
+                    branch_index=-1,
+                    step=-1,
+                    demo_step=t,
+                    tau=demo_tau(t, length).reshape(1).to(torch.float32),
+                    theta=0.0,
+                    cos_sim=1.0,
+                    is_demo=True,
+                )
             )
-            out = []
-            for i, job in enumerate(jobs):
-                policy.follow(i)
-                out.append(self._rollout(TensorDict({"sim_state": job.sim_state}, []), job, policy))
-            return out
-        out: list[TensorDict] = []
-        for start in range(0, len(jobs), self.workers):
-            batch = list(jobs[start : start + self.workers])
-            n_real = len(batch)
-            while len(batch) < self.workers:  # pad the last batch; padded results are dropped
-                batch.append(BranchJob(**{**batch[-1].__dict__, "generator": torch.Generator().manual_seed(0)}))
-            policy.set_schedule(
-                torch.stack([j.demo_actions for j in batch]),
-                torch.stack([j.taus for j in batch]),
-                [j.generator for j in batch],
-            )
-            states = TensorDict({"sim_state": torch.stack([j.sim_state for j in batch])}, [self.workers])
-            rollout = self._rollout(states, batch[0], policy)
-            out.extend(rollout[i] for i in range(n_real))
-        return out
-
-    def _rollout(self, states: TensorDict, job: BranchJob, policy) -> TensorDict:
-        with torch.no_grad():
-            reset_td = self.env.reset(states, set_state=True)
-            return self.env.rollout(
-                job.demo_actions.shape[0], policy, auto_reset=False, tensordict=reset_td, break_when_any_done=False
-            )
-
-    def close(self) -> None:
-        self.env.close()
+            pairs.append(td)
+    return torch.cat(pairs)
 
 
 def _pair_keys(obs_keys: Sequence[str]) -> list:
@@ -188,11 +204,11 @@ def _meta_td(
     demo_id: int,
     seed_index: int,
     branch_index: int,
-    step: torch.Tensor,
-    demo_step: torch.Tensor,
+    step: torch.Tensor | int,
+    demo_step: torch.Tensor | int,
     tau: torch.Tensor,
-    theta: torch.Tensor,
-    cos_sim: torch.Tensor,
+    theta: torch.Tensor | float,
+    cos_sim: torch.Tensor | float,
     is_demo: bool,
 ) -> dict[str, torch.Tensor]:
     def col(value, dtype):
@@ -211,25 +227,28 @@ def _meta_td(
     }
 
 
-def branch_pairs(rollout: TensorDictBase, job: BranchJob, obs_keys: Sequence[str]) -> TensorDict:
-    """The ``K`` pairs of one branch rollout, with its metadata (no ``sim_state``).
+def branch_pairs(branch: TensorDictBase, seed_state: SeedState, branch_index: int, obs_keys: Sequence[str]) -> TensorDict:
+    """The ``K`` pairs of one branch rollout ``[K]`` of a :func:`tvfs_env`, with their metadata (no ``sim_state``).
 
-    The observations are the rollout's own tensors (not copies): the unit's ``torch.cat`` copies them once.
+    ``action`` is the action the env took (the rollout's ``("next", "sampled_action")``), ``theta`` and
+    ``cos_sim`` those of its draw. The observations are the rollout's own tensors (not copies): the
+    seed state's ``torch.cat`` copies them once.
     """
-    k = rollout.shape[0]
+    k = branch.shape[0]
     steps = torch.arange(k)
-    td = rollout.select(*_pair_keys(obs_keys))
+    td = branch.select(*[key for key in _pair_keys(obs_keys) if key != "action"])
+    td.set("action", branch.get(("next", "sampled_action")))
     td.update(
         _meta_td(
             k,
-            demo_id=job.demo_id,
-            seed_index=job.seed_index,
-            branch_index=job.branch_index,
+            demo_id=seed_state.demo_id,
+            seed_index=seed_state.index,
+            branch_index=branch_index,
             step=steps,
-            demo_step=job.start + steps,
-            tau=rollout.get("tau"),
-            theta=rollout.get("theta"),
-            cos_sim=rollout.get("cos_sim"),
+            demo_step=seed_state.step + steps,
+            tau=branch.get("tau"),
+            theta=branch.get(("next", "theta")),
+            cos_sim=branch.get(("next", "cos_sim")),
             is_demo=False,
         )
     )

@@ -3,7 +3,7 @@
 TVFS keeps every sampled action within a cosine-similarity bound of the demo action:
 ``cos(a_sampled, a_demo) >= cos(theta)``. :func:`cone_perturb` draws ``a_sampled`` uniformly (in
 solid angle) from the spherical cap of half-angle ``theta`` around ``a_demo``, per group of action
-dimensions, and :class:`ConePolicy` wraps it as a TorchRL policy for ``env.rollout``.
+dimensions. :class:`~tvr_rl.sampling.TemporalVariantActions` applies it to an env's actions.
 
 Examples:
     >>> import math, torch
@@ -21,10 +21,6 @@ import math
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
-
-from tvr_rl.sampling.variance import TemporalVariance
 
 _EPS = 1e-9  # a group whose demo norm is below this is "zero": it stays zero (see cone_perturb)
 _COS_TOL = 1e-9  # float64 slack when verifying the bound after clipping
@@ -326,149 +322,3 @@ def _perturb(
         out[..., group] = result
         cos_min = torch.minimum(cos_min, _cosine(result, a))
     return out, cos_min
-
-
-class ConePolicy(TensorDictModuleBase):
-    """TVFS as a TorchRL policy: perturb the demo action of the current step within ``theta(tau)``.
-
-    Two ways to feed it the demo:
-
-    * **keys** (default): it reads ``demo_action [*B, A]`` and ``tau [*B, 1]`` from the tensordict;
-    * **schedule**: :meth:`set_schedule` gives it the demo actions and taus of a whole branch
-      (``[*B, K, A]``, ``[*B, K]``) and one generator per batch element; call ``k`` reads step ``k``
-      of the schedule (``reset()`` rewinds). This is what ``env.rollout`` uses in TVFS.
-
-    Either way it writes ``action [*B, A]``, ``demo_action``, ``tau``, ``theta [*B, 1]`` (radians)
-    and ``cos_sim [*B, 1]`` (the realised cosine similarity, Sec. III-A step 2).
-
-    Args:
-        variance: the :class:`TemporalVariance` mapping ``tau`` to ``theta`` (default: the paper's).
-        dims, norm, low, high: see :func:`cone_perturb`.
-        generator: generator used in keys mode (schedule mode uses one generator per batch element).
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> from tvr_rl.sampling import ConePolicy
-        >>> policy = ConePolicy(generator=torch.Generator().manual_seed(0))
-        >>> td = policy(TensorDict({"demo_action": torch.tensor([0.3, 0.0, -0.2]), "tau": torch.tensor([0.5])}, []))
-        >>> sorted(k for k in td.keys() if k in ("action", "theta", "cos_sim"))
-        ['action', 'cos_sim', 'theta']
-    """
-
-    in_keys = ["demo_action", "tau"]
-    out_keys = ["action", "demo_action", "tau", "theta", "cos_sim"]
-
-    def __init__(
-        self,
-        variance: TemporalVariance | None = None,
-        *,
-        dims: Sequence[Sequence[int]] | Sequence[int] | None = None,
-        norm: NormLike = "preserve",
-        low: float | Sequence[float] | torch.Tensor = -1.0,
-        high: float | Sequence[float] | torch.Tensor = 1.0,
-        generator: torch.Generator | None = None,
-    ):
-        super().__init__()
-        self.variance = variance if variance is not None else TemporalVariance()
-        self.dims = dims
-        self.norm = norm
-        self.low = low
-        self.high = high
-        self.generator = generator
-        self._schedule: tuple[torch.Tensor, ...] | None = None
-        self._batched: tuple[torch.Tensor, ...] | None = None
-        self._step = 0
-
-    def set_schedule(
-        self,
-        demo_actions: torch.Tensor,
-        taus: torch.Tensor,
-        generators: Sequence[torch.Generator] | torch.Generator,
-    ) -> ConePolicy:
-        """Follow a fixed branch schedule; each batch element draws from its own generator.
-
-        Args:
-            demo_actions: ``[K, A]`` or ``[B, K, A]`` demo actions, one per branch step.
-            taus: ``[K]`` or ``[B, K]`` task times in ``[0, 1]``.
-            generators: one generator per batch element (or one, for ``[K, A]``).
-        """
-        batched = demo_actions.ndim == 3
-        if not batched:
-            demo_actions, taus = demo_actions.unsqueeze(0), taus.unsqueeze(0)
-        if isinstance(generators, torch.Generator):
-            generators = [generators]
-        if len(generators) != demo_actions.shape[0] or taus.shape != demo_actions.shape[:2]:
-            raise ValueError(
-                f"schedule shapes disagree: demo_actions {tuple(demo_actions.shape)}, taus {tuple(taus.shape)}, "
-                f"{len(generators)} generators; expected [B, K, A], [B, K] and B generators"
-            )
-        # The branch's perturbations are open loop (they depend on the demo, not on the state reached),
-        # so all K steps are drawn at once, one call per branch with its own generator: a branch's
-        # actions never depend on which other branches share its batch (worker-count determinism).
-        theta = self.variance(taus.to(torch.float64))
-        actions, cos = self._perturb_branches(demo_actions, theta, list(generators))
-        # Everything forward() writes, converted once per branch: [K, B, ...] (or [K, ...] unbatched).
-        columns = (
-            actions,
-            demo_actions.to(actions.dtype),
-            taus.to(torch.float32).unsqueeze(-1),
-            theta.to(torch.float32).unsqueeze(-1),
-            cos.to(torch.float32).unsqueeze(-1),
-        )
-        self._schedule = tuple(x[0] if not batched else x.transpose(0, 1) for x in columns)
-        self._batched = self._schedule if batched else None
-        self._step = 0
-        return self
-
-    def follow(self, branch: int) -> ConePolicy:
-        """After a batched :meth:`set_schedule`, act unbatched as branch ``branch`` alone (rewound).
-
-        Lets one env run a batch of branches one after the other with their actions drawn in one pass.
-        """
-        if self._batched is None:
-            raise RuntimeError("follow() needs a batched schedule: set_schedule([B, K, A], [B, K], B generators)")
-        self._schedule = tuple(x[:, branch] for x in self._batched)
-        self._step = 0
-        return self
-
-    def reset(self) -> None:
-        """Rewind the schedule to its first step."""
-        self._step = 0
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._schedule is None:
-            demo_action = tensordict.get("demo_action")
-            tau = tensordict.get("tau")
-            theta = self.variance(tau.to(torch.float64))
-            action, cos = self._perturb(demo_action, theta, self.generator)
-            batch = action.shape[:-1]
-            demo_action = demo_action.to(action.dtype)
-            tau = tau.to(torch.float32).reshape(*batch, 1)
-            theta = torch.as_tensor(theta, dtype=torch.float32).reshape(*batch, 1)
-            cos = cos.to(torch.float32).reshape(*batch, 1)
-        else:
-            k = self._step
-            steps = self._schedule[0].shape[0]
-            if k >= steps:
-                raise RuntimeError(
-                    f"ConePolicy schedule has {steps} steps, asked for step {k}; call reset() "
-                    "or set_schedule() before a new branch"
-                )
-            self._step += 1
-            action, demo_action, tau, theta, cos = (x[k] for x in self._schedule)
-        tensordict.set("action", action)
-        tensordict.set("demo_action", demo_action)
-        tensordict.set("tau", tau)
-        tensordict.set("theta", theta)
-        tensordict.set("cos_sim", cos)
-        return tensordict
-
-    def _perturb(self, demo_action, theta, generator):
-        return cone_perturb(demo_action, theta, generator, dims=self.dims, norm=self.norm, low=self.low, high=self.high)
-
-    def _perturb_branches(self, demo_actions: torch.Tensor, theta: torch.Tensor, generators: list):
-        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass."""
-        return cone_perturb(
-            demo_actions, theta, generators, dims=self.dims, norm=self.norm, low=self.low, high=self.high
-        )

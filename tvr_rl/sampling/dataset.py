@@ -1,24 +1,26 @@
-"""The on-disk TVFS pair dataset: one TensorDict memmap, filled in place unit by unit while sampling.
+"""The on-disk TVFS pair dataset: one TensorDict memmap, filled in place part by part while sampling.
 
-Layout of a dataset directory ``DIR`` (``format_version`` 2)::
+A dataset is made of parts: each demo's own ``T`` transitions, and each seed state's ``N * K`` branch
+pairs. Layout of a dataset directory ``DIR`` (``format_version`` 2)::
 
     DIR/
         config.json    # the run's resolved options and demo list, written first; a resume must match it
-        pairs.partial/ # while sampling: the TensorDict memmap [num_pairs], allocated when the first unit ends
-        chunks/        # while sampling: one marker per completed unit (rows, offset, sha256), written atomically
+        pairs.partial/ # while sampling: the TensorDict memmap [num_pairs], allocated when the first part ends
+        chunks/        # while sampling: one marker per written part (rows, offset, sha256), written atomically
             demo_0000_demo.json       #   the demo's own T transitions
-            demo_0000_seed_0003.json  #   the N*K pairs of seed 3 of demo 0
+            demo_0000_seed_0003.json  #   the N*K pairs of seed state 3 of demo 0
         pairs/         # when done: pairs.partial renamed (TensorDict.load_memmap(DIR / "pairs"))
-        meta.json      # when done: format_version, config, demos, counts, units, checksum, package versions
+        meta.json      # when done: format_version, config, demos, counts, units (the parts), checksum, versions
         summary.json   # when done: pairs, seeds, demos, seconds (what the CLI prints)
 
-Every unit (a demo's own transitions, or one seed's branches) owns a fixed range of rows, known before
+(``chunks/`` and ``meta.json["units"]`` are the on-disk names of the parts, kept so that existing
+datasets and unfinished runs stay readable.) Every part owns a fixed range of rows, known before
 sampling starts, and whoever computes it (this process or a worker) writes its rows straight into the
-memmap and then its marker; nothing is copied again at the end. A unit killed mid-write has no marker
+memmap and then its marker; nothing is copied again at the end. A part killed mid-write has no marker
 and is recomputed on resume. The dataset is complete when ``meta.json`` exists. Pairs are ordered demo
-by demo: the demo's T transitions, then seed by seed, branch by branch, step by step — the order does
-not depend on the number of workers. The checksum combines the units' own SHA-256 digests in that
-order (:func:`dataset_checksum` recomputes it from the files).
+by demo: the demo's T transitions, then seed state by seed state, branch by branch, step by step — the
+order does not depend on the number of workers. The checksum combines the parts' own SHA-256 digests
+in that order (:func:`dataset_checksum` recomputes it from the files).
 
 Examples:
     >>> from tvr_rl.sampling import load_pairs, pair_loader  # doctest: +SKIP
@@ -46,21 +48,22 @@ from tvr_rl.demos.storage import check_finite, check_memmap_files
 from tvr_rl.io import write_json_atomic
 
 PAIRS_FORMAT_VERSION = 2
-STORE_NAME = "pairs.partial"
-CHUNK_RE = re.compile(r"^demo_(\d{4,})_(demo|seed_(\d{4,}))$")
+PARTIAL_NAME = "pairs.partial"  # the memmap while sampling
+MARKERS_NAME = "chunks"  # the parts' markers while sampling
+PART_RE = re.compile(r"^demo_(\d{4,})_(demo|seed_(\d{4,}))$")
 
 
-def chunk_name(demo_id: int, seed_index: int | None) -> str:
-    """Name of a unit: the demo's own transitions (``seed_index=None``) or one seed."""
+def part_name(demo_id: int, seed_index: int | None) -> str:
+    """Name of a part: the demo's own transitions (``seed_index=None``) or the branches of one seed state."""
     return f"demo_{demo_id:04d}_demo" if seed_index is None else f"demo_{demo_id:04d}_seed_{seed_index:04d}"
 
 
-class PairStore:
+class PairWriter:
     """The dataset memmap of one sampling run, opened lazily (once per process) and written in place.
 
     Args:
         out_dir: the dataset directory.
-        total: rows of the finished dataset (every unit's size is known before sampling starts).
+        total: rows of the finished dataset (every part's size is known before sampling starts).
     """
 
     def __init__(self, out_dir: str | os.PathLike, total: int):
@@ -69,18 +72,18 @@ class PairStore:
         self._td: TensorDict | None = None
 
     @property
-    def chunks_dir(self) -> Path:
-        return self.out_dir / "chunks"
+    def markers_dir(self) -> Path:
+        return self.out_dir / MARKERS_NAME
 
     @property
     def path(self) -> Path:
-        return self.out_dir / STORE_NAME
+        return self.out_dir / PARTIAL_NAME
 
     def open(self, template: TensorDictBase) -> TensorDict:
         """The memmap, allocated from ``template``'s keys, shapes and dtypes if no process has yet."""
         if self._td is None:
             if not self.path.is_dir():
-                tmp = Path(tempfile.mkdtemp(prefix=".alloc-", dir=self.chunks_dir))
+                tmp = Path(tempfile.mkdtemp(prefix=".alloc-", dir=self.markers_dir))
                 try:
                     template[0].expand(self.total).memmap_like(tmp / "td")
                     try:
@@ -99,19 +102,19 @@ class PairStore:
         self._td = None
 
 
-def write_chunk(store: PairStore, name: str, td: TensorDictBase, offset: int) -> Path:
-    """Write unit ``name`` (``td [n]``) into rows ``[offset, offset + n)`` of the store, then its marker.
+def write_part(writer: PairWriter, name: str, td: TensorDictBase, offset: int) -> Path:
+    """Write part ``name`` (``td [n]``) into rows ``[offset, offset + n)`` of the dataset, then its marker.
 
     The marker (rows, offset, SHA-256 of ``td``) is written atomically after the rows, so a run killed
-    mid-write leaves the unit unmarked and a resume recomputes it.
+    mid-write leaves the part unmarked and a resume recomputes it.
     """
     n = int(td.shape[0])
-    if offset < 0 or offset + n > store.total:
-        raise ValueError(f"unit {name} ({n} rows at {offset}) does not fit a dataset of {store.total} rows")
-    data = store.open(td)
+    if offset < 0 or offset + n > writer.total:
+        raise ValueError(f"part {name} ({n} rows at {offset}) does not fit a dataset of {writer.total} rows")
+    data = writer.open(td)
     for key in data.keys(True, True):
         _write_rows(data.get(key), td.get(key), offset, key)
-    marker = store.chunks_dir / f"{name}.json"
+    marker = writer.markers_dir / f"{name}.json"
     payload = {"name": name, "offset": int(offset), "rows": n, "sha256": pairs_checksum(td)}
     write_json_atomic(marker, payload, fsync=False)  # the rows are in the page cache too (a kill keeps both)
     return marker
@@ -126,7 +129,7 @@ def _write_rows(target: torch.Tensor, value: torch.Tensor, offset: int, key) -> 
     """
     if value.dtype != target.dtype or value.shape[1:] != target.shape[1:]:
         raise ValueError(
-            f"{key!r}: the unit has {value.dtype} rows of shape {tuple(value.shape[1:])}, the dataset "
+            f"{key!r}: the part has {value.dtype} rows of shape {tuple(value.shape[1:])}, the dataset "
             f"{target.dtype} rows of {tuple(target.shape[1:])}; the demos' env options differ"
         )
     filename = getattr(target, "filename", None)
@@ -145,57 +148,57 @@ def _write_rows(target: torch.Tensor, value: torch.Tensor, offset: int, key) -> 
         os.close(fd)
 
 
-def chunk_markers(chunks_dir: Path) -> dict[str, dict[str, Any]]:
-    """The markers of the units fully written under ``chunks_dir``: ``{name: {offset, rows, sha256}}``."""
-    chunks_dir = Path(chunks_dir)
-    if not chunks_dir.is_dir():
+def part_markers(markers_dir: Path) -> dict[str, dict[str, Any]]:
+    """The markers of the parts fully written under ``markers_dir``: ``{name: {offset, rows, sha256}}``."""
+    markers_dir = Path(markers_dir)
+    if not markers_dir.is_dir():
         return {}
     out = {}
-    for p in chunks_dir.iterdir():
-        if p.suffix == ".json" and CHUNK_RE.match(p.stem):
+    for p in markers_dir.iterdir():
+        if p.suffix == ".json" and PART_RE.match(p.stem):
             out[p.stem] = json.loads(p.read_text())
     return out
 
 
-def completed_chunks(chunks_dir: Path) -> set[str]:
-    """Names of the units fully written under ``chunks_dir``."""
-    return set(chunk_markers(chunks_dir))
+def written_parts(markers_dir: Path) -> set[str]:
+    """Names of the parts fully written under ``markers_dir``."""
+    return set(part_markers(markers_dir))
 
 
-def clean_partial_chunks(chunks_dir: Path) -> None:
+def remove_temporaries(markers_dir: Path) -> None:
     """Remove what a killed allocation or marker write left behind (dot-prefixed temporaries)."""
-    chunks_dir = Path(chunks_dir)
-    if chunks_dir.is_dir():
-        for p in chunks_dir.iterdir():
+    markers_dir = Path(markers_dir)
+    if markers_dir.is_dir():
+        for p in markers_dir.iterdir():
             if p.name.startswith("."):
                 shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
 
 
-def combine_digests(units: Sequence[tuple[str, str]]) -> str:
-    """The dataset checksum: SHA-256 over the ``(name, unit sha256)`` list in dataset order."""
+def combine_digests(parts: Sequence[tuple[str, str]]) -> str:
+    """The dataset checksum: SHA-256 over the ``(name, part sha256)`` list in dataset order."""
     h = hashlib.sha256()
-    for name, digest in units:
+    for name, digest in parts:
         h.update(f"{name} {digest}\n".encode())
     return h.hexdigest()
 
 
-def finish_store(store: PairStore, units: Sequence[tuple[str, int, int]]) -> tuple[TensorDict, str]:
-    """Check that every unit ``(name, offset, rows)`` is marked, publish ``pairs/``; return it and the checksum."""
-    markers = chunk_markers(store.chunks_dir)
+def publish(writer: PairWriter, parts: Sequence[tuple[str, int, int]]) -> tuple[TensorDict, str]:
+    """Check that every part ``(name, offset, rows)`` is marked, publish ``pairs/``; return it and the checksum."""
+    markers = part_markers(writer.markers_dir)
     digests = []
-    for name, offset, rows in units:
+    for name, offset, rows in parts:
         marker = markers.get(name)
         if marker is None or (marker["offset"], marker["rows"]) != (offset, rows):
             raise RuntimeError(
-                f"unit {name} (rows {offset}..{offset + rows}) is missing or inconsistent in {store.chunks_dir}: "
+                f"part {name} (rows {offset}..{offset + rows}) is missing or inconsistent in {writer.markers_dir}: "
                 f"{marker}; rerun to resume, or resample with overwrite=True"
             )
         digests.append((name, marker["sha256"]))
-    store.close()
-    pairs_dir = store.out_dir / "pairs"
+    writer.close()
+    pairs_dir = writer.out_dir / "pairs"
     if pairs_dir.exists():
         shutil.rmtree(pairs_dir)
-    os.rename(store.path, pairs_dir)
+    os.rename(writer.path, pairs_dir)
     return TensorDict.load_memmap(pairs_dir, mode="r"), combine_digests(digests)
 
 
@@ -230,7 +233,7 @@ def load_pairs_meta(directory: str | os.PathLike) -> dict[str, Any]:
     if not meta_file.is_file():
         hint = (
             " (sampling unfinished: rerun `tvr-rl sample` with the same options to resume)"
-            if (directory / "chunks").is_dir()
+            if (directory / MARKERS_NAME).is_dir()
             else ""
         )
         if not hint:
@@ -255,7 +258,7 @@ def load_pairs_meta(directory: str | os.PathLike) -> dict[str, Any]:
     return meta
 
 
-META_FIELDS = ("format_version", "counts")  # what every reader needs; `tvr-rl sample` also records units, checksum
+META_FIELDS = ("format_version", "counts")  # what every reader needs; `tvr-rl sample` also records units (parts), checksum
 
 
 def _resample(directory: str | os.PathLike) -> str:

@@ -1,25 +1,23 @@
-"""The TVFS collector: branch short perturbed rollouts off recorded demos (Sec. III-A, Fig. 2).
+"""TVFS: branch short perturbed rollouts off recorded demos into a pair dataset (Sec. III-A, Fig. 2).
 
 For a demo of length ``T`` (Sec. IV defaults: interval ``I = 50``, branches ``N = 5``, steps per
 branch ``K = 10``, ``theta in [pi/12, pi/4]``):
 
-1. seeds ``Q_i`` are the demo states at ``t = 0, I, 2I, ...`` with ``t + K <= T``, so a demo has
-   ``floor((T - K) / I) + 1`` seeds;
-2. from each seed, ``N`` branches run ``K`` steps; the action at branch step ``k`` is the demo action
-   ``a_demo[t + k]`` perturbed within the cone of half-angle ``theta(tau)``, ``tau = (t + k) / (T - 1)``
-   (the task time of the demo step it replaces), see :class:`~tvr_rl.sampling.ConePolicy`;
+1. the seed states ``Q_i`` are the demo states at ``t = 0, I, 2I, ...`` with ``t + K <= T``, so a demo has
+   ``floor((T - K) / I) + 1`` of them (:func:`seed_state_steps`);
+2. from each, ``N`` branches run ``K`` steps; the action at branch step ``k`` is the demo action
+   ``a_demo[t + k]`` turned within the cone of half-angle ``theta(tau)``, ``tau = (t + k) / (T - 1)``
+   (the task time of the demo step it stands in for), by :class:`~tvr_rl.sampling.TemporalVariantActions`
+   on the task's env (:mod:`tvr_rl.sampling.branches`);
 3. every transition ``(s, ("next", s'))`` is kept as a pair, together with the demo's own ``T``
-   transitions: a demo yields exactly ``T + seeds * N * K`` pairs.
+   transitions: a demo yields exactly ``T + seeds * N * K`` pairs (:func:`num_pairs`).
 
-A branch starts with ``env.reset(td, set_state=True)`` from the seed's recorded ``sim_state`` and
-runs ``env.rollout(K, policy, auto_reset=False, tensordict=reset_td)`` (:mod:`tvr_rl.sampling.branches`);
-with ``workers > 1`` whole seeds run in worker processes, or ``workers`` branches side by side in a
-TorchRL ``ParallelEnv`` (:mod:`tvr_rl.sampling.collect`). Each branch draws from its own generator
-seeded from ``(seed, demo_id, seed_index, branch_index)``, so the dataset does not depend on the
-number of workers. Every seed owns a fixed row range of the dataset and is marked when written (see
-:mod:`tvr_rl.sampling.dataset`), so a killed run resumes where it stopped.
+Each branch draws from its own generator, seeded from the RNG ``seed`` and ``(demo_id, seed_index,
+branch_index)``, so the dataset does not depend on the number of ``workers`` (processes side by side,
+:mod:`tvr_rl.sampling.collect`). Every seed state's branches own a fixed row range of the dataset and are
+marked when written (:mod:`tvr_rl.sampling.dataset`), so a killed run resumes where it stopped.
 
-This module plans a run (seeds, row ranges, checks of the options and demos) and writes its metadata.
+This module checks the options and demos, plans the parts of the dataset and writes its metadata.
 
 Examples:
     >>> from tvr_rl.sampling import sample  # doctest: +SKIP
@@ -30,7 +28,6 @@ Examples:
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import itertools
 import json
@@ -49,28 +46,20 @@ from tensordict import TensorDictBase
 from tvr_rl.envs import TASKS, recorded_render_options
 from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
-from tvr_rl.sampling.collect import (
-    DemoInfo,
-    _collect_in_pool,
-    _collect_in_process,
-    _collect_parallel_env,
-    _Unit,
-    _UnitContext,
-    resolve_start_method,
-)
+from tvr_rl.sampling.collect import DemoInfo, Part, SamplingOptions, resolve_start_method, sample_parts
 from tvr_rl.sampling.cone import cone_options, normalize_groups
 from tvr_rl.sampling.variance import TemporalVariance, check_theta_range
 
 
 # ----------------------------------------------------------------------------- schedule arithmetic
-def seed_starts(length: int, interval: int, steps_per_branch: int) -> list[int]:
-    """The demo steps ``t = 0, I, 2I, ...`` with ``t + K <= T`` where branches start (Sec. III-A, step 1)."""
+def seed_state_steps(length: int, interval: int, steps_per_branch: int) -> list[int]:
+    """The demo steps ``t = 0, I, 2I, ...`` with ``t + K <= T`` of the seed states ``Q_i`` (Sec. III-A, step 1)."""
     return list(range(0, length - steps_per_branch + 1, interval))
 
 
 def num_pairs(length: int, interval: int, branches: int, steps_per_branch: int) -> int:
     """Pairs one demo of ``length`` steps yields: ``T + seeds * N * K``."""
-    return length + len(seed_starts(length, interval, steps_per_branch)) * branches * steps_per_branch
+    return length + len(seed_state_steps(length, interval, steps_per_branch)) * branches * steps_per_branch
 
 
 def default_action_groups(task: str, action_dim: int) -> list[list[int]]:
@@ -80,7 +69,11 @@ def default_action_groups(task: str, action_dim: int) -> list[list[int]]:
     return normalize_groups(groups, action_dim)
 
 
-# ----------------------------------------------------------------------------- validation
+# ----------------------------------------------------------------------------- checks
+MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 16, 512  # the lap joint's own bounds; the models read 64, 128 or 256
+_PAPER = {"interval": 50, "branches": 5, "steps_per_branch": 10, "workers": 1}
+
+
 def _check_count(name: str, value: Any, flag: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
         raise ValueError(
@@ -88,10 +81,21 @@ def _check_count(name: str, value: Any, flag: str) -> int:
         )
     return int(value)
 
-MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 16, 512  # the lap joint's own bounds; the models read 64, 128 or 256
-_PAPER = {"interval": 50, "branches": 5, "steps_per_branch": 10, "workers": 1}
+
+def _check_seed_and_image_size(seed: Any, image_size: Any) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if image_size is not None and (
+        isinstance(image_size, bool) or not isinstance(image_size, int | np.integer)
+        or not MIN_IMAGE_SIZE <= image_size <= MAX_IMAGE_SIZE
+    ):
+        raise ValueError(
+            f"image_size must be in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}] pixels or None (as recorded), got "
+            f"{image_size!r}; pass e.g. --image-size 128"
+        )
 
 
+# ----------------------------------------------------------------------------- demos
 def _demo_fingerprint(td: TensorDictBase) -> str:
     h = hashlib.sha256(td.get("action").contiguous().numpy().tobytes())
     h.update(td.get("sim_state")[0].contiguous().numpy().tobytes())
@@ -159,10 +163,11 @@ def _versions() -> dict[str, str]:
     return out
 
 
-OUTPUTS = ("config.json", "chunks", ds.STORE_NAME, "pairs", "meta.json", "summary.json")
+OUTPUTS = ("config.json", ds.MARKERS_NAME, ds.PARTIAL_NAME, "pairs", "meta.json", "summary.json")
 """What a sampling run writes into its ``out_dir`` (anything else there is left alone)."""
 
 
+# ----------------------------------------------------------------------------- the output directory
 def _prepare_out_dir(out_dir: Path, config: dict[str, Any], overwrite: bool) -> tuple[bool, Path | None]:
     """Make ``out_dir`` ready; return whether an unfinished run of the same config is resumed, and where
     an overwritten dataset was moved aside (``out_dir/.old-<pid>``; restored if this run fails)."""
@@ -209,17 +214,18 @@ def _remove_outputs(out_dir: Path) -> None:
 
 
 def _undo(out_dir: Path, backup: Path | None, resumed: bool) -> None:
-    """After a failed run: give an overwritten dataset back, or drop a fresh run that wrote no unit yet
+    """After a failed run: give an overwritten dataset back, or drop a fresh run that wrote no part yet
     (so that a corrected rerun is not taken for a resume of it); a resumable run is kept."""
     if backup is not None:
         _remove_outputs(out_dir)
         for path in backup.iterdir():
             os.rename(path, out_dir / path.name)
         backup.rmdir()
-    elif not resumed and not ds.completed_chunks(out_dir / "chunks"):
+    elif not resumed and not ds.written_parts(out_dir / ds.MARKERS_NAME):
         _remove_outputs(out_dir)
 
 
+# ----------------------------------------------------------------------------- the entry point
 def sample(
     demos_dir: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -239,7 +245,6 @@ def sample(
     points: Sequence[Sequence[float]] | None = None,
     action_groups: Sequence[Sequence[int]] | None = None,
     norm: str | tuple[float, float] = "preserve",
-    backend: str = "processes",
     start_method: str = "auto",
 ) -> dict[str, Any]:
     """Run TVFS on every demo of ``demos_dir`` and write the pair dataset to ``out_dir`` (Sec. III-A).
@@ -248,13 +253,15 @@ def sample(
         demos_dir: a directory of demos (``demo_*/``, see :mod:`tvr_rl.demos.storage`), all of one task.
         out_dir: the dataset directory (layout in :mod:`tvr_rl.sampling.dataset`). An unfinished run
             there with the same options is resumed; a complete one needs ``overwrite=True``.
-        interval: ``I``, demo steps between seeds.
-        branches: ``N``, branches per seed.
+        interval: ``I``, demo steps between seed states.
+        branches: ``N``, branches per seed state.
         steps_per_branch: ``K``, steps per branch.
         theta_min, theta_max: range of the cone half-angle in radians, ``0 < theta_min <= theta_max <= pi``.
         kernel: the temporal variance kernel (:class:`TemporalVariance`); ``points`` for ``"piecewise"``.
-        workers: envs stepped side by side, each in its own process; the data do not depend on it.
-        seed: root of every branch's generator.
+            With ``workers > 1`` and ``start_method="spawn"`` a callable must be picklable (a module-level function).
+        workers: envs stepped side by side: this process and ``workers - 1`` worker processes, each with
+            its own env, each taking the next seed state from one queue. The data do not depend on it.
+        seed: the RNG seed, root of every branch's generator (not a seed state).
         image_size: re-render pixels and depth at this size (camera turned on); the demo's own
             transitions are then replayed, one restored step at a time. ``None``: as recorded.
         overwrite: replace a complete dataset in ``out_dir``.
@@ -262,17 +269,14 @@ def sample(
         task: if given, the task the demos must be of.
         action_groups: dimension groups with their own cone (default: the task's, :func:`default_action_groups`).
         norm: ``"preserve"`` or a ``(lo, hi)`` range of norm scale factors (see :func:`cone_perturb`).
-        backend: how ``workers > 1`` run: ``"processes"`` (default; this process and ``workers - 1``
-            worker processes each own an env and take whole seeds from one queue, writing their rows)
-            or ``"parallel_env"`` (a TorchRL ``ParallelEnv``, ``workers`` branches in lock-step). A
-            callable ``kernel`` must then be picklable (a module-level function).
         start_method: how worker processes start: ``"auto"`` (fork on Linux for tasks in
             ``fork_safe`` in the registry, :class:`tvr_rl.envs.TaskInfo`, else spawn), ``"fork"``, ``"forkserver"`` or ``"spawn"``.
             The data do not depend on it.
 
     Returns:
         The summary also written to ``out_dir/summary.json``: ``pairs``, ``seeds``, ``demos``,
-        ``seconds`` (this run), ``pairs_per_second``, ``resumed_chunks``, ``computed_chunks``, ``out``.
+        ``seconds`` (this run), ``pairs_per_second``, ``resumed_chunks`` and ``computed_chunks`` (parts
+        found written and parts computed), ``checksum``, ``out``.
 
     Raises:
         ValueError: for bad options or demos (before any sampling starts).
@@ -280,75 +284,67 @@ def sample(
     """
     t0 = time.perf_counter()
     threads = torch.get_num_threads()
+    # One intra-op thread: the tensors are small, the env steps dominate, and OpenMP threads
+    # competing with the env workers for the same cores slow every copy down many times over.
+    torch.set_num_threads(1)
     try:
-        # One intra-op thread: the tensors are small, the env steps dominate, and OpenMP threads
-        # competing with the env workers for the same cores slow every copy down many times over.
-        torch.set_num_threads(1)
-        return _sample(**{k: v for k, v in locals().items() if k != "threads"})
+        interval = _check_count("interval", interval, "--interval 50")
+        branches = _check_count("branches", branches, "--branches 5")
+        steps_per_branch = _check_count("steps_per_branch", steps_per_branch, "--steps 10")
+        workers = _check_count("workers", workers, "--workers 2")
+        check_theta_range(theta_min, theta_max)
+        _check_seed_and_image_size(seed, image_size)
+        variance = TemporalVariance(kernel, theta_min, theta_max, points=points)
+        task, demos = _load_demos(demos_dir, task, steps_per_branch, image_size)
+        action_dim = int(demos[0].td.get("action").shape[-1])
+        if action_groups is None:
+            groups = default_action_groups(task, action_dim)
+        else:
+            groups = normalize_groups(action_groups, action_dim)
+        cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
+        options = SamplingOptions(
+            task=task,
+            variance={"kernel": kernel, "theta_min": theta_min, "theta_max": theta_max, "points": points},
+            groups=groups,
+            norm=norm,
+            interval=interval,
+            branches=branches,
+            steps_per_branch=steps_per_branch,
+            rng_seed=int(seed),
+            workers=workers,
+            start_method=resolve_start_method(task, start_method),
+        )
+        config = _run_config(options, variance, image_size, demos)
+        out_dir = Path(out_dir)
+        resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
+        try:
+            summary = _run(out_dir, options, config, demos, resumed, progress, t0)
+        except BaseException:
+            _undo(out_dir, backup, resumed)
+            raise
+        for stale in [backup, *out_dir.glob(".old-*")]:  # this run's, and any a killed --overwrite run left
+            if stale is not None:
+                shutil.rmtree(stale, ignore_errors=True)
+        return summary
     finally:
         torch.set_num_threads(threads)
 
 
-def _sample(
-    *,
-    demos_dir,
-    out_dir,
-    interval,
-    branches,
-    steps_per_branch,
-    theta_min,
-    theta_max,
-    kernel,
-    workers,
-    seed,
-    image_size,
-    overwrite,
-    progress,
-    task,
-    points,
-    action_groups,
-    norm,
-    backend,
-    start_method,
-    t0,
+def _run_config(
+    options: SamplingOptions, variance: TemporalVariance, image_size: int | None, demos: list[DemoInfo]
 ) -> dict[str, Any]:
-    interval = _check_count("interval", interval, "--interval 50")
-    branches = _check_count("branches", branches, "--branches 5")
-    steps_per_branch = _check_count("steps_per_branch", steps_per_branch, "--steps 10")
-    workers = _check_count("workers", workers, "--workers 2")
-    check_theta_range(theta_min, theta_max)
-    if backend not in ("processes", "parallel_env"):
-        raise ValueError(f"backend must be 'processes' or 'parallel_env', got {backend!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if image_size is not None and (
-        isinstance(image_size, bool) or not isinstance(image_size, int | np.integer)
-        or not MIN_IMAGE_SIZE <= image_size <= MAX_IMAGE_SIZE
-    ):
-        raise ValueError(
-            f"image_size must be in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}] pixels or None (as recorded), got "
-            f"{image_size!r}; pass e.g. --image-size 128"
-        )
-    variance = TemporalVariance(kernel, theta_min, theta_max, points=points)
-    task, demos = _load_demos(demos_dir, task, steps_per_branch, image_size)
-    start_method = resolve_start_method(task, start_method)
-    action_dim = int(demos[0].td.get("action").shape[-1])
-    groups = (
-        normalize_groups(action_groups, action_dim)
-        if action_groups is not None
-        else default_action_groups(task, action_dim)
-    )
-    cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
-    config = {
+    """The run's resolved options and demos, as ``config.json`` records them (a resume must match them)."""
+    norm = options.norm
+    return {
         "format_version": ds.PAIRS_FORMAT_VERSION,
-        "task": task,
-        "interval": interval,
-        "branches": branches,
-        "steps_per_branch": steps_per_branch,
+        "task": options.task,
+        "interval": options.interval,
+        "branches": options.branches,
+        "steps_per_branch": options.steps_per_branch,
         "variance": variance.config(),
-        "seed": int(seed),
+        "seed": options.rng_seed,
         "image_size": image_size,
-        "action_groups": groups,
+        "action_groups": options.groups,
         "norm": norm if isinstance(norm, str) else [float(x) for x in norm],
         "demos": [
             {
@@ -361,88 +357,94 @@ def _sample(
             for d in demos
         ],
     }
-    out_dir = Path(out_dir)
-    resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
-    try:
-        summary = _run(out_dir, config, resumed, demos, task, interval, branches, steps_per_branch, kernel,
-                       theta_min, theta_max, points, groups, norm, seed, start_method, workers, backend, action_dim,
-                       progress, t0)
-    except BaseException:
-        _undo(out_dir, backup, resumed)
-        raise
-    for stale in [backup, *out_dir.glob(".old-*")]:  # this run's, and any a killed --overwrite run left
-        if stale is not None:
-            shutil.rmtree(stale, ignore_errors=True)
-    return summary
 
 
-def _run(out_dir, config, resumed, demos, task, interval, branches, steps_per_branch, kernel, theta_min, theta_max,
-         points, groups, norm, seed, start_method, workers, backend, action_dim, progress, t0) -> dict[str, Any]:
-    """Plan the units, run those not yet marked, publish the dataset (the checks are done)."""
-    chunks_dir = out_dir / "chunks"
-    chunks_dir.mkdir(exist_ok=True)
-    ds.clean_partial_chunks(chunks_dir)
-    if resumed and (out_dir / "pairs").is_dir() and not (out_dir / ds.STORE_NAME).exists():
-        os.rename(out_dir / "pairs", out_dir / ds.STORE_NAME)  # killed between publishing and meta.json
-    done = ds.completed_chunks(chunks_dir) if resumed else set()
-
-    # Canonical unit order: per demo, its own transitions, then its seeds; each owns a fixed row range.
-    plan: list[_Unit] = []
-    for d in demos:
-        plan.append(_Unit(ds.chunk_name(d.demo_id, None), d, None, 0, d.length))
-        plan.extend(
-            _Unit(ds.chunk_name(d.demo_id, i), d, i, t, branches * steps_per_branch)
-            for i, t in enumerate(seed_starts(d.length, interval, steps_per_branch))
-        )
-    offsets = itertools.accumulate((u.size for u in plan), initial=0)
-    plan = [dataclasses.replace(u, offset=o) for u, o in zip(plan, offsets, strict=False)]
-    total = sum(u.size for u in plan)
-    store = ds.PairStore(out_dir, total)
-    todo = [u for u in plan if u.name not in done]
+def _run(
+    out_dir: Path,
+    options: SamplingOptions,
+    config: dict[str, Any],
+    demos: list[DemoInfo],
+    resumed: bool,
+    progress: bool,
+    t0: float,
+) -> dict[str, Any]:
+    """Plan the parts, compute those not yet written, publish the dataset (the checks are done)."""
+    plan = _plan_parts(demos, options)
+    writer = ds.PairWriter(out_dir, sum(p.rows for p in plan))
+    written = _written_before(writer, resumed)
+    todo = [p for p in plan if p.name not in written]
 
     from tqdm.auto import tqdm
 
     bar = tqdm(
-        total=total,
-        initial=total - sum(u.size for u in todo),
+        total=writer.total,
+        initial=writer.total - sum(p.rows for p in todo),
         unit="pair",
-        desc=f"TVFS {task}",
+        desc=f"TVFS {options.task}",
         disable=not progress,
         smoothing=0.1,
     )
-    ctx = _UnitContext(
-        task, (kernel, theta_min, theta_max, points), groups, norm, branches, steps_per_branch, int(seed), start_method
-    )
     try:
-        for unit in todo:  # the demos' own transitions need no env unless re-rendered
-            if unit.seed_index is None and not unit.demo.replay:
-                chunk = demo_pairs(unit.demo.td, unit.demo.demo_id, _demo_obs_keys(unit.demo.td))
-                ds.write_chunk(store, unit.name, chunk, unit.offset)
-                bar.update(chunk.shape[0])
-        env_units = [u for u in todo if u.seed_index is not None or u.demo.replay]
-        if workers == 1:
-            _collect_in_process(env_units, ctx, store, bar, action_dim)
-        elif backend == "processes":
-            _collect_in_pool(env_units, ctx, store, bar, workers, action_dim)
-        else:
-            _collect_parallel_env(env_units, ctx, store, bar, workers, action_dim)
+        as_recorded = [p for p in todo if p.seed_index is None and not p.demo.replay]
+        for part in as_recorded:  # the demos' own transitions need no env unless re-rendered
+            pairs = demo_pairs(part.demo.td, part.demo.demo_id, _demo_obs_keys(part.demo.td))
+            ds.write_part(writer, part.name, pairs, part.offset)
+            bar.update(pairs.shape[0])
+        on_env = [p for p in todo if p.seed_index is not None or p.demo.replay]
+        sample_parts(on_env, options, writer, bar, int(demos[0].td.get("action").shape[-1]))
     finally:
         bar.close()
+    return _publish(out_dir, writer, plan, len(todo), options, config, demos, t0)
 
-    units = [(u.name, u.offset, u.size) for u in plan]
-    pairs, checksum = ds.finish_store(store, units)
-    seeds = sum(1 for u in plan if u.seed_index is not None)
+
+def _plan_parts(demos: list[DemoInfo], options: SamplingOptions) -> list[Part]:
+    """The parts in dataset order, each with its row range: per demo, its own transitions, then its seed states."""
+    plan: list[Part] = []
+    for d in demos:
+        plan.append(Part(ds.part_name(d.demo_id, None), d, None, 0, d.length))
+        rows = options.branches * options.steps_per_branch
+        steps = seed_state_steps(d.length, options.interval, options.steps_per_branch)
+        plan.extend(Part(ds.part_name(d.demo_id, i), d, i, t, rows) for i, t in enumerate(steps))
+    offsets = itertools.accumulate((p.rows for p in plan), initial=0)
+    return [Part(p.name, p.demo, p.seed_index, p.step, p.rows, o) for p, o in zip(plan, offsets, strict=False)]
+
+
+def _written_before(writer: ds.PairWriter, resumed: bool) -> set[str]:
+    """The parts an earlier, killed run of the same options wrote (none for a fresh run)."""
+    writer.markers_dir.mkdir(exist_ok=True)
+    ds.remove_temporaries(writer.markers_dir)
+    out_dir = writer.out_dir
+    if resumed and (out_dir / "pairs").is_dir() and not writer.path.exists():
+        os.rename(out_dir / "pairs", writer.path)  # killed between publishing and meta.json
+    return ds.written_parts(writer.markers_dir) if resumed else set()
+
+
+def _publish(
+    out_dir: Path,
+    writer: ds.PairWriter,
+    plan: list[Part],
+    computed: int,
+    options: SamplingOptions,
+    config: dict[str, Any],
+    demos: list[DemoInfo],
+    t0: float,
+) -> dict[str, Any]:
+    """Publish ``pairs/`` once every part is written; write ``meta.json`` and ``summary.json``."""
+    parts = [(p.name, p.offset, p.rows) for p in plan]
+    pairs, checksum = ds.publish(writer, parts)
+    seeds = sum(1 for p in plan if p.seed_index is not None)
+    branch_rows = options.branches * options.steps_per_branch
     counts = {
         "pairs": int(pairs.shape[0]),
         "demo_pairs": sum(d.length for d in demos),
-        "branch_pairs": seeds * branches * steps_per_branch,
+        "branch_pairs": seeds * branch_rows,
         "seeds": seeds,
-        "branches": seeds * branches,
+        "branches": seeds * options.branches,
         "demos": len(demos),
     }
-    if counts["pairs"] != total:
+    if counts["pairs"] != writer.total:
         raise RuntimeError(
-            f"the dataset holds {counts['pairs']} pairs, expected {total}; {chunks_dir} is inconsistent"
+            f"the dataset holds {counts['pairs']} pairs, expected {writer.total}; {writer.markers_dir} is inconsistent"
         )
     meta = {
         "format_version": ds.PAIRS_FORMAT_VERSION,
@@ -452,12 +454,12 @@ def _run(out_dir, config, resumed, demos, task, interval, branches, steps_per_br
             "/".join(k) if isinstance(k, tuple) else k: [list(v.shape[1:]), str(v.dtype)]
             for k, v in pairs.items(True, True)
         },
-        "units": [list(u) for u in units],
+        "units": [list(p) for p in parts],  # the parts, under their on-disk name
         "checksum": checksum,
         "versions": _versions(),
     }
     ds.write_json_atomic(out_dir / "meta.json", meta)
-    shutil.rmtree(chunks_dir, ignore_errors=True)
+    shutil.rmtree(writer.markers_dir, ignore_errors=True)
     seconds = time.perf_counter() - t0
     summary = {
         "pairs": counts["pairs"],
@@ -465,8 +467,8 @@ def _run(out_dir, config, resumed, demos, task, interval, branches, steps_per_br
         "demos": len(demos),
         "seconds": round(seconds, 3),
         "pairs_per_second": round(counts["pairs"] / seconds, 2) if seconds > 0 else None,
-        "resumed_chunks": len(plan) - len(todo),
-        "computed_chunks": len(todo),
+        "resumed_chunks": len(plan) - computed,  # parts, under their on-disk name (chunks/)
+        "computed_chunks": computed,
         "checksum": meta["checksum"],
         "out": str(out_dir),
     }
