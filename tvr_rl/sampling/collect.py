@@ -120,11 +120,12 @@ class SamplingOptions:
 class PartSampler:
     """Runs parts in one process and writes their rows: an env per env options, each demo mapped once.
 
+    A part whose demo comes without its data (pickled to a worker process) maps it from the demo's path.
+
     Args:
         options: the run's options.
         writer: the dataset being written.
         action_dim: the demos' action size (an env of another is refused).
-    A part whose demo comes without its data (pickled to a worker) maps it from the demo's path, once.
     """
 
     def __init__(self, options: SamplingOptions, writer: ds.PairWriter, action_dim: int):
