@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 
 from tvr_rl.sampling.cone import NormLike
@@ -80,8 +79,11 @@ class SeedState:
         )
 
 
-class DemoReplay(TensorDictModuleBase):
+class DemoReplay:
     """The demo policy of a branch: call ``k`` writes ``demo_action`` and ``tau`` of the ``k``-th demo step.
+
+    A callable on tensordicts, as ``env.rollout`` takes a policy; not an ``nn.Module``: it has no
+    parameters, and a module's call would cost more than the replay itself, at every step.
 
     Args:
         demo_action: ``[K, A]`` the demo actions to propose, in order.
@@ -90,11 +92,7 @@ class DemoReplay(TensorDictModuleBase):
     :meth:`restart` rewinds it for the next branch.
     """
 
-    in_keys: list = []
-    out_keys = ["demo_action", "tau"]
-
     def __init__(self, demo_action: torch.Tensor, tau: torch.Tensor):
-        super().__init__()
         self.demo_action = demo_action
         self.tau = tau.to(torch.float32).unsqueeze(-1)
         self._k = 0
@@ -103,7 +101,7 @@ class DemoReplay(TensorDictModuleBase):
         self._k = 0
         return self
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
         k = self._k
         if k >= self.demo_action.shape[0]:
             raise RuntimeError(f"DemoReplay has replayed its {k} steps; restart() it for the next branch")
@@ -141,20 +139,22 @@ def sample_seed_state(
     ``K`` steps with ``auto_reset=False, break_when_any_done=False``, so it always has ``K`` steps.
     """
     cone = env.transform[-1]
-    steps = seed_state.demo_action.shape[0]
+    n, steps = len(generators), seed_state.demo_action.shape[0]
     replay = DemoReplay(seed_state.demo_action, seed_state.tau)
     cone.draw_branches(seed_state.demo_action, seed_state.tau, generators)
-    obs_keys = observation_keys(env)
-    pairs = []
+    branches = None  # [N, K]: the branches after the first roll out into it, so joining them copies nothing
     with torch.no_grad():
-        for b in range(len(generators)):
+        for b in range(n):
             start = env.reset(TensorDict({"sim_state": seed_state.sim_state}, []), set_state=True)  # 1. Q_i
-            branch = env.rollout(  # 2. K steps around the demo
+            into = {} if branches is None else {"out": branches[b]}
+            branch = env.rollout(  # 2. K steps around the demo (a DemoReplay needs no policy checks: trusted)
                 steps, replay.restart(), tensordict=start, auto_reset=False, break_when_any_done=False,
-                trust_policy=True,  # a DemoReplay: no need to check (and wrap) it at every branch
+                trust_policy=True, **into,
             )
-            pairs.append(branch_pairs(branch, seed_state, b, obs_keys))  # 3. its K pairs
-    return torch.cat(pairs)
+            if branches is None:
+                branches = branch.apply(lambda x: x.new_empty((n, *x.shape)), batch_size=[n, steps])
+                branches[0] = branch
+    return branch_pairs(branches, seed_state, observation_keys(env))  # 3. their N * K pairs
 
 
 def replay_demo(env: EnvBase, demo: TensorDictBase, demo_id: int) -> TensorDict:
@@ -227,28 +227,28 @@ def _meta_td(
     }
 
 
-def branch_pairs(branch: TensorDictBase, seed_state: SeedState, branch_index: int, obs_keys: Sequence[str]) -> TensorDict:
-    """The ``K`` pairs of one branch rollout ``[K]`` of a :func:`tvfs_env`, with their metadata (no ``sim_state``).
+def branch_pairs(branches: TensorDictBase, seed_state: SeedState, obs_keys: Sequence[str]) -> TensorDict:
+    """The ``N * K`` pairs of a seed state's branch rollouts ``[N, K]`` (of a :func:`tvfs_env`), with their metadata.
 
     ``action`` is the action the env took (the rollout's ``("next", "sampled_action")``), ``theta`` and
-    ``cos_sim`` those of its draw. The observations are the rollout's own tensors (not copies): the
-    seed state's ``torch.cat`` copies them once.
+    ``cos_sim`` those of its draw; no ``sim_state``. The pairs are views of the rollouts' tensors (no copy).
     """
-    k = branch.shape[0]
-    steps = torch.arange(k)
-    td = branch.select(*[key for key in _pair_keys(obs_keys) if key != "action"])
-    td.set("action", branch.get(("next", "sampled_action")))
+    n, k = branches.shape
+    flat = branches.reshape(n * k)
+    td = flat.select(*[key for key in _pair_keys(obs_keys) if key != "action"])
+    td.set("action", flat.get(("next", "sampled_action")))
+    steps = torch.arange(k).repeat(n)
     td.update(
         _meta_td(
-            k,
+            n * k,
             demo_id=seed_state.demo_id,
             seed_index=seed_state.index,
-            branch_index=branch_index,
+            branch_index=torch.arange(n).repeat_interleave(k),
             step=steps,
             demo_step=seed_state.step + steps,
-            tau=branch.get("tau"),
-            theta=branch.get(("next", "theta")),
-            cos_sim=branch.get(("next", "cos_sim")),
+            tau=flat.get("tau"),
+            theta=flat.get(("next", "theta")),
+            cos_sim=flat.get(("next", "cos_sim")),
             is_demo=False,
         )
     )
