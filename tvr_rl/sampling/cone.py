@@ -1,9 +1,9 @@
-"""Cone perturbation of demo actions, and the TorchRL policy that applies it (Sec. III-A).
+"""Cone perturbation of demo actions (Sec. III-A).
 
 TVFS keeps every sampled action within a cosine-similarity bound of the demo action:
 ``cos(a_sampled, a_demo) >= cos(theta)``. :func:`cone_perturb` draws ``a_sampled`` uniformly (in
 solid angle) from the spherical cap of half-angle ``theta`` around ``a_demo``, per group of action
-dimensions, and :class:`ConePolicy` wraps it as a TorchRL policy for ``env.rollout``.
+dimensions. :class:`~tvr_rl.sampling.TemporalVariantActions` applies it to an env's actions.
 
 Examples:
     >>> import math, torch
@@ -21,16 +21,13 @@ import math
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
-
-from tvr_rl.sampling.variance import TemporalVariance
 
 _EPS = 1e-9  # a group whose demo norm is below this is "zero": it stays zero (see cone_perturb)
 _COS_TOL = 1e-9  # float64 slack when verifying the bound after clipping
 _MAX_TRIES = 64
 
 NormLike = str | tuple[float, float]
+GeneratorLike = torch.Generator | Sequence[torch.Generator] | None
 
 
 def normalize_groups(dims: Sequence[Sequence[int]] | Sequence[int] | None, action_dim: int) -> list[list[int]]:
@@ -108,32 +105,25 @@ def sample_cap_cosine(n: int, theta: torch.Tensor, generator: torch.Generator | 
     return torch.cos(phi)
 
 
-def _unit_orthogonal(u: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-    """A uniformly random unit vector orthogonal to each unit row of ``u`` ``[*B, n]`` (``n >= 2``)."""
+def _unit_orthogonal(u: torch.Tensor, generators: Sequence, active: Sequence[int]) -> torch.Tensor:
+    """Uniformly random unit vectors orthogonal to the unit rows of ``u [B, *R, n]`` (``n >= 2``).
+
+    Row block ``b`` draws from ``generators[b]``, and only the blocks in ``active`` draw (the others get
+    zeros). A block whose draw is (numerically) parallel to ``u`` somewhere draws again, alone, so a
+    block draws exactly the same numbers whichever other blocks share its batch.
+    """
     if not bool(torch.isfinite(u).all()):  # NaN never passes the norm test below: the loop would never end
         raise ValueError("_unit_orthogonal got non-finite directions (NaN/inf demo actions); check the demo")
-    while True:
-        g = torch.randn(u.shape, generator=generator, dtype=torch.float64)
-        v = g - (g * u).sum(-1, keepdim=True) * u
-        norm = v.norm(dim=-1, keepdim=True)
-        if bool((norm > 1e-12).all()):
-            return v / norm
-
-
-def _unit_orthogonal_rows(u: torch.Tensor, generators: Sequence, active: Sequence[int]) -> torch.Tensor:
-    """:func:`_unit_orthogonal` for ``u [B, *R, n]``, row block ``b`` drawing from ``generators[b]``.
-
-    Only the blocks in ``active`` draw (the others get zeros); each draws exactly what
-    :func:`_unit_orthogonal` draws on its own, so a branch's numbers never depend on the others.
-    """
     g = torch.zeros(u.shape, dtype=torch.float64)
     for b in active:
         g[b] = torch.randn(u.shape[1:], generator=generators[b], dtype=torch.float64)
     v = g - (g * u).sum(-1, keepdim=True) * u
     norm = v.norm(dim=-1, keepdim=True)
     for b in active:
-        if not bool((norm[b] > 1e-12).all()):  # redraw this block alone, as _unit_orthogonal would
-            v[b], norm[b] = _unit_orthogonal(u[b], generators[b]), 1.0
+        while not bool((norm[b] > 1e-12).all()):
+            g_b = torch.randn(u.shape[1:], generator=generators[b], dtype=torch.float64)
+            v[b] = g_b - (g_b * u[b]).sum(-1, keepdim=True) * u[b]
+            norm[b] = v[b].norm(dim=-1, keepdim=True)
     return v / norm
 
 
@@ -176,7 +166,7 @@ def _as_bound(value: float | Sequence[float] | torch.Tensor, action_dim: int) ->
 def cone_perturb(
     action: torch.Tensor,
     theta: float | torch.Tensor,
-    generator: torch.Generator | None = None,
+    generator: GeneratorLike = None,
     *,
     dims: Sequence[Sequence[int]] | Sequence[int] | None = None,
     norm: NormLike = "preserve",
@@ -203,7 +193,11 @@ def cone_perturb(
         action: demo actions ``[*B, A]``.
         theta: half-angles in radians, a float or a tensor broadcastable to ``[*B]`` (a trailing
             singleton dimension ``[*B, 1]`` is accepted), each in ``[0, pi]``.
-        generator: ``torch.Generator`` for reproducibility (``None``: the global RNG).
+        generator: a ``torch.Generator`` for reproducibility (``None``: the global RNG), or a sequence
+            of ``B`` generators for ``action [B, *R, A]``: block ``action[b]`` then draws from
+            ``generator[b]`` exactly the numbers ``cone_perturb(action[b], theta[b], generator[b])``
+            draws alone, whatever the other blocks (TVFS draws a seed state's ``N`` branches this way,
+            in one pass, each from its own generator).
         dims: action-dimension groups perturbed independently, e.g. ``[[0, 1, 2], [3, 4, 5]]`` for
             translation and rotation; ``None``: one group of all dimensions.
         norm: ``"preserve"`` keeps each group's norm; ``(lo, hi)`` scales it by a factor drawn
@@ -217,7 +211,7 @@ def cone_perturb(
     if action.ndim == 0:
         raise ValueError("action must have a trailing action dimension [*B, A], got a scalar")
     batch, action_dim = action.shape[:-1], action.shape[-1]
-    groups, bounds = _cone_options(dims, norm, low, high, action_dim)
+    groups, bounds = cone_options(dims, norm, low, high, action_dim)
     theta_t = torch.as_tensor(theta, dtype=torch.float64)
     if theta_t.ndim == len(batch) + 1 and theta_t.shape[-1] == 1:
         theta_t = theta_t.squeeze(-1)
@@ -228,14 +222,29 @@ def cone_perturb(
         )
     _check_finite(action)
     demo = action.detach().to(torch.float64).clamp(bounds[0], bounds[1])
-    out, cos_min = _perturb_branches(demo.unsqueeze(0), theta_t.unsqueeze(0), [generator], groups, norm, bounds)
-    return out[0].to(action.dtype), cos_min[0].to(action.dtype if action.is_floating_point() else torch.float32)
+    one = generator is None or isinstance(generator, torch.Generator)
+    if one:  # one block of the whole batch
+        demo, theta_t, generators = demo.unsqueeze(0), theta_t.unsqueeze(0), [generator]
+    else:
+        generators = list(generator)
+        if len(batch) == 0 or len(generators) != batch[0]:
+            raise ValueError(
+                f"a sequence of generators needs one per leading entry of action [B, *R, A], got {len(generators)} "
+                f"for action of shape {tuple(action.shape)}"
+            )
+    out, cos_min = _perturb(demo, theta_t, generators, groups, norm, bounds)
+    if one:
+        out, cos_min = out[0], cos_min[0]
+    return out.to(action.dtype), cos_min.to(action.dtype if action.is_floating_point() else torch.float32)
 
 
-def _cone_options(
+def cone_options(
     dims, norm: NormLike, low, high, action_dim: int
 ) -> tuple[list[list[int]], tuple[torch.Tensor, torch.Tensor, bool]]:
-    """Checked options of :func:`cone_perturb`: the groups and ``(low [A], high [A], origin inside the box)``."""
+    """The checked options of :func:`cone_perturb`: the groups and ``(low [A], high [A], origin inside the box)``.
+
+    Raises ``ValueError`` for bad ``dims``, ``norm`` or bounds (what :func:`cone_perturb` would raise).
+    """
     groups = normalize_groups(dims, action_dim)
     if norm != "preserve":
         try:
@@ -250,7 +259,7 @@ def _cone_options(
     return groups, (low_t, high_t, bool((low_t <= 0).all() and (high_t >= 0).all()))
 
 
-def _perturb_branches(
+def _perturb(
     demo: torch.Tensor,
     theta: torch.Tensor,
     generators: Sequence,
@@ -258,17 +267,17 @@ def _perturb_branches(
     norm: NormLike,
     bounds: tuple[torch.Tensor, torch.Tensor, bool],
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The core of :func:`cone_perturb` for ``B`` branches at once, branch ``b`` drawing from ``generators[b]``.
+    """The draws of :func:`cone_perturb` for ``B`` blocks at once, block ``b`` drawing from ``generators[b]``.
 
     ``demo [B, *R, A]`` float64, already clipped; ``theta [B, *R]`` float64, checked; ``bounds`` is
-    ``(low [A], high [A], origin inside the box)``. Every branch draws exactly the numbers
-    :func:`cone_perturb` draws for it alone, in the same order, and its rows go through the same
-    element-wise arithmetic, so the result of a branch does not depend on the others (the per-branch
-    call is kept as the reference in the tests). Returns ``(sampled [B, *R, A], cos_min [B, *R])``.
+    ``(low [A], high [A], origin inside the box)``. Every block draws exactly the numbers it would draw
+    alone, in the same order, and its rows go through the same element-wise arithmetic, so the result
+    of a block does not depend on the others (``tests/sampling/test_cone.py`` checks this against a
+    block-by-block reference). Returns ``(sampled [B, *R, A], cos_min [B, *R])``.
     """
     low_t, high_t, origin_inside = bounds
     lo, hi = (0.0, 0.0) if norm == "preserve" else (float(x) for x in norm)
-    branches = range(demo.shape[0])
+    blocks = range(demo.shape[0])
     out = demo.clone()
     cos_min = torch.ones(theta.shape, dtype=torch.float64)
     cos_bound = torch.cos(theta) - _COS_TOL
@@ -282,8 +291,8 @@ def _perturb_branches(
         result = a.clone()
         todo = ~zero
         for _ in range(_MAX_TRIES):
-            # A branch with nothing left to draw stops drawing, exactly as it would alone.
-            active = [b for b in branches if bool(todo[b].any())]
+            # A block with nothing left to draw stops drawing, exactly as it would alone.
+            active = [b for b in blocks if bool(todo[b].any())]
             if not active:
                 break
             c = torch.ones(theta.shape, dtype=torch.float64)
@@ -293,7 +302,7 @@ def _perturb_branches(
             if len(group) == 1:
                 direction = c * u
             else:
-                v = _unit_orthogonal_rows(u_draw, generators, active)
+                v = _unit_orthogonal(u_draw, generators, active)
                 direction = c * u + torch.sqrt((1.0 - c * c).clamp(min=0.0)) * v
             if norm == "preserve":
                 radius = r
@@ -313,155 +322,3 @@ def _perturb_branches(
         out[..., group] = result
         cos_min = torch.minimum(cos_min, _cosine(result, a))
     return out, cos_min
-
-
-class ConePolicy(TensorDictModuleBase):
-    """TVFS as a TorchRL policy: perturb the demo action of the current step within ``theta(tau)``.
-
-    Two ways to feed it the demo:
-
-    * **keys** (default): it reads ``demo_action [*B, A]`` and ``tau [*B, 1]`` from the tensordict;
-    * **schedule**: :meth:`set_schedule` gives it the demo actions and taus of a whole branch
-      (``[*B, K, A]``, ``[*B, K]``) and one generator per batch element; call ``k`` reads step ``k``
-      of the schedule (``reset()`` rewinds). This is what ``env.rollout`` uses in TVFS.
-
-    Either way it writes ``action [*B, A]``, ``demo_action``, ``tau``, ``theta [*B, 1]`` (radians)
-    and ``cos_sim [*B, 1]`` (the realised cosine similarity, Sec. III-A step 2).
-
-    Args:
-        variance: the :class:`TemporalVariance` mapping ``tau`` to ``theta`` (default: the paper's).
-        dims, norm, low, high: see :func:`cone_perturb`.
-        generator: generator used in keys mode (schedule mode uses one generator per batch element).
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> from tvr_rl.sampling import ConePolicy
-        >>> policy = ConePolicy(generator=torch.Generator().manual_seed(0))
-        >>> td = policy(TensorDict({"demo_action": torch.tensor([0.3, 0.0, -0.2]), "tau": torch.tensor([0.5])}, []))
-        >>> sorted(k for k in td.keys() if k in ("action", "theta", "cos_sim"))
-        ['action', 'cos_sim', 'theta']
-    """
-
-    in_keys = ["demo_action", "tau"]
-    out_keys = ["action", "demo_action", "tau", "theta", "cos_sim"]
-
-    def __init__(
-        self,
-        variance: TemporalVariance | None = None,
-        *,
-        dims: Sequence[Sequence[int]] | Sequence[int] | None = None,
-        norm: NormLike = "preserve",
-        low: float | Sequence[float] | torch.Tensor = -1.0,
-        high: float | Sequence[float] | torch.Tensor = 1.0,
-        generator: torch.Generator | None = None,
-    ):
-        super().__init__()
-        self.variance = variance if variance is not None else TemporalVariance()
-        self.dims = dims
-        self.norm = norm
-        self.low = low
-        self.high = high
-        self.generator = generator
-        self._schedule: tuple[torch.Tensor, ...] | None = None
-        self._batched: tuple[torch.Tensor, ...] | None = None
-        self._step = 0
-
-    def set_schedule(
-        self,
-        demo_actions: torch.Tensor,
-        taus: torch.Tensor,
-        generators: Sequence[torch.Generator] | torch.Generator,
-    ) -> ConePolicy:
-        """Follow a fixed branch schedule; each batch element draws from its own generator.
-
-        Args:
-            demo_actions: ``[K, A]`` or ``[B, K, A]`` demo actions, one per branch step.
-            taus: ``[K]`` or ``[B, K]`` task times in ``[0, 1]``.
-            generators: one generator per batch element (or one, for ``[K, A]``).
-        """
-        batched = demo_actions.ndim == 3
-        if not batched:
-            demo_actions, taus = demo_actions.unsqueeze(0), taus.unsqueeze(0)
-        if isinstance(generators, torch.Generator):
-            generators = [generators]
-        if len(generators) != demo_actions.shape[0] or taus.shape != demo_actions.shape[:2]:
-            raise ValueError(
-                f"schedule shapes disagree: demo_actions {tuple(demo_actions.shape)}, taus {tuple(taus.shape)}, "
-                f"{len(generators)} generators; expected [B, K, A], [B, K] and B generators"
-            )
-        # The branch's perturbations are open loop (they depend on the demo, not on the state reached),
-        # so all K steps are drawn at once, one call per branch with its own generator: a branch's
-        # actions never depend on which other branches share its batch (worker-count determinism).
-        theta = self.variance(taus.to(torch.float64))
-        actions, cos = self._perturb_branches(demo_actions, theta, list(generators))
-        # Everything forward() writes, converted once per branch: [K, B, ...] (or [K, ...] unbatched).
-        columns = (
-            actions,
-            demo_actions.to(actions.dtype),
-            taus.to(torch.float32).unsqueeze(-1),
-            theta.to(torch.float32).unsqueeze(-1),
-            cos.to(torch.float32).unsqueeze(-1),
-        )
-        self._schedule = tuple(x[0] if not batched else x.transpose(0, 1) for x in columns)
-        self._batched = self._schedule if batched else None
-        self._step = 0
-        return self
-
-    def follow(self, branch: int) -> ConePolicy:
-        """After a batched :meth:`set_schedule`, act unbatched as branch ``branch`` alone (rewound).
-
-        Lets one env run a batch of branches one after the other with their actions drawn in one pass.
-        """
-        if self._batched is None:
-            raise RuntimeError("follow() needs a batched schedule: set_schedule([B, K, A], [B, K], B generators)")
-        self._schedule = tuple(x[:, branch] for x in self._batched)
-        self._step = 0
-        return self
-
-    def reset(self) -> None:
-        """Rewind the schedule to its first step."""
-        self._step = 0
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._schedule is None:
-            demo_action = tensordict.get("demo_action")
-            tau = tensordict.get("tau")
-            theta = self.variance(tau.to(torch.float64))
-            action, cos = self._perturb(demo_action, theta, self.generator)
-            batch = action.shape[:-1]
-            demo_action = demo_action.to(action.dtype)
-            tau = tau.to(torch.float32).reshape(*batch, 1)
-            theta = torch.as_tensor(theta, dtype=torch.float32).reshape(*batch, 1)
-            cos = cos.to(torch.float32).reshape(*batch, 1)
-        else:
-            k = self._step
-            steps = self._schedule[0].shape[0]
-            if k >= steps:
-                raise RuntimeError(
-                    f"ConePolicy schedule has {steps} steps, asked for step {k}; call reset() "
-                    "or set_schedule() before a new branch"
-                )
-            self._step += 1
-            action, demo_action, tau, theta, cos = (x[k] for x in self._schedule)
-        tensordict.set("action", action)
-        tensordict.set("demo_action", demo_action)
-        tensordict.set("tau", tau)
-        tensordict.set("theta", theta)
-        tensordict.set("cos_sim", cos)
-        return tensordict
-
-    def _perturb(self, demo_action, theta, generator):
-        return cone_perturb(demo_action, theta, generator, dims=self.dims, norm=self.norm, low=self.low, high=self.high)
-
-    def _perturb_branches(self, demo_actions: torch.Tensor, theta: torch.Tensor, generators: list):
-        """:func:`cone_perturb` of each branch ``demo_actions[b]`` with ``generators[b]``, all in one pass.
-
-        ``theta`` comes from :class:`TemporalVariance`, so it is inside ``(0, pi]`` and not checked again.
-        """
-        groups, bounds = _cone_options(self.dims, self.norm, self.low, self.high, demo_actions.shape[-1])
-        _check_finite(demo_actions)
-        demo = demo_actions.detach().to(torch.float64).clamp(bounds[0], bounds[1])
-        out, cos = _perturb_branches(demo, theta.to(torch.float64), generators, groups, self.norm, bounds)
-        dtype = demo_actions.dtype
-        return out.to(dtype), cos.to(dtype if demo_actions.is_floating_point() else torch.float32)
