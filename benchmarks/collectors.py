@@ -48,8 +48,13 @@ def measure(backend: str, args: argparse.Namespace) -> dict[str, float]:
     seconds = time.perf_counter() - t0
     collector.shutdown()
     batches = max(frames // args.frames_per_batch, 1)
-    return {"build_s": build, "first_batch_s": first, "steps_per_s": frames / seconds, "push_ms": 1e3 * push / batches,
-            "batch_mb": megabytes}
+    return {
+        "build_s": build,
+        "first_batch_s": first,
+        "steps_per_s": frames / seconds,
+        "push_ms": 1e3 * push / batches,
+        "batch_mb": megabytes,
+    }
 
 
 def main() -> None:
@@ -71,7 +76,9 @@ def main() -> None:
             ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
     print(f"lap_joint reward={args.reward}, {args.frames} env steps, batches of {args.frames_per_batch}, "
           f"{os.cpu_count()} CPUs here, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
-    print(f"{'backend':<10} {'workers':>7} {'build s':>8} {'1st batch s':>11} {'steps/s':>8} {'push ms':>8} {'MB/batch':>8}")
+    print(
+        f"{'backend':<10} {'workers':>7} {'build s':>8} {'1st batch s':>11} {'steps/s':>8} {'push ms':>8} {'MB/batch':>8}"
+    )
     for backend in args.backends:
         best = max((measure(backend, args) for _ in range(args.repeats)), key=lambda r: r["steps_per_s"])
         workers = 1 if backend == "single" else args.workers

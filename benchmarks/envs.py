@@ -31,7 +31,9 @@ def bare_loop(sim, steps: int, camera: bool) -> float:
     start = time.perf_counter()
     for i in range(steps):
         target[0] += 0.001 * (1 if (i // 20) % 2 else -1)
-        p.changeConstraint(sim.constraint, target.tolist(), jointChildFrameOrientation=quat, maxForce=MAX_FORCE, physicsClientId=c)
+        p.changeConstraint(
+            sim.constraint, target.tolist(), jointChildFrameOrientation=quat, maxForce=MAX_FORCE, physicsClientId=c
+        )
         for _ in range(SUBSTEPS):
             p.stepSimulation(physicsClientId=c)
             p.getConstraintState(sim.constraint, physicsClientId=c)
@@ -39,7 +41,14 @@ def bare_loop(sim, steps: int, camera: bool) -> float:
         p.getBaseVelocity(sim.beam_b, physicsClientId=c)
         if camera:
             _, _, rgba, depth, _ = p.getCameraImage(
-                s, s, sim._view, sim._proj, renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK, shadow=0, physicsClientId=c
+                s,
+                s,
+                sim._view,
+                sim._proj,
+                renderer=p.ER_TINY_RENDERER,
+                flags=p.ER_NO_SEGMENTATION_MASK,
+                shadow=0,
+                physicsClientId=c,
             )
             d = np.asarray(depth).reshape(s, s, 1)
             _ = np.asarray(rgba, dtype=np.uint8).reshape(s, s, 4)[..., :3]

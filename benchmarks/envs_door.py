@@ -36,10 +36,23 @@ def make_bare_robosuite(camera: bool, image_size: int, reflections: bool = True)
     from robosuite.controllers import load_composite_controller_config
 
     env = robosuite.make(
-        "Door", robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC", robot="Panda"),
-        has_renderer=False, has_offscreen_renderer=camera, use_camera_obs=camera, use_object_obs=True,
-        reward_shaping=True, control_freq=20, hard_reset=False, ignore_done=True, horizon=100_000,
-        camera_names="sideview", camera_heights=image_size, camera_widths=image_size, camera_depths=camera, seed=0,
+        "Door",
+        robots="Panda",
+        controller_configs=load_composite_controller_config(controller="BASIC", robot="Panda"),
+        has_renderer=False,
+        has_offscreen_renderer=camera,
+        use_camera_obs=camera,
+        use_object_obs=True,
+        reward_shaping=True,
+        control_freq=20,
+        hard_reset=False,
+        ignore_done=True,
+        horizon=100_000,
+        camera_names="sideview",
+        camera_heights=image_size,
+        camera_widths=image_size,
+        camera_depths=camera,
+        seed=0,
     )
     if not reflections:
         env.sim.model.mat_reflectance[:] = 0.0
@@ -57,8 +70,14 @@ def make_door_env(camera: bool, image_size: int, reflections: bool = True, camer
     """``DoorEnv`` stepped through TorchRL (``step`` + ``step_mdp``) with random actions."""
     from tvr_rl.envs.door import DoorEnv
 
-    env = DoorEnv(image_size=image_size, camera=camera, horizon=100_000, reflections=reflections, seed=0,
-                  camera_quality=camera_quality)
+    env = DoorEnv(
+        image_size=image_size,
+        camera=camera,
+        horizon=100_000,
+        reflections=reflections,
+        seed=0,
+        camera_quality=camera_quality,
+    )
     state = {"td": env.reset()}
     gen = torch.Generator().manual_seed(0)
 
@@ -89,7 +108,9 @@ def compare(camera: bool, image_size: int, steps: int, rounds: int, reflections:
     return float(np.median(base)), float(np.median(ours))
 
 
-def compare_quality(image_size: int, steps: int, rounds: int, reflections: bool = True) -> dict[str, tuple[float, float]]:
+def compare_quality(
+    image_size: int, steps: int, rounds: int, reflections: bool = True
+) -> dict[str, tuple[float, float]]:
     """Median (steps/s, steps per CPU-second) of ``DoorEnv`` with ``camera_quality`` "full" and "fast"."""
     runs = {quality: make_door_env(True, image_size, reflections, quality) for quality in ("full", "fast")}
     for _, run in runs.values():
@@ -131,15 +152,22 @@ def main() -> None:
         print("target: ratio >= 0.90")
         print()
     quality_rows = []
-    for label, reflections in ((f"camera {args.image_size}px", True), (f"camera {args.image_size}px, reflections off", False)):
+    for label, reflections in (
+        (f"camera {args.image_size}px", True),
+        (f"camera {args.image_size}px, reflections off", False),
+    ):
         quality_rows.append((label, compare_quality(args.image_size, args.camera_steps, args.rounds, reflections)))
     print('DoorEnv camera_quality: "full" (before) against "fast" (after)')
-    print(f"{'setting':<34} {'full steps/s':>13} {'fast steps/s':>13} {'ratio':>6} "
-          f"{'full steps/CPU-s':>17} {'fast steps/CPU-s':>17} {'ratio':>6}")
+    print(
+        f"{'setting':<34} {'full steps/s':>13} {'fast steps/s':>13} {'ratio':>6} "
+        f"{'full steps/CPU-s':>17} {'fast steps/CPU-s':>17} {'ratio':>6}"
+    )
     for label, res in quality_rows:
         (full, full_cpu), (fast, fast_cpu) = res["full"], res["fast"]
-        print(f"{label:<34} {full:>13.1f} {fast:>13.1f} {fast / full:>6.2f} "
-              f"{full_cpu:>17.1f} {fast_cpu:>17.1f} {fast_cpu / full_cpu:>6.2f}")
+        print(
+            f"{label:<34} {full:>13.1f} {fast:>13.1f} {fast / full:>6.2f} "
+            f"{full_cpu:>17.1f} {fast_cpu:>17.1f} {fast_cpu / full_cpu:>6.2f}"
+        )
     print("target: fast >= 2x full at 64 px")
 
 

@@ -42,12 +42,23 @@ def write_model(task: str, size: int, folder: Path) -> Path:
     torch.manual_seed(0)
     model = TemporalVariantModel("rgbd", image_size=size)
     g = torch.Generator().manual_seed(0)
-    anchors = {"h_0": torch.randn(model.config["latent_dim"], generator=g),
-               "h_g": torch.randn(model.config["latent_dim"], generator=g), "recon_ref": torch.tensor(1.0)}
+    anchors = {
+        "h_0": torch.randn(model.config["latent_dim"], generator=g),
+        "h_g": torch.randn(model.config["latent_dim"], generator=g),
+        "recon_ref": torch.tensor(1.0),
+    }
     path = folder / f"{task}_{size}" / "checkpoint.pt"
     path.parent.mkdir(parents=True)
-    save_checkpoint(path, {"format_version": FORMAT_VERSION, "config": {"data_meta": {"config": {"task": task}}},
-                           "model_config": model.config, "model": model.state_dict(), "anchors": anchors})
+    save_checkpoint(
+        path,
+        {
+            "format_version": FORMAT_VERSION,
+            "config": {"data_meta": {"config": {"task": task}}},
+            "model_config": model.config,
+            "model": model.state_dict(),
+            "anchors": anchors,
+        },
+    )
     return path
 
 
@@ -96,8 +107,12 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="where the reward model runs (cpu, cuda)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}")
-    print(f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'step ratio':>12}{'batched ratio':>15}")
+    print(
+        f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}"
+    )
+    print(
+        f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'step ratio':>12}{'batched ratio':>15}"
+    )
     last = None
     with tempfile.TemporaryDirectory() as tmp:
         for task in args.tasks:
@@ -105,25 +120,39 @@ def main() -> None:
             batch = min(args.batch, frames)
             for size in args.sizes:
                 model = write_model(task, size, Path(tmp))
-                common = dict(reward_model=model, novelty_weight=args.novelty_weight, image_size=size, horizon=200,
-                              seed=0, device=args.device)
+                common = dict(
+                    reward_model=model,
+                    novelty_weight=args.novelty_weight,
+                    image_size=size,
+                    horizon=200,
+                    seed=0,
+                    device=args.device,
+                )
 
                 def env(mode, common=common, task=task):
                     return make_environment(task, "dense", reward_mode=mode, **common)
 
                 camera = collect_steps_per_s(lambda: env("batched"), frames, batch)  # images kept, no reward
                 step = collect_steps_per_s(lambda: env("step"), frames, batch)
-                label = BatchedReward(ProgressRewardTransform.from_checkpoint(
-                    model, device=args.device, novelty_weight=args.novelty_weight))
+                label = BatchedReward(
+                    ProgressRewardTransform.from_checkpoint(
+                        model, device=args.device, novelty_weight=args.novelty_weight
+                    )
+                )
                 batched = collect_steps_per_s(lambda: env("batched"), frames, batch, label)
-                print(f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{step / camera:>12.2f}"
-                      f"{batched / camera:>15.2f}", flush=True)
+                print(
+                    f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{step / camera:>12.2f}"
+                    f"{batched / camera:>15.2f}",
+                    flush=True,
+                )
                 if task == "lap_joint" and size == 128:
                     last = batched / camera
     print("\nencoder alone (no_grad), images/s:")
     for size in args.sizes:
         for novelty in (False, True):
-            row = "  ".join(f"batch {b:>3}: {encoder_images_per_s(size, novelty, b, args.device):7.1f}" for b in (1, 64, 256))
+            row = "  ".join(
+                f"batch {b:>3}: {encoder_images_per_s(size, novelty, b, args.device):7.1f}" for b in (1, 64, 256)
+            )
             print(f"  {size:>4} px {'+decoder' if novelty else 'encoder ':<8}  {row}")
     if last is not None:
         print(f"lap_joint 128px batched ratio={last:.2f}")

@@ -23,9 +23,20 @@ RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "sac" / "sac.py"
 
 
 def run(runs: Path, reward: str, frames: int, extra: list[str]) -> dict:
-    cmd = [sys.executable, str(RECIPE), "preset=cpu", "task=lap_joint", f"reward={reward}", "experiment=bench",
-           f"runs_dir={runs}", f"collector.total_frames={frames}", f"eval.every={frames}", "eval.at_start=false",
-           "replay_buffer.save_in_checkpoint=false", *extra]
+    cmd = [
+        sys.executable,
+        str(RECIPE),
+        "preset=cpu",
+        "task=lap_joint",
+        f"reward={reward}",
+        "experiment=bench",
+        f"runs_dir={runs}",
+        f"collector.total_frames={frames}",
+        f"eval.every={frames}",
+        "eval.at_start=false",
+        "replay_buffer.save_in_checkpoint=false",
+        *extra,
+    ]
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     mode = next((e.split("=", 1)[1] for e in extra if e.startswith("reward_mode=")), "")
@@ -52,8 +63,10 @@ def main() -> None:
     base = rows["distance"]["loop_s"]
     print(f"{'run':<15}{'loop s':>9}{'collect s':>11}{'train s':>9}{'eval s':>8}{'/ distance':>12}")
     for name, t in rows.items():
-        print(f"{name:<15}{t['loop_s']:>9.1f}{t['collect_s']:>11.1f}{t['train_s']:>9.1f}{t['eval_s']:>8.1f}"
-              f"{t['loop_s'] / base:>12.2f}")
+        print(
+            f"{name:<15}{t['loop_s']:>9.1f}{t['collect_s']:>11.1f}{t['train_s']:>9.1f}{t['eval_s']:>8.1f}"
+            f"{t['loop_s'] / base:>12.2f}"
+        )
     print(f"lap_joint sac dense batched / distance wall time={rows['dense batched']['loop_s'] / base:.2f}")
 
 

@@ -37,7 +37,15 @@ def main() -> None:
     device = resolve_device(args.device)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        record_demos("lap_joint", "expert", tmp / "demos", episodes=1, seed=0, env_options={"image_size": args.image_size}, progress=False)
+        record_demos(
+            "lap_joint",
+            "expert",
+            tmp / "demos",
+            episodes=1,
+            seed=0,
+            env_options={"image_size": args.image_size},
+            progress=False,
+        )
         sample(tmp / "demos", tmp / "data", interval=5, branches=5, steps_per_branch=10, progress=False)
         keys = ["pixels", "depth", "force_torque", "velocity"]
         pairs, _ = load_training_pairs(tmp / "data", keys)
@@ -67,7 +75,9 @@ def main() -> None:
             f"dataset={pairs.shape[0]} pairs (memmap)"
         )
         print(f"iterations/s      : {args.iterations / total:.3f}")
-        print(f"data loading share: {load_s / total:.1%} ({1000 * load_s / args.iterations:.1f} ms of {1000 * total / args.iterations:.1f} ms per iteration)")
+        print(
+            f"data loading share: {load_s / total:.1%} ({1000 * load_s / args.iterations:.1f} ms of {1000 * total / args.iterations:.1f} ms per iteration)"
+        )
 
 
 if __name__ == "__main__":

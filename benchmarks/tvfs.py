@@ -90,7 +90,9 @@ def main() -> None:
         save_demo(demo, tmp / "small" / "demo_0000", metadata=meta)
         demos = load_demos(tmp / "demos")
         n_branch = (
-            sum(len(seed_state_steps(d.shape[0], args.interval, args.steps)) for d in demos) * args.branches * args.steps
+            sum(len(seed_state_steps(d.shape[0], args.interval, args.steps)) for d in demos)
+            * args.branches
+            * args.steps
         )
         print(
             f"{args.task} {options}, {args.demos} demos of T={args.horizon}, I={args.interval}, N={args.branches}, "
@@ -123,9 +125,10 @@ def main() -> None:
             f"TVFS, 2 workers (end to end)     : {n_branch / big:7.1f} pairs/s -> {tvfs / big:.2f}x end to end, "
             f"{steady:.2f}x without the worker start-up (target >= 1.70x)"
         )
-        same = json.loads((tmp / "w2" / "meta.json").read_text())["checksum"] == json.loads(
-            (tmp / "w1_0" / "meta.json").read_text()
-        )["checksum"]
+        same = (
+            json.loads((tmp / "w2" / "meta.json").read_text())["checksum"]
+            == json.loads((tmp / "w1_0" / "meta.json").read_text())["checksum"]
+        )
         print(f"   identical to the 1-worker dataset (checksum): {same}")
         print(f"load average now {os.getloadavg()[0]:.2f}")
 

@@ -51,8 +51,13 @@ def demos_stage(out: Path) -> dict[str, Path]:
     paths = {}
     for name, (policy, episodes, seed) in sets.items():
         path = out / "demos" / name
-        if stage(f"demos/{name}: {episodes} x {policy}, seeds {seed}..{seed + episodes - 1}", (path / "summary.json").exists()):
-            summary = record_demos(TASK, policy, path, episodes=episodes, seed=seed, env_options={"image_size": IMAGE_SIZE}, overwrite=True)
+        if stage(
+            f"demos/{name}: {episodes} x {policy}, seeds {seed}..{seed + episodes - 1}",
+            (path / "summary.json").exists(),
+        ):
+            summary = record_demos(
+                TASK, policy, path, episodes=episodes, seed=seed, env_options={"image_size": IMAGE_SIZE}, overwrite=True
+            )
             print(json.dumps({k: summary[k] for k in ("success_rate", "mean_length", "seconds")}))
         paths[name] = path
     return paths
@@ -107,7 +112,9 @@ def main() -> int:
         print(json.dumps(sample(demos["train"], data, workers=args.workers, overwrite=True), default=str))
 
     model = out / "model"
-    done = (model / "checkpoint.pt").exists() and json.loads((model / "config.json").read_text()).get("preset") == args.train_preset
+    done = (model / "checkpoint.pt").exists() and json.loads((model / "config.json").read_text()).get(
+        "preset"
+    ) == args.train_preset
     if stage(f"train: preset {args.train_preset}", done and (model / "done").exists()):
         result = train(data, demos["train"], model, preset=args.train_preset)
         (model / "done").write_text(f"{result.step}\n")
@@ -132,8 +139,15 @@ def main() -> int:
             if not stage(f"sac: reward={reward} seed={seed}", (run_dir / "done").exists()):
                 continue
             cmd = [
-                sys.executable, str(HERE / "sac" / "sac.py"), "preset=quickstart", f"task={TASK}", f"reward={reward}",
-                f"seed={seed}", "experiment=quickstart", f"runs_dir={runs}", f"collector.total_frames={args.sac_frames}",
+                sys.executable,
+                str(HERE / "sac" / "sac.py"),
+                "preset=quickstart",
+                f"task={TASK}",
+                f"reward={reward}",
+                f"seed={seed}",
+                "experiment=quickstart",
+                f"runs_dir={runs}",
+                f"collector.total_frames={args.sac_frames}",
                 "progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines instead
             ]
             if reward == "dense":

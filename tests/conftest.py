@@ -40,7 +40,9 @@ def lap_joint_demos(tmp_path_factory):
     root = tmp_path_factory.mktemp("lap_joint_demos")
     out = {}
     for policy in ("expert", "failing"):
-        record_demos("lap_joint", policy, root / policy, episodes=1, seed=3, env_options={"image_size": 64}, progress=False)
+        record_demos(
+            "lap_joint", policy, root / policy, episodes=1, seed=3, env_options={"image_size": 64}, progress=False
+        )
         out[policy] = root / policy
     return out
 
@@ -62,5 +64,13 @@ def smoke_checkpoint(tmp_path_factory, lap_joint_demos, lap_joint_pairs):
     from tvr_rl.training import train
 
     root = tmp_path_factory.mktemp("smoke_model")
-    result = train(lap_joint_pairs, lap_joint_demos["expert"], root / "model", preset="smoke", iterations=3, batch_size=4, progress=False)
+    result = train(
+        lap_joint_pairs,
+        lap_joint_demos["expert"],
+        root / "model",
+        preset="smoke",
+        iterations=3,
+        batch_size=4,
+        progress=False,
+    )
     return result.checkpoint

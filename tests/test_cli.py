@@ -23,16 +23,60 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_pipeline_through_the_cli(tmp_path, lap_joint_demos, capsys):
     demos, failures = str(lap_joint_demos["expert"]), str(lap_joint_demos["failing"])
     data, model, report = tmp_path / "data", tmp_path / "model", tmp_path / "report"
-    assert main(["sample", "--demos", demos, "--out", str(data), "--interval", "20", "--branches", "2", "--steps", "5", "--workers", "2", "--start-method", "fork", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sample",
+                "--demos",
+                demos,
+                "--out",
+                str(data),
+                "--interval",
+                "20",
+                "--branches",
+                "2",
+                "--steps",
+                "5",
+                "--workers",
+                "2",
+                "--start-method",
+                "fork",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     T = json.loads((lap_joint_demos["expert"] / "demo_0000" / "meta.json").read_text())["length"]
     seeds = (T - 5) // 20 + 1
     assert load_pairs(data).shape[0] == T + seeds * 2 * 5
     capsys.readouterr()
     assert main(["sample", "--demos", demos, "--out", str(data), "--quiet"]) == 2  # complete: needs --overwrite
     assert "overwrite" in capsys.readouterr().err
-    assert main(["train", "--data", str(data), "--demos", demos, "--out", str(model), "--preset", "smoke", "--iterations", "6", "--batch-size", "4", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--demos",
+                demos,
+                "--out",
+                str(model),
+                "--preset",
+                "smoke",
+                "--iterations",
+                "6",
+                "--batch-size",
+                "4",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert (model / "checkpoint.pt").is_file() and (model / "train.csv").is_file()
-    assert main(["evaluate", "--model", str(model), "--demos", demos, "--failures", failures, "--out", str(report)]) == 0
+    assert (
+        main(["evaluate", "--model", str(model), "--demos", demos, "--failures", failures, "--out", str(report)]) == 0
+    )
     metrics = json.loads((report / "metrics.json").read_text())
     assert -1.0 <= metrics["voc"] <= 1.0 and 0.0 <= metrics["auroc"] <= 1.0
     assert (report / "progress_success_vs_failure.png").stat().st_size > 1000
@@ -49,7 +93,9 @@ def test_bad_input_exits_2_with_a_message(tmp_path, capsys):
 def _run_cli(*argv: str) -> subprocess.CompletedProcess:
     """``python -m tvr_rl.cli ARGV`` in a fresh process, as a user's shell runs ``tvr-rl``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "tvr_rl.cli", *argv], capture_output=True, text=True, env=env, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "tvr_rl.cli", *argv], capture_output=True, text=True, env=env, timeout=120
+    )
 
 
 def _subparsers() -> dict[str, argparse.ArgumentParser]:
@@ -145,7 +191,9 @@ def test_a_bare_key_error_is_one_line_naming_the_key(lap_joint_demos, smoke_chec
 
 
 # ---- tvr-rl train: the SAC recipe's MetricLogger, a loss curve beside the checkpoint; progress bars
-def test_train_logs_through_the_metric_logger_and_draws_its_loss_curve(lap_joint_pairs, lap_joint_demos, tmp_path, capsys):
+def test_train_logs_through_the_metric_logger_and_draws_its_loss_curve(
+    lap_joint_pairs, lap_joint_demos, tmp_path, capsys
+):
     from tvr_rl.logging import CSVSink
     from tvr_rl.training import CSV_COLUMNS
 

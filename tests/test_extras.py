@@ -41,7 +41,9 @@ def test_the_core_dependencies_hold_nothing_of_the_door_or_the_mirrors():
 def test_door_code_without_its_simulator_is_a_one_line_error(monkeypatch, module, missing):
     _uninstall(monkeypatch, missing, reimport=(module,))
     # ``missing`` when the rest of the extra is installed, else the first of it the module imports.
-    with pytest.raises(MissingExtraError, match=r'needs (robosuite|mujoco|h5py), which is not installed; pip install -e "\.\[door\]"$'):
+    with pytest.raises(
+        MissingExtraError, match=r'needs (robosuite|mujoco|h5py), which is not installed; pip install -e "\.\[door\]"$'
+    ):
         importlib.import_module(module)
 
 
@@ -49,7 +51,9 @@ def test_the_door_task_without_robosuite_is_a_one_line_cli_error(monkeypatch, tm
     _uninstall(monkeypatch, "robosuite", reimport=("tvr_rl.envs.door",))
     assert main(["demo", "--task", "door", "--episodes", "1", "--out", str(tmp_path / "demos"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "the door task (tvr_rl.envs.door) needs " in err and err.endswith(', which is not installed; pip install -e ".[door]"')
+    assert "the door task (tvr_rl.envs.door) needs " in err and err.endswith(
+        ', which is not installed; pip install -e ".[door]"'
+    )
     assert "\n" not in err
 
 

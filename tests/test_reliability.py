@@ -80,8 +80,23 @@ def test_sample_overwrite_failing_late_gives_the_old_dataset_back(lap_joint_demo
 
 def test_sample_overwrite_replaces_and_cleans_up(lap_joint_demos, lap_joint_pairs, tmp_path):
     data = _copy(lap_joint_pairs, tmp_path / "data")
-    assert main(["sample", "--demos", str(lap_joint_demos["expert"]), "--out", str(data), *SMALL[:4], "--steps", "4",
-                 "--quiet", "--overwrite"]) == 0
+    assert (
+        main(
+            [
+                "sample",
+                "--demos",
+                str(lap_joint_demos["expert"]),
+                "--out",
+                str(data),
+                *SMALL[:4],
+                "--steps",
+                "4",
+                "--quiet",
+                "--overwrite",
+            ]
+        )
+        == 0
+    )
     meta = json.loads((data / "meta.json").read_text())
     assert meta["config"]["steps_per_branch"] == 4 and ds.dataset_checksum(data) == meta["checksum"]
     assert sorted(p.name for p in data.iterdir()) == ["config.json", "meta.json", "pairs", "summary.json"]
@@ -89,7 +104,24 @@ def test_sample_overwrite_replaces_and_cleans_up(lap_joint_demos, lap_joint_pair
 
 def test_demo_horizon_zero_is_an_error_not_the_default(tmp_path, capsys):
     out = tmp_path / "demos"
-    assert main(["demo", "--task", "lap_joint", "--episodes", "1", "--no-camera", "--horizon", "0", "--out", str(out), "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "demo",
+                "--task",
+                "lap_joint",
+                "--episodes",
+                "1",
+                "--no-camera",
+                "--horizon",
+                "0",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "--horizon must be >= 1" in _err(capsys)
     assert not out.exists()
 
@@ -113,15 +145,39 @@ def test_truncated_dataset_memmap_stops_train(lap_joint_demos, lap_joint_pairs, 
     os.truncate(depth, 1000)
     with pytest.raises(ValueError, match=r"depth\.memmap is truncated"):
         ds.load_pairs(data)
-    argv = ["train", "--data", str(data), "--demos", str(lap_joint_demos["expert"]), "--out", str(tmp_path / "m"),
-            "--preset", "smoke", "--iterations", "2", "--batch-size", "4", "--quiet"]
+    argv = [
+        "train",
+        "--data",
+        str(data),
+        "--demos",
+        str(lap_joint_demos["expert"]),
+        "--out",
+        str(tmp_path / "m"),
+        "--preset",
+        "smoke",
+        "--iterations",
+        "2",
+        "--batch-size",
+        "4",
+        "--quiet",
+    ]
     assert main(argv) == 2
     assert "next/depth.memmap is truncated" in _err(capsys)
     assert depth.stat().st_size == 1000 and not (tmp_path / "m").exists()
 
 
 def test_garbled_dataset_fails_the_checksum_in_train(lap_joint_demos, lap_joint_pairs, tmp_path, capsys):
-    argv = ["--demos", str(lap_joint_demos["expert"]), "--preset", "smoke", "--iterations", "2", "--batch-size", "4", "--quiet"]
+    argv = [
+        "--demos",
+        str(lap_joint_demos["expert"]),
+        "--preset",
+        "smoke",
+        "--iterations",
+        "2",
+        "--batch-size",
+        "4",
+        "--quiet",
+    ]
     data = _copy(lap_joint_pairs, tmp_path / "data")
     with open(data / "pairs" / "pixels.memmap", "r+b") as f:  # same size, other bytes: only the checksum sees it
         f.seek(5000)
@@ -232,8 +288,27 @@ def _alive(pid: int) -> bool:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sample_workers_exit_when_the_parent_is_killed(lap_joint_demos, tmp_path):
     out = tmp_path / "d"
-    cmd = [sys.executable, "-m", "tvr_rl.cli", "sample", "--demos", str(lap_joint_demos["expert"]), "--out", str(out),
-           "--interval", "1", "--branches", "30", "--steps", "5", "--workers", "2", "--start-method", "fork", "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tvr_rl.cli",
+        "sample",
+        "--demos",
+        str(lap_joint_demos["expert"]),
+        "--out",
+        str(out),
+        "--interval",
+        "1",
+        "--branches",
+        "30",
+        "--steps",
+        "5",
+        "--workers",
+        "2",
+        "--start-method",
+        "fork",
+        "--quiet",
+    ]
     parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     children: list[int] = []
     try:
@@ -262,7 +337,9 @@ def test_sample_workers_exit_when_the_parent_is_killed(lap_joint_demos, tmp_path
 
 
 # ----------------------------------------------------------------------------- item 8: damaged checkpoints
-def test_corrupted_model_checkpoint_is_a_one_line_error(lap_joint_demos, lap_joint_pairs, smoke_checkpoint, tmp_path, capsys):
+def test_corrupted_model_checkpoint_is_a_one_line_error(
+    lap_joint_demos, lap_joint_pairs, smoke_checkpoint, tmp_path, capsys
+):
     model = _copy(Path(smoke_checkpoint).parent, tmp_path / "model")
     ckpt = model / "checkpoint.pt"
     os.truncate(ckpt, ckpt.stat().st_size // 2)
@@ -270,8 +347,27 @@ def test_corrupted_model_checkpoint_is_a_one_line_error(lap_joint_demos, lap_joi
     assert main(["evaluate", "--model", str(model), "--demos", demos, "--out", str(tmp_path / "r")]) == 2
     assert f"{ckpt} is corrupted, torch.load failed" in _err(capsys)
     assert not (tmp_path / "r").exists()
-    assert main(["train", "--data", str(lap_joint_pairs), "--demos", demos, "--out", str(model), "--preset", "smoke",
-                 "--iterations", "4", "--batch-size", "4", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(lap_joint_pairs),
+                "--demos",
+                demos,
+                "--out",
+                str(model),
+                "--preset",
+                "smoke",
+                "--iterations",
+                "4",
+                "--batch-size",
+                "4",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "--restart" in _err(capsys)
 
 
@@ -283,8 +379,14 @@ def _sac_state(tmp_path):
     for steps in (100, 200):
         with torch.no_grad():
             net.weight.fill_(steps)
-        save_training_state(tmp_path, counters={"env_steps": steps}, modules={"net": net}, optimizers={"opt": opt},
-                            replay_buffer=None, keep=2)
+        save_training_state(
+            tmp_path,
+            counters={"env_steps": steps},
+            modules={"net": net},
+            optimizers={"opt": opt},
+            replay_buffer=None,
+            keep=2,
+        )
     return net, opt
 
 
@@ -340,8 +442,19 @@ def test_out_that_is_a_file_or_not_writable(lap_joint_demos, tmp_path, capsys):
 
 
 def test_dataset_missing_a_key(lap_joint_demos, lap_joint_pairs, tmp_path, capsys):
-    argv = ["--demos", str(lap_joint_demos["expert"]), "--out", str(tmp_path / "m"), "--preset", "smoke",
-            "--iterations", "2", "--batch-size", "4", "--quiet"]
+    argv = [
+        "--demos",
+        str(lap_joint_demos["expert"]),
+        "--out",
+        str(tmp_path / "m"),
+        "--preset",
+        "smoke",
+        "--iterations",
+        "2",
+        "--batch-size",
+        "4",
+        "--quiet",
+    ]
     broken = _copy(lap_joint_pairs, tmp_path / "broken")
     meta = json.loads((broken / "meta.json").read_text())
     del meta["counts"]
@@ -363,18 +476,64 @@ def test_dataset_missing_a_key(lap_joint_demos, lap_joint_pairs, tmp_path, capsy
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the machine without CUDA")
 def test_device_cuda_without_cuda(lap_joint_demos, lap_joint_pairs, smoke_checkpoint, tmp_path, capsys):
     demos = str(lap_joint_demos["expert"])
-    assert main(["train", "--data", str(lap_joint_pairs), "--demos", demos, "--out", str(tmp_path / "m"),
-                 "--device", "cuda", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(lap_joint_pairs),
+                "--demos",
+                demos,
+                "--out",
+                str(tmp_path / "m"),
+                "--device",
+                "cuda",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "needs CUDA" in _err(capsys)
-    assert main(["evaluate", "--model", str(smoke_checkpoint), "--demos", demos, "--out", str(tmp_path / "r"),
-                 "--device", "cuda"]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                "--model",
+                str(smoke_checkpoint),
+                "--demos",
+                demos,
+                "--out",
+                str(tmp_path / "r"),
+                "--device",
+                "cuda",
+            ]
+        )
+        == 2
+    )
     assert "needs CUDA" in _err(capsys)
     assert not (tmp_path / "m").exists() and not (tmp_path / "r").exists()
 
 
 def test_train_batch_larger_than_the_dataset(lap_joint_demos, lap_joint_pairs, tmp_path, capsys):
     out = tmp_path / "m"
-    assert main(["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out", str(out),
-                 "--preset", "smoke", "--batch-size", "1000000000", "--quiet"]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(lap_joint_pairs),
+                "--demos",
+                str(lap_joint_demos["expert"]),
+                "--out",
+                str(out),
+                "--preset",
+                "smoke",
+                "--batch-size",
+                "1000000000",
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert "is larger than the dataset" in _err(capsys)
     assert not out.exists()

@@ -41,7 +41,9 @@ def buffers(runs: list[str]) -> None:
                 jammed += 1
                 offsets.append(dp[low, :2] * 1000)
         med = np.median(offsets, axis=0) if offsets else np.zeros(2)
-        print(f"{run}: jammed {jammed}/{len(episodes)}, median offset at the lowest point x {med[0]:+.1f} mm, y {med[1]:+.1f} mm")
+        print(
+            f"{run}: jammed {jammed}/{len(episodes)}, median offset at the lowest point x {med[0]:+.1f} mm, y {med[1]:+.1f} mm"
+        )
 
 
 def _scores(model, anchors, demo, pixels, depth):
@@ -84,7 +86,9 @@ def grid(model_path: str, demo_weight: float, kappas: list[float]) -> None:
             for dy in (-0.003, 0.0, 0.003):
                 for pitch in (0.0, 0.1):
                     q = p.getQuaternionFromEuler([0, pitch, 0])
-                    p.resetBasePositionAndOrientation(sim.beam_b, (SEAT + [dx, dy, h]).tolist(), q, physicsClientId=sim.client)
+                    p.resetBasePositionAndOrientation(
+                        sim.beam_b, (SEAT + [dx, dy, h]).tolist(), q, physicsClientId=sim.client
+                    )
                     rgb, d = sim.render()
                     pixels.append(rgb), depth.append(d), places.append((h, dx, dy, pitch))
     env.close()
@@ -102,11 +106,15 @@ def grid(model_path: str, demo_weight: float, kappas: list[float]) -> None:
             aligned = r[(H == h) & (lateral == 0) & (PITCH == 0)][0]
             off3 = r[(H == h) & (np.abs(lateral - 0.003) < 1e-6) & (PITCH == 0)].max()
             cols.append(f"{h * 1000:.0f} mm {off3 - aligned:+.2f}")
-        tilted = r[(H == 0.026) & (lateral == 0) & (PITCH == 0.1)][0] - r[(H == 0.026) & (lateral == 0) & (PITCH == 0)][0]
+        tilted = (
+            r[(H == 0.026) & (lateral == 0) & (PITCH == 0.1)][0] - r[(H == 0.026) & (lateral == 0) & (PITCH == 0)][0]
+        )
         t = np.concatenate([_reward(*s, kappa, demo_weight) for s in tune])
         rho = spearmanr(t, gt).correlation
-        print(f"kappa {kappa:g}: best 3-mm offset minus aligned: {', '.join(cols)}; pitch 0.1 at 26 mm {tilted:+.2f}; "
-              f"tune block Spearman {rho:+.3f}, far > 0.5 {(t[gt < 0.3] > 0.5).mean():.3f}")
+        print(
+            f"kappa {kappa:g}: best 3-mm offset minus aligned: {', '.join(cols)}; pitch 0.1 at 26 mm {tilted:+.2f}; "
+            f"tune block Spearman {rho:+.3f}, far > 0.5 {(t[gt < 0.3] > 0.5).mean():.3f}"
+        )
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Render the lap-joint expert demo at its start, middle and end (the image in docs/tasks/lap_joint.md).
 
-    python tools/render_lap_joint.py --out docs/tasks/lap_joint.png [--seed 2 --image-size 128]
+python tools/render_lap_joint.py --out docs/tasks/lap_joint.png [--seed 2 --image-size 128]
 """
 
 from __future__ import annotations
@@ -27,8 +27,11 @@ def main() -> None:
     env.set_seed(args.seed)
     demo = record_demo(env, make_policy("lap_joint", "expert", env, args.seed))
     T = demo.shape[0]
-    frames = [("t = 0", demo["pixels"][0], demo["depth"][0]), (f"t = {T // 2}", demo["pixels"][T // 2], demo["depth"][T // 2]),
-              (f"t = {T} (seated)", demo["next", "pixels"][-1], demo["next", "depth"][-1])]
+    frames = [
+        ("t = 0", demo["pixels"][0], demo["depth"][0]),
+        (f"t = {T // 2}", demo["pixels"][T // 2], demo["depth"][T // 2]),
+        (f"t = {T} (seated)", demo["next", "pixels"][-1], demo["next", "depth"][-1]),
+    ]
     fig, axes = plt.subplots(2, 3, figsize=(9, 6))
     for col, (title, rgb, depth) in enumerate(frames):
         axes[0, col].imshow(rgb.numpy())

@@ -102,8 +102,15 @@ def _demo(args: argparse.Namespace) -> int:
     if not args.no_camera:
         options["image_size"] = args.image_size
     summary = record_demos(
-        args.task, args.policy, args.out, episodes=args.episodes, seed=args.seed, env_options=options,
-        overwrite=args.overwrite, progress=not args.quiet, settle_steps=args.settle_steps,
+        args.task,
+        args.policy,
+        args.out,
+        episodes=args.episodes,
+        seed=args.seed,
+        env_options=options,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+        settle_steps=args.settle_steps,
     )
     print(json.dumps(summary, indent=2))
     return 0
@@ -156,23 +163,33 @@ LOGGERS = _Registry("tvr_rl.logging", "LOGGERS")
 def _add_logger_options(p) -> None:
     """``--logger`` and the wandb settings: the metric mirror of :class:`tvr_rl.logging.MetricLogger`."""
     p.add_argument(
-        "--logger", default="csv", choices=LOGGERS, metavar="LOGGER",
+        "--logger",
+        default="csv",
+        choices=LOGGERS,
+        metavar="LOGGER",
         help="where the metrics go besides the CSV, which is always written (%(choices)s): csv (only the CSV), wandb (a wandb run "
         "mirrors it; pip install -e '.[wandb]'), tensorboard (event files in OUT/tensorboard; pip install -e "
         "'.[tensorboard]')",
     )
     p.add_argument("--wandb-project", default="tvr_rl", help="wandb project of --logger wandb (default: %(default)s)")
     p.add_argument(
-        "--wandb-mode", default="auto", choices=["auto", "online", "offline", "disabled"],
+        "--wandb-mode",
+        default="auto",
+        choices=["auto", "online", "offline", "disabled"],
         help="wandb mode of --logger wandb: auto is online when WANDB_API_KEY is set, else offline (default: auto)",
     )
 
 
 def _add_demo(sub) -> None:
-    p = sub.add_parser("demo", help="record scripted demonstrations", description="Record scripted demonstrations, one demo_XXXX/ per episode, plus summary.json.")
+    p = sub.add_parser(
+        "demo",
+        help="record scripted demonstrations",
+        description="Record scripted demonstrations, one demo_XXXX/ per episode, plus summary.json.",
+    )
     p.add_argument("--task", required=True, choices=_task_names(), help="the task to demonstrate (a registered task)")
     p.add_argument(
-        "--policy", default="expert",
+        "--policy",
+        default="expert",
         help="a scripted demonstrator of --task (default: expert; a name the task lacks is an error listing its own)",
     )
     p.add_argument("--episodes", type=int, default=2, help="demos to record, one episode each (default: 2)")
@@ -181,7 +198,9 @@ def _add_demo(sub) -> None:
     p.add_argument("--no-camera", action="store_true", help="record without pixels/depth (faster)")
     p.add_argument("--horizon", type=int, default=None, help="episode length limit (default: the task's)")
     p.add_argument(
-        "--settle-steps", type=int, default=0,
+        "--settle-steps",
+        type=int,
+        default=0,
         help="steps recorded after the first success (ours; 0: a demo ends at its first success), so the last "
         "observation, the reward's goal, is the finished task",
     )
@@ -196,9 +215,20 @@ def _sample(args: argparse.Namespace) -> int:
 
     _check_out(args.out)
     summary = sample(
-        args.demos, args.out, interval=args.interval, branches=args.branches, steps_per_branch=args.steps,
-        theta_min=args.theta_min, theta_max=args.theta_max, kernel=args.kernel, workers=args.workers, seed=args.seed,
-        image_size=args.image_size, overwrite=args.overwrite, progress=not args.quiet, task=args.task,
+        args.demos,
+        args.out,
+        interval=args.interval,
+        branches=args.branches,
+        steps_per_branch=args.steps,
+        theta_min=args.theta_min,
+        theta_max=args.theta_max,
+        kernel=args.kernel,
+        workers=args.workers,
+        seed=args.seed,
+        image_size=args.image_size,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+        task=args.task,
         start_method=args.start_method,
     )
     print(json.dumps(summary, indent=2, default=str))
@@ -206,21 +236,33 @@ def _sample(args: argparse.Namespace) -> int:
 
 
 def _add_sample(sub) -> None:
-    p = sub.add_parser("sample", help="TVFS: branch rollouts around demos into a pair dataset", description="Temporal variant forward sampling (paper, Sec. III-A). Rerunning after a kill resumes from the last completed seed state.")
+    p = sub.add_parser(
+        "sample",
+        help="TVFS: branch rollouts around demos into a pair dataset",
+        description="Temporal variant forward sampling (paper, Sec. III-A). Rerunning after a kill resumes from the last completed seed state.",
+    )
     p.add_argument("--demos", required=True, help="a demo directory (tvr-rl demo --out)")
     p.add_argument("--out", required=True, help="dataset directory (pairs/, meta.json, summary.json)")
     p.add_argument("--interval", type=int, default=50, help="I: steps between seed states (paper: 50)")
     p.add_argument("--branches", type=int, default=5, help="N: branches per seed state (paper: 5)")
     p.add_argument("--steps", type=int, default=10, help="K: steps per branch (paper: 10)")
-    p.add_argument("--theta-min", type=float, default=math.pi / 12, help="narrowest cone half-angle, radians (paper: pi/12)")
-    p.add_argument("--theta-max", type=float, default=math.pi / 4, help="widest cone half-angle, radians (paper: pi/4)")
-    p.add_argument("--kernel", default="quadratic", choices=["quadratic", "constant", "gaussian"], help="theta over task time")
     p.add_argument(
-        "--workers", type=int, default=1,
+        "--theta-min", type=float, default=math.pi / 12, help="narrowest cone half-angle, radians (paper: pi/12)"
+    )
+    p.add_argument("--theta-max", type=float, default=math.pi / 4, help="widest cone half-angle, radians (paper: pi/4)")
+    p.add_argument(
+        "--kernel", default="quadratic", choices=["quadratic", "constant", "gaussian"], help="theta over task time"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
         help="envs side by side: this process and workers - 1 worker processes (the data do not depend on it)",
     )
     p.add_argument(
-        "--start-method", default="auto", choices=["auto", "fork", "forkserver", "spawn"],
+        "--start-method",
+        default="auto",
+        choices=["auto", "fork", "forkserver", "spawn"],
         help="how worker processes start (auto: fork on Linux where the task allows it, else spawn)",
     )
     p.add_argument("--seed", type=int, default=0, help="RNG seed of the branches' perturbations (not a seed state)")
@@ -239,24 +281,57 @@ def _train(args: argparse.Namespace) -> int:
     _check_out(args.out)
     options = {
         key: getattr(args, key)
-        for key in ("iterations", "batch_size", "lr", "lambda_temporal", "latent_dim", "modalities", "image_size", "device", "seed", "eval_every")
+        for key in (
+            "iterations",
+            "batch_size",
+            "lr",
+            "lambda_temporal",
+            "latent_dim",
+            "modalities",
+            "image_size",
+            "device",
+            "seed",
+            "eval_every",
+        )
     }
     wandb_options = {"project": args.wandb_project, "mode": args.wandb_mode}
     result = train(
-        args.data, args.demos, args.out, preset=args.preset, resume=not args.restart, progress=not args.quiet,
-        logger=args.logger, wandb_options=wandb_options, **options,
+        args.data,
+        args.demos,
+        args.out,
+        preset=args.preset,
+        resume=not args.restart,
+        progress=not args.quiet,
+        logger=args.logger,
+        wandb_options=wandb_options,
+        **options,
     )
-    print(json.dumps({"checkpoint": str(result.checkpoint), "step": result.step, "metrics": result.metrics}, indent=2, default=str))
+    print(
+        json.dumps(
+            {"checkpoint": str(result.checkpoint), "step": result.step, "metrics": result.metrics},
+            indent=2,
+            default=str,
+        )
+    )
     return 0
 
 
 def _add_train(sub) -> None:
-    p = sub.add_parser("train", help="train the representation (reward model) on a TVFS dataset", description="Train E_s, E_d, D_s with the hybrid loss recon + lambda * temporal. Rerunning the same command resumes from out/checkpoint.pt. Options left out take the preset's values (docs/representation.md).")
+    p = sub.add_parser(
+        "train",
+        help="train the representation (reward model) on a TVFS dataset",
+        description="Train E_s, E_d, D_s with the hybrid loss recon + lambda * temporal. Rerunning the same command resumes from out/checkpoint.pt. Options left out take the preset's values (docs/representation.md).",
+    )
     p.add_argument("--data", required=True, help="a TVFS pair dataset (tvr-rl sample --out)")
     p.add_argument("--demos", required=True, help="the demos whose first/last observations anchor Eq. (1)")
-    p.add_argument("--out", required=True, help="model directory (checkpoint.pt, train.csv, loss_curve.png, config.json)")
     p.add_argument(
-        "--preset", default="default", choices=PRESETS, metavar="PRESET",
+        "--out", required=True, help="model directory (checkpoint.pt, train.csv, loss_curve.png, config.json)"
+    )
+    p.add_argument(
+        "--preset",
+        default="default",
+        choices=PRESETS,
+        metavar="PRESET",
         help="named defaults of iterations, batch size, image size and eval/checkpoint intervals: %(choices)s "
         "(default: %(default)s; docs/representation.md)",
     )
@@ -266,11 +341,16 @@ def _add_train(sub) -> None:
     p.add_argument("--lambda-temporal", type=float, help="weight of the temporal loss (paper: 10)")
     p.add_argument("--latent-dim", type=int, help="embedding size (paper: 64)")
     p.add_argument(
-        "--modalities", choices=MODALITIES, metavar="MODALITIES",
+        "--modalities",
+        choices=MODALITIES,
+        metavar="MODALITIES",
         help="the images the static encoder reads: %(choices)s",
     )
     p.add_argument(
-        "--image-size", type=int, choices=MODEL_IMAGE_SIZES, metavar="SIZE",
+        "--image-size",
+        type=int,
+        choices=MODEL_IMAGE_SIZES,
+        metavar="SIZE",
         help="model input size, %(choices)s (images of another size are resized)",
     )
     p.add_argument("--device", help="auto (CUDA when present), cpu, cuda, cuda:1, ...")
@@ -289,14 +369,41 @@ def _evaluate(args: argparse.Namespace) -> int:
     resolve_device(args.device)
     out = _check_out(args.out)
     _refuse_existing(out, args.overwrite)
-    metrics, _ = _write_staged(out, lambda staging: evaluate(
-        args.model, args.demos, staging, failures=args.failures, device=args.device, distance=args.distance,
-        allow_resize=args.allow_resize, novelty_weight=args.novelty_weight, novelty=args.novelty, rollouts=args.rollouts,
-        rollout_horizon=args.rollout_horizon, progress=not args.quiet,
-    ))
-    keys = ("voc", "corr_progress_gt", "auroc", "monotonicity", "final_p_success", "final_p_failure", "n_demos", "n_failures",
-            "novelty", "novelty_weight", "offdemo_spearman", "offdemo_spearman_distance", "offdemo_far_high", "offdemo_spearman_raw",
-            "offdemo_away_rewarded", "offdemo_n_states")
+    metrics, _ = _write_staged(
+        out,
+        lambda staging: evaluate(
+            args.model,
+            args.demos,
+            staging,
+            failures=args.failures,
+            device=args.device,
+            distance=args.distance,
+            allow_resize=args.allow_resize,
+            novelty_weight=args.novelty_weight,
+            novelty=args.novelty,
+            rollouts=args.rollouts,
+            rollout_horizon=args.rollout_horizon,
+            progress=not args.quiet,
+        ),
+    )
+    keys = (
+        "voc",
+        "corr_progress_gt",
+        "auroc",
+        "monotonicity",
+        "final_p_success",
+        "final_p_failure",
+        "n_demos",
+        "n_failures",
+        "novelty",
+        "novelty_weight",
+        "offdemo_spearman",
+        "offdemo_spearman_distance",
+        "offdemo_far_high",
+        "offdemo_spearman_raw",
+        "offdemo_away_rewarded",
+        "offdemo_n_states",
+    )
     print(json.dumps({key: metrics.get(key) for key in keys}, indent=2))
     return 0
 
@@ -306,30 +413,44 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--model", required=True, help="a tvr-rl train output (directory or checkpoint.pt)")
     p.add_argument("--demos", required=True, help="demos to score (held-out experts, inexpert)")
     p.add_argument("--failures", help="failed trajectories (e.g. tvr-rl demo --policy failing)")
-    p.add_argument("--out", required=True, help="report directory (metrics.json, progress.csv, PNGs); must not exist, or pass --overwrite")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="report directory (metrics.json, progress.csv, PNGs); must not exist, or pass --overwrite",
+    )
     p.add_argument("--device", default="cpu", help="where the model runs: cpu (default), cuda, cuda:1, auto")
     p.add_argument(
-        "--distance", default="l2", choices=DISTANCES, metavar="DISTANCE",
+        "--distance",
+        default="l2",
+        choices=DISTANCES,
+        metavar="DISTANCE",
         help="the latent distance d of Eq. (1): %(choices)s (default: %(default)s)",
     )
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
     p.add_argument(
-        "--novelty-weight", type=float,
+        "--novelty-weight",
+        type=float,
         help="w of the novelty-discounted progress p - w*max(0, ln(e/e_ref)) (ours; default 2 for --novelty recon, "
         "1 for demo; 0 = the paper's Eq. (1) alone)",
     )
     p.add_argument(
-        "--novelty", default="recon", choices=NOVELTIES, metavar="NOVELTY",
+        "--novelty",
+        default="recon",
+        choices=NOVELTIES,
+        metavar="NOVELTY",
         help="how novelty e is measured (ours): recon = the autoencoder's reconstruction error, demo = the image "
         "distance to the nearest demo frame",
     )
     p.add_argument(
-        "--rollouts", type=int,
+        "--rollouts",
+        type=int,
         help="also roll out each off-demo policy (random, noisy_expert, away_back) N times from the task's reset "
         "distribution and score the states they visit (offdemo_* metrics, reward_landscape.png)",
     )
     p.add_argument("--rollout-horizon", type=int, help="steps per off-demo rollout (default: 100 lap joint, 150 door)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the new report is complete)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --out (once the new report is complete)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_evaluate)
 
@@ -343,7 +464,9 @@ def _import_robosuite(args: argparse.Namespace) -> int:
     out = _check_out(args.out)
     existing = sorted(p.name for p in out.glob("demo_*")) if out.is_dir() else []
     if existing and not args.overwrite:
-        raise FileExistsError(f"{out} already holds {existing[0]}; pass --overwrite to replace its demos or choose another --out")
+        raise FileExistsError(
+            f"{out} already holds {existing[0]}; pass --overwrite to replace its demos or choose another --out"
+        )
     # Imported into a hidden folder in --out, then moved in demo by demo: a failed import leaves the old demos.
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
@@ -364,11 +487,17 @@ def _import_robosuite(args: argparse.Namespace) -> int:
 
 
 def _add_import_robosuite(sub) -> None:
-    p = sub.add_parser("import-robosuite", help="convert a robosuite demo.hdf5 (DataCollectionWrapper layout) into tvr_rl demos")
+    p = sub.add_parser(
+        "import-robosuite", help="convert a robosuite demo.hdf5 (DataCollectionWrapper layout) into tvr_rl demos"
+    )
     p.add_argument("file", help="demo.hdf5 written by robosuite's gather_demonstrations_as_hdf5")
     p.add_argument("--out", required=True, help="the demo directory to write (demo_XXXX/ per episode)")
-    p.add_argument("--image-size", type=int, default=128, help="side of the re-rendered camera images in pixels (default: 128)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing demo_XXXX/ in --out (once the import is complete)")
+    p.add_argument(
+        "--image-size", type=int, default=128, help="side of the re-rendered camera images in pixels (default: 128)"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace existing demo_XXXX/ in --out (once the import is complete)"
+    )
     p.set_defaults(func=_import_robosuite)
 
 
@@ -393,24 +522,44 @@ def _plot(args: argparse.Namespace) -> int:
     out = _check_out(args.out)
     _refuse_existing(out, args.overwrite)
     result, staging = _write_staged(
-        out, lambda staging: plot_runs(args.experiment, staging, metric=args.metric, aggregate=args.aggregate, seed=args.seed)
+        out,
+        lambda staging: plot_runs(
+            args.experiment, staging, metric=args.metric, aggregate=args.aggregate, seed=args.seed
+        ),
     )
     names = ("curves_png", "summary_md", "summary_csv")
-    print(json.dumps({key: str(out / Path(value).relative_to(staging)) for key, value in result.items() if key in names}, indent=2))
+    print(
+        json.dumps(
+            {key: str(out / Path(value).relative_to(staging)) for key, value in result.items() if key in names},
+            indent=2,
+        )
+    )
     return 0
 
 
 def _add_plot(sub) -> None:
-    p = sub.add_parser("plot", help="learning curves and a summary table from SAC runs", description="Success rate vs env steps per reward (IQM or mean over seeds, 95% bootstrap CIs), final performance, steps to 50%/80%, probability of improvement.")
+    p = sub.add_parser(
+        "plot",
+        help="learning curves and a summary table from SAC runs",
+        description="Success rate vs env steps per reward (IQM or mean over seeds, 95% bootstrap CIs), final performance, steps to 50%/80%, probability of improvement.",
+    )
     p.add_argument("experiment", help="RUNS_DIR/EXPERIMENT (holds <task>/<reward>/seed_<k>/metrics/eval.csv)")
-    p.add_argument("--out", required=True, help="where curves.png, summary.md and summary.csv go; must not exist, or pass --overwrite")
     p.add_argument(
-        "--metric", default="success_rate",
+        "--out",
+        required=True,
+        help="where curves.png, summary.md and summary.csv go; must not exist, or pass --overwrite",
+    )
+    p.add_argument(
+        "--metric",
+        default="success_rate",
         help="a column of the runs' eval.csv, a ground-truth one to compare rewards fairly (default: %(default)s; "
         "e.g. progress_gt_final)",
     )
     p.add_argument(
-        "--aggregate", default="iqm", choices=AGGREGATES, metavar="AGGREGATE",
+        "--aggregate",
+        default="iqm",
+        choices=AGGREGATES,
+        metavar="AGGREGATE",
         help="over seeds: %(choices)s (iqm: interquartile mean, robust to an outlier seed; default: %(default)s)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
@@ -419,12 +568,20 @@ def _add_plot(sub) -> None:
 
 
 COMMANDS: list[Callable] = [
-    _add_demo, _add_import_robosuite, _add_export_robosuite, _add_sample, _add_train, _add_evaluate, _add_plot,
+    _add_demo,
+    _add_import_robosuite,
+    _add_export_robosuite,
+    _add_sample,
+    _add_train,
+    _add_evaluate,
+    _add_plot,
 ]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL.")
+    parser = argparse.ArgumentParser(
+        prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL."
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {tvr_rl.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:

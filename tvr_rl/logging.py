@@ -69,7 +69,9 @@ def progress_bar(
     if enabled not in (True, False, "auto"):
         raise ValueError(f"a progress bar is enabled by true, false or auto (on a terminal only), got {enabled!r}")
     disable = None if enabled == "auto" else not enabled  # tqdm: None = off unless a terminal
-    return tqdm(total=total, initial=initial, disable=disable, desc=desc, unit=unit, dynamic_ncols=True, file=sys.stderr)
+    return tqdm(
+        total=total, initial=initial, disable=disable, desc=desc, unit=unit, dynamic_ncols=True, file=sys.stderr
+    )
 
 
 def run_directory(runs_dir: str | os.PathLike, experiment: str, task: str, reward: str, seed: int) -> Path:

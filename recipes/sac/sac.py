@@ -143,8 +143,14 @@ def main(cfg: DictConfig) -> None:
 
     # ---- envs: the training env is built by the collector (in this process or in workers)
     reward_model = to_absolute_path(cfg.reward_model) if cfg.reward_model else None
-    dense = dict(novelty_weight=cfg.novelty_weight, novelty=cfg.novelty, demo_weight=cfg.demo_weight,
-                 demo_tolerance=cfg.demo_tolerance, demo_mode=cfg.demo_mode, device=cfg.device)
+    dense = dict(
+        novelty_weight=cfg.novelty_weight,
+        novelty=cfg.novelty,
+        demo_weight=cfg.demo_weight,
+        demo_tolerance=cfg.demo_tolerance,
+        demo_mode=cfg.demo_mode,
+        device=cfg.device,
+    )
     env_options = dict(
         reward_model=reward_model,
         reward_mode=cfg.reward_mode,

@@ -68,7 +68,7 @@ def test_inexpert_dithers_then_opens(env_until_success):
     grasped = int((angle > 0.2).float().argmax())
     # the plateau: a long stretch holding the handle with the door still shut ...
     assert first_success - grasped > 80
-    assert progress[grasped:first_success - 20].max() < 0.34
+    assert progress[grasped : first_success - 20].max() < 0.34
     # ... in which the handle is turned back and forth: up past 0.45 rad and back below 0.3, at least 3 times
     swings, up = 0, False
     for a in angle[grasped:first_success].tolist():
@@ -86,8 +86,11 @@ def test_record_save_load(env_until_success, tmp_path):
     env = env_until_success
     env.set_seed(1)
     demo = record_demo(env, POLICIES["expert"](env, 1))
-    save_demo(demo, tmp_path / "demo_0000", metadata={"task": env.task, "env_options": env.options, "seed": 1,
-                                                         "policy": "expert"})
-    (loaded, meta), = load_demos_with_meta(tmp_path)
+    save_demo(
+        demo,
+        tmp_path / "demo_0000",
+        metadata={"task": env.task, "env_options": env.options, "seed": 1, "policy": "expert"},
+    )
+    ((loaded, meta),) = load_demos_with_meta(tmp_path)
     assert meta["success"] and meta["env_options"]["camera"] is False
     assert torch.equal(loaded["sim_state"], demo["sim_state"])

@@ -81,7 +81,22 @@ def test_same_seed_same_demo():
 
 def test_cli_writes_demos_and_summary_and_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "demos"
-    args = ["demo", "--task", "lap_joint", "--policy", "expert", "--episodes", "2", "--seed", "4", "--image-size", "64", "--out", str(out), "--quiet"]
+    args = [
+        "demo",
+        "--task",
+        "lap_joint",
+        "--policy",
+        "expert",
+        "--episodes",
+        "2",
+        "--seed",
+        "4",
+        "--image-size",
+        "64",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert {"task", "policy", "episodes", "success_rate", "mean_length"} <= set(summary)
@@ -108,7 +123,15 @@ def test_missing_or_corrupted_demo_directories_name_the_path(tmp_path):
     (tmp_path / "demo_0000" / "meta.json").write_text(json.dumps({"format_version": 1, "task": "lap_joint"}))
     with pytest.raises(ValueError, match="missing fields"):
         load_demos(tmp_path)
-    meta = {"format_version": 1, "task": "lap_joint", "env_options": {}, "seed": 0, "policy": "expert", "success": True, "length": 3}
+    meta = {
+        "format_version": 1,
+        "task": "lap_joint",
+        "env_options": {},
+        "seed": 0,
+        "policy": "expert",
+        "success": True,
+        "length": 3,
+    }
     (tmp_path / "demo_0000" / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(FileNotFoundError, match="td is missing"):
         load_demos(tmp_path)
@@ -116,7 +139,21 @@ def test_missing_or_corrupted_demo_directories_name_the_path(tmp_path):
 
 def test_killed_recording_leaves_nothing_that_loads(tmp_path):
     out = tmp_path / "demos"
-    cmd = [sys.executable, "-m", "tvr_rl.cli", "demo", "--task", "lap_joint", "--episodes", "200", "--image-size", "64", "--out", str(out), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "tvr_rl.cli",
+        "demo",
+        "--task",
+        "lap_joint",
+        "--episodes",
+        "200",
+        "--image-size",
+        "64",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 60
     while time.time() < deadline and not any(tmp_path.glob(".demos.tmp-*/demo_0001")):
@@ -134,9 +171,19 @@ def test_settle_steps_record_the_finished_task(tmp_path):
     from tvr_rl.demos.collect import record_demos
 
     options = {"camera": False}
-    plain = record_demos("lap_joint", "expert", tmp_path / "plain", episodes=1, seed=0, env_options=options, progress=False)
-    seated = record_demos("lap_joint", "expert", tmp_path / "seated", episodes=1, seed=0, env_options=options,
-                          progress=False, settle_steps=5)
+    plain = record_demos(
+        "lap_joint", "expert", tmp_path / "plain", episodes=1, seed=0, env_options=options, progress=False
+    )
+    seated = record_demos(
+        "lap_joint",
+        "expert",
+        tmp_path / "seated",
+        episodes=1,
+        seed=0,
+        env_options=options,
+        progress=False,
+        settle_steps=5,
+    )
     assert seated["settle_steps"] == 5 and seated["mean_length"] == plain["mean_length"] + 5
     first, last = load_demos(tmp_path / "plain")[0], load_demos(tmp_path / "seated")[0]
     assert torch.equal(last["action"][: first.shape[0]], first["action"])  # the same episode, longer

@@ -164,14 +164,19 @@ def test_restore_in_another_process(quality, request, tmp_path):
     demo = request.getfixturevalue(ROLLOUTS[quality][1])
     points = (0, 50, 62)
     torch.save(
-        {"states": [demo["sim_state"][t] for t in points], "actions": [demo["action"][t:t + 3] for t in points]},
+        {"states": [demo["sim_state"][t] for t in points], "actions": [demo["action"][t : t + 3] for t in points]},
         tmp_path / "in.pt",
     )
     script = tmp_path / "child.py"
     script.write_text(_CHILD)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    subprocess.run([sys.executable, str(script), str(tmp_path / "in.pt"), str(tmp_path / "out.pt"), quality],
-                   check=True, env=env, timeout=240, capture_output=True)
+    subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "in.pt"), str(tmp_path / "out.pt"), quality],
+        check=True,
+        env=env,
+        timeout=240,
+        capture_output=True,
+    )
     outs = torch.load(tmp_path / "out.pt")
     for t0, out in zip(points, outs, strict=True):
         for key, value in out["first"].items():
@@ -179,7 +184,7 @@ def test_restore_in_another_process(quality, request, tmp_path):
                 assert torch.equal(value, demo[key][t0]), f"fresh process: restored {key!r} at {t0} differs"
         for key, value in out["next"].items():
             if key in demo["next"].keys():
-                assert torch.equal(value, demo["next", key][t0:t0 + 3]), f"fresh process: {key!r} after {t0}"
+                assert torch.equal(value, demo["next", key][t0 : t0 + 3]), f"fresh process: {key!r} after {t0}"
 
 
 def test_force_torque_bias_and_contact(env_nocam, expert_rollout):

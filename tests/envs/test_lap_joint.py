@@ -17,7 +17,18 @@ from tvr_rl.demos import load_demos
 from tvr_rl.envs import PRIVILEGED_KEYS, make_env, task_options
 from tvr_rl.envs.lap_joint import BEAM_B_MASS, CONTROL_HZ
 
-OBS_KEYS = ["pixels", "depth", "force_torque", "velocity", "observation", "position", "goal_position", "progress_gt", "success", "sim_state"]
+OBS_KEYS = [
+    "pixels",
+    "depth",
+    "force_torque",
+    "velocity",
+    "observation",
+    "position",
+    "goal_position",
+    "progress_gt",
+    "success",
+    "sim_state",
+]
 
 
 def test_check_env_specs_with_and_without_camera():
@@ -134,7 +145,10 @@ def test_gymnasium_observations_leave_out_ground_truth_unless_privileged():
 
 @pytest.mark.parametrize("mode", ["ansi", "depth_array"])
 def test_gymnasium_rejects_other_render_modes(mode):
-    with pytest.warns(UserWarning, match="not in the possible render_modes"), pytest.raises(ValueError, match="render_mode must be None or one of"):
+    with (
+        pytest.warns(UserWarning, match="not in the possible render_modes"),
+        pytest.raises(ValueError, match="render_mode must be None or one of"),
+    ):
         gym.make("tvr_rl/LapJoint-v0", camera=False, render_mode=mode)
     with pytest.raises(ValueError, match="has no camera"):
         gym.make("tvr_rl/LapJoint-v0", camera=False, render_mode="rgb_array")

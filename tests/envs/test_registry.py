@@ -106,7 +106,19 @@ def test_cli_demo_and_sample_take_a_registered_task(registry, tmp_path):
     demo = ["demo", "--task", NAME, "--episodes", "1", "--no-camera", "--horizon", "30", "--out", str(demos), "--quiet"]
     assert main(demo) == 0
     assert json.loads((demos / "demo_0000" / "meta.json").read_text())["task"] == NAME
-    sample = ["sample", "--demos", str(demos), "--out", str(data), "--interval", "10", "--branches", "2", "--steps", "4"]
+    sample = [
+        "sample",
+        "--demos",
+        str(demos),
+        "--out",
+        str(data),
+        "--interval",
+        "10",
+        "--branches",
+        "2",
+        "--steps",
+        "4",
+    ]
     assert main([*sample, "--task", NAME, "--quiet"]) == 0
     config = json.loads((data / "config.json").read_text())
     assert config["task"] == NAME and config["action_groups"] == [[0, 1, 2]]
@@ -135,22 +147,47 @@ def test_task_modules_variable_registers_for_the_cli(tmp_path):
 @pytest.mark.parametrize(
     ("name", "env", "options", "match"),
     [
-        ("lap_joint", LapJointEnv, {"distance_gamma": 5.0}, r"task 'lap_joint' is already registered .*choose another name"),
+        (
+            "lap_joint",
+            LapJointEnv,
+            {"distance_gamma": 5.0},
+            r"task 'lap_joint' is already registered .*choose another name",
+        ),
         ("my task", LapJointEnv, {}, r"task name must be letters, digits, '_' or '-', got 'my task'"),
         (NAME, RotationFreeLapJointSim, {"distance_gamma": 0}, r"distance_gamma of task .* > 0, got 0; pass about 1 /"),
         (NAME, RotationFreeLapJointSim, {"distance_gamma": -1.0}, r"> 0, got -1.0"),
         (NAME, RotationFreeLapJointSim, {"distance_gamma": math.nan}, r"> 0, got nan"),
         (NAME, RotationFreeLapJointSim, {"distance_gamma": "10"}, r"> 0, got '10'"),
-        (NAME, RotationFreeLapJointSim, {"action_groups": [[0, 1], [1, 2]]}, r"overlap: \[\[0, 1\], \[1, 2\]\]; list each"),
-        (NAME, RotationFreeLapJointSim, {"action_groups": [[0, 1, 2], [6]]}, r"dimensions \[6\] of its 6-D action; use dimensions 0..5"),
+        (
+            NAME,
+            RotationFreeLapJointSim,
+            {"action_groups": [[0, 1], [1, 2]]},
+            r"overlap: \[\[0, 1\], \[1, 2\]\]; list each",
+        ),
+        (
+            NAME,
+            RotationFreeLapJointSim,
+            {"action_groups": [[0, 1, 2], [6]]},
+            r"dimensions \[6\] of its 6-D action; use dimensions 0..5",
+        ),
         (NAME, RotationFreeLapJointSim, {"action_groups": [[0], []]}, r"non-empty lists of dimensions >= 0"),
         (NAME, RotationFreeLapJointSim, {"action_groups": [[-1]]}, r"non-empty lists of dimensions >= 0"),
-        (NAME, RotationFreeLapJointSim, {"action_groups": [0, 1, 2]}, r"must be lists of action dimensions, got \[0, 1, 2\]"),
+        (
+            NAME,
+            RotationFreeLapJointSim,
+            {"action_groups": [0, 1, 2]},
+            r"must be lists of action dimensions, got \[0, 1, 2\]",
+        ),
         (NAME, RotationFreeLapJointSim, {"action_groups": [[0.5]]}, r"non-empty lists of dimensions"),
         (NAME, LapJointSim, {}, r"LapJointSim.task is 'lap_joint' but it is registered as .*; set task = "),
         (NAME, dict, {}, r"must be a SimEnv or TaskSim subclass or 'module:Class', got <class 'dict'>"),
         (NAME, "not a path", {}, r"must be 'module:Class' or a class, got 'not a path'"),
-        (NAME, RotationFreeLapJointSim, {"gym_id": "tvr_rl/LapJoint-v0"}, r"gym_id 'tvr_rl/LapJoint-v0' .* is task 'lap_joint'"),
+        (
+            NAME,
+            RotationFreeLapJointSim,
+            {"gym_id": "tvr_rl/LapJoint-v0"},
+            r"gym_id 'tvr_rl/LapJoint-v0' .* is task 'lap_joint'",
+        ),
         (NAME, RotationFreeLapJointSim, {"policies": "no such module"}, r"policies of task .* must be a module name"),
     ],
 )
@@ -184,7 +221,10 @@ def test_registering_the_same_entry_again_is_a_no_op(registry):
 
 def test_the_docs_worked_example_runs(registry, tmp_path, monkeypatch, capsys):
     """docs/bring-your-own-env.md: its slide.py and run.py, as written there (a TaskSim from scratch)."""
-    blocks = {m.group(1): m.group(0) for m in re.finditer(r"(?<=```python\n)# (\w+\.py)\n.*?(?=```)", DOCS_PAGE.read_text(), re.S)}
+    blocks = {
+        m.group(1): m.group(0)
+        for m in re.finditer(r"(?<=```python\n)# (\w+\.py)\n.*?(?=```)", DOCS_PAGE.read_text(), re.S)
+    }
     assert set(blocks) == {"slide.py", "run.py"}
     for name, code in blocks.items():
         (tmp_path / name).write_text(code)

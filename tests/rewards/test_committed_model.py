@@ -12,7 +12,15 @@ MODEL = Path(__file__).parents[2] / "docs" / "results" / "models" / "lap_joint"
 
 def test_committed_default_model_separates_new_successes_from_failures(tmp_path):
     for policy in ("expert", "failing"):
-        record_demos("lap_joint", policy, tmp_path / policy, episodes=2, seed=5000, env_options={"image_size": 64}, progress=False)
+        record_demos(
+            "lap_joint",
+            policy,
+            tmp_path / policy,
+            episodes=2,
+            seed=5000,
+            env_options={"image_size": 64},
+            progress=False,
+        )
     metrics = evaluate(MODEL, tmp_path / "expert", tmp_path / "report", failures=tmp_path / "failing")
     assert metrics["voc"] > 0.9
     assert metrics["auroc"] == 1.0
@@ -23,7 +31,15 @@ def test_committed_model_ranks_off_demo_states_like_the_distance_reward(tmp_path
     """Off the demos' path (rollouts from the reset distribution, fixed seeds): the reward as used (novelty
     discount on, the default) ranks states with ground truth as docs/results/reward_quality.md reports; Eq. (1)
     alone ranks them the wrong way."""
-    record_demos("lap_joint", "expert", tmp_path / "expert", episodes=1, seed=5000, env_options={"image_size": 64}, progress=False)
+    record_demos(
+        "lap_joint",
+        "expert",
+        tmp_path / "expert",
+        episodes=1,
+        seed=5000,
+        env_options={"image_size": 64},
+        progress=False,
+    )
     used = evaluate(MODEL, tmp_path / "expert", tmp_path / "used", rollouts=2)
     assert used["novelty_weight"] == 2.0 and used["offdemo_n_states"] == 808
     assert used["offdemo_spearman"] >= 0.8 and used["offdemo_far_high"] <= 0.05

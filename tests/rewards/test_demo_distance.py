@@ -93,8 +93,11 @@ def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
         h, recon = model.embed_with_recon_error(pixels=nxt["pixels"], depth=nxt["depth"])
     e = DemoDistance(model.static_encoder, frames_from_anchors(anchors))(pixels=nxt["pixels"], depth=nxt["depth"])
     eq1 = progress(h, anchors["h_0"], anchors["h_g"])
-    expected = (eq1 - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
-                - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_ref"]).clamp_min(0))
+    expected = (
+        eq1
+        - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
+        - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_ref"]).clamp_min(0)
+    )
     torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=1e-4, rtol=1e-4)
     # at p <= 0 the discount is silent, at p = 1 it is the full demo novelty
     err, ref = torch.tensor([4.0, 4.0]), torch.tensor(1.0)
@@ -124,7 +127,10 @@ def test_the_demo_tolerance_tightens_the_near_goal_discount(demo_checkpoint):
     # the demo's own seated frame (distance 0) pays the same; a state beside the demos' frames pays less
     demo_pixels, demo_depth = anchors["demo_pixels"], anchors["demo_depth"]
     shifted = torch.roll(demo_pixels[-1], shifts=2, dims=1)  # the goal image moved by 2 pixels
-    td = TensorDict({"pixels": torch.stack([demo_pixels[-1], shifted]), "depth": demo_depth[-1].expand(2, *demo_depth.shape[1:])}, [2])
+    td = TensorDict(
+        {"pixels": torch.stack([demo_pixels[-1], shifted]), "depth": demo_depth[-1].expand(2, *demo_depth.shape[1:])},
+        [2],
+    )
     p_loose, p_tight = loose.progress_of(td).squeeze(-1), tight.progress_of(td).squeeze(-1)
     torch.testing.assert_close(p_tight[0], p_loose[0])
     assert p_tight[1] < p_loose[1]

@@ -70,7 +70,10 @@ def test_metrics_on_known_columns():
         "progress_raw": np.array([0.0, -0.2, 0.2, 0.5, 0.9, 1.0]),
         "p": np.array([0.9, -0.5, 0.0, 0.4, 0.8, 1.0]),  # one far state (gt 0) with p 0.9
         "distance_reward": gt * 0.5,
-        "d_goal": np.ones(6), "d_start": np.ones(6), "norm": np.ones(6), "recon_error": np.ones(6),
+        "d_goal": np.ones(6),
+        "d_start": np.ones(6),
+        "norm": np.ones(6),
+        "recon_error": np.ones(6),
     }
     m = offdemo_metrics(scores)
     assert m["offdemo_far_high"] == pytest.approx(1 / 3)  # far = gt < 0.3: three states, one with p > 0.5
@@ -112,26 +115,38 @@ def test_checkpoint_carries_the_reference_error_of_its_training_pairs(smoke_chec
 
 def test_transform_applies_the_novelty_discount(smoke_checkpoint):
     model, anchors = load_model(smoke_checkpoint)
-    env = TransformedEnv(make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint))
+    env = TransformedEnv(
+        make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint)
+    )
     assert env.transform.novelty_weight == DEFAULT_NOVELTY_WEIGHT == 2.0  # the default for checkpoints with recon_ref
     assert env.transform.task == "lap_joint"  # read from the TVFS dataset's record in a real checkpoint
     td = env.rollout(4)
     h, err = model.embed_with_recon_error(pixels=td["next", "pixels"], depth=td["next", "depth"])
-    expected = progress(h, anchors["h_0"], anchors["h_g"], recon_error=err, recon_ref=anchors["recon_ref"], novelty_weight=2.0)
+    expected = progress(
+        h, anchors["h_0"], anchors["h_g"], recon_error=err, recon_ref=anchors["recon_ref"], novelty_weight=2.0
+    )
     torch.testing.assert_close(td["next", "reward"][:, 0], expected, rtol=1e-4, atol=1e-5)
-    plain = TransformedEnv(make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint, novelty_weight=0))
+    plain = TransformedEnv(
+        make_env("lap_joint", image_size=64),
+        ProgressRewardTransform.from_checkpoint(smoke_checkpoint, novelty_weight=0),
+    )
     plain.set_seed(0)
     td0 = plain.rollout(4)
     torch.testing.assert_close(
         td0["next", "reward"][:, 0],
         progress(model.embed(pixels=td0["next", "pixels"], depth=td0["next", "depth"]), anchors["h_0"], anchors["h_g"]),
-        rtol=1e-4, atol=1e-5,
+        rtol=1e-4,
+        atol=1e-5,
     )
     # A module without the reconstruction error cannot discount.
     with pytest.raises(ValueError, match="make_novelty_module"):
-        ProgressRewardTransform(make_embedding_module(model), anchors["h_0"], anchors["h_g"], novelty_weight=1.0, recon_ref=0.1)
+        ProgressRewardTransform(
+            make_embedding_module(model), anchors["h_0"], anchors["h_g"], novelty_weight=1.0, recon_ref=0.1
+        )
     with pytest.raises(ValueError, match="novelty_weight must be a finite number >= 0"):
-        ProgressRewardTransform(make_novelty_module(model), anchors["h_0"], anchors["h_g"], novelty_weight=-1.0, recon_ref=0.1)
+        ProgressRewardTransform(
+            make_novelty_module(model), anchors["h_0"], anchors["h_g"], novelty_weight=-1.0, recon_ref=0.1
+        )
 
 
 def test_a_checkpoint_without_reference_refuses_the_discount(smoke_checkpoint, tmp_path):
@@ -173,8 +188,19 @@ def test_bad_rollout_inputs_give_one_line_errors(smoke_checkpoint, lap_joint_dem
     assert not (tmp_path / "r").exists()
     with pytest.raises(ValueError, match="need a task with a reset distribution.*got task 'synthetic'"):
         offdemo_rollouts("synthetic", 1, image_size=64)
-    code = main(["evaluate", "--model", str(smoke_checkpoint), "--demos", str(lap_joint_demos["expert"]),
-                 "--out", str(tmp_path / "c"), "--rollouts", "0"])
+    code = main(
+        [
+            "evaluate",
+            "--model",
+            str(smoke_checkpoint),
+            "--demos",
+            str(lap_joint_demos["expert"]),
+            "--out",
+            str(tmp_path / "c"),
+            "--rollouts",
+            "0",
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert code == 2 and "rollouts must be an integer >= 1" in err and "\n" not in err
     assert not (tmp_path / "c").exists()  # nothing written before the check
@@ -187,10 +213,17 @@ def test_model_of_a_task_without_reset_distribution_is_refused(lap_joint_demos, 
     model = TemporalVariantModel("rgbd", image_size=64)
     (tmp_path / "m").mkdir()
     anchors = compute_anchors(model, load_demos(lap_joint_demos["expert"]))
-    save_checkpoint(tmp_path / "m" / "checkpoint.pt", {
-        "format_version": 1, "step": 0, "config": {"data_meta": {"task": "synthetic"}}, "model_config": model.config,
-        "model": model.state_dict(), "anchors": anchors,
-    })
+    save_checkpoint(
+        tmp_path / "m" / "checkpoint.pt",
+        {
+            "format_version": 1,
+            "step": 0,
+            "config": {"data_meta": {"task": "synthetic"}},
+            "model_config": model.config,
+            "model": model.state_dict(),
+            "anchors": anchors,
+        },
+    )
     demo_dir = lap_joint_demos["expert"]
     meta_task = json.loads(next(demo_dir.glob("demo_*/meta.json")).read_text())["task"]
     assert meta_task == "lap_joint"

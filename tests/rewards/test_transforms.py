@@ -34,7 +34,9 @@ def test_dense_reward_in_single_serial_and_parallel_envs(smoke_checkpoint):
         SerialEnv(2, lap_joint_64),
         ParallelEnv(2, lap_joint_64),
     ):
-        tenv = TransformedEnv(env, Compose(ProgressRewardTransform.from_checkpoint(smoke_checkpoint), StepCounter(), RewardSum()))
+        tenv = TransformedEnv(
+            env, Compose(ProgressRewardTransform.from_checkpoint(smoke_checkpoint), StepCounter(), RewardSum())
+        )
         check_env_specs(tenv, seed=0)
         td = tenv.rollout(3)
         assert td["next", "reward"].shape == (*env.batch_size, 3, 1)
@@ -73,7 +75,9 @@ def test_only_sparse_reads_success_and_none_reads_progress_gt(smoke_checkpoint):
 
 def test_offline_relabelling_matches_online_values(smoke_checkpoint):
     for mode in ("progress", "delta"):
-        env = TransformedEnv(lap_joint_64(), ProgressRewardTransform.from_checkpoint(smoke_checkpoint, mode=mode, scale=2.0))
+        env = TransformedEnv(
+            lap_joint_64(), ProgressRewardTransform.from_checkpoint(smoke_checkpoint, mode=mode, scale=2.0)
+        )
         env.set_seed(1)
         online = env.rollout(6)
         relabelled = env.transform(online.exclude(("next", "reward"), "progress", ("next", "progress")).clone())
@@ -83,7 +87,9 @@ def test_offline_relabelling_matches_online_values(smoke_checkpoint):
     env = TransformedEnv(lap_joint_64(), ProgressRewardTransform.from_checkpoint(smoke_checkpoint, mode="delta"))
     env.set_seed(2)
     td = env.rollout(5)
-    torch.testing.assert_close(td["next", "reward"].sum(), td["next", "progress"][-1, 0] - td["progress"][0, 0], atol=1e-5, rtol=0)
+    torch.testing.assert_close(
+        td["next", "reward"].sum(), td["next", "progress"][-1, 0] - td["progress"][0, 0], atol=1e-5, rtol=0
+    )
 
 
 def test_outside_a_parallel_env_the_batch_is_encoded_in_one_pass(smoke_checkpoint):
@@ -123,7 +129,9 @@ def test_collectors_run_with_each_reward(smoke_checkpoint):
 
 
 def test_bad_input_is_explained(smoke_checkpoint, tmp_path):
-    blind = TransformedEnv(make_env("lap_joint", camera=False), ProgressRewardTransform.from_checkpoint(smoke_checkpoint))
+    blind = TransformedEnv(
+        make_env("lap_joint", camera=False), ProgressRewardTransform.from_checkpoint(smoke_checkpoint)
+    )
     with pytest.raises(ValueError, match=r"reads \['pixels', 'depth'\].*observation keys are .*force_torque"):
         blind.observation_spec  # noqa: B018 - building the spec runs the check
     model = TemporalVariantModel("rgb", image_size=64)
@@ -131,7 +139,9 @@ def test_bad_input_is_explained(smoke_checkpoint, tmp_path):
     with pytest.raises(ValueError, match="anchors coincide"):
         ProgressRewardTransform(make_embedding_module(model), same, same)
     with pytest.raises(ValueError, match="trained on task 'door'"):
-        TransformedEnv(lap_joint_64(), ProgressRewardTransform(make_embedding_module(model), torch.zeros(64), same, task="door"))
+        TransformedEnv(
+            lap_joint_64(), ProgressRewardTransform(make_embedding_module(model), torch.zeros(64), same, task="door")
+        )
     with pytest.raises(FileNotFoundError, match="tvr-rl train"):
         make_reward_transform("dense", reward_model=tmp_path / "nothing")
     with pytest.raises(ValueError, match="valid rewards"):

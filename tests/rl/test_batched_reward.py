@@ -41,8 +41,15 @@ def _collect(env_fn, batches=2, postproc=None):
 @pytest.mark.parametrize("mode", ["progress", "delta"])
 def test_batched_reward_equals_the_per_step_transform_across_episode_ends(smoke_checkpoint, mode):
     online = _collect(partial(_step_env, smoke_checkpoint, mode))
-    batched_env = partial(make_environment, "lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched",
-                          horizon=HORIZON, seed=7)
+    batched_env = partial(
+        make_environment,
+        "lap_joint",
+        "dense",
+        reward_model=smoke_checkpoint,
+        reward_mode="batched",
+        horizon=HORIZON,
+        seed=7,
+    )
     labeller = BatchedReward(ProgressRewardTransform.from_checkpoint(smoke_checkpoint, mode=mode))
     offline = _collect(batched_env, postproc=labeller)
     assert int(online["next", "done"].sum()) == 4  # episode ends inside batches, and resets after them
@@ -56,7 +63,9 @@ def test_batched_reward_equals_the_per_step_transform_across_episode_ends(smoke_
 
 def test_relabelling_in_a_replay_buffer_keeps_the_envs_own_reward(smoke_checkpoint):
     # Stored transitions carry a training reward (distance) and the env's own one (success, 0/1).
-    env = TransformedEnv(make_env("lap_joint", image_size=64, horizon=HORIZON, sim_state=False), DistanceRewardTransform())
+    env = TransformedEnv(
+        make_env("lap_joint", image_size=64, horizon=HORIZON, sim_state=False), DistanceRewardTransform()
+    )
     env.set_seed(3)
     data = env.rollout(8, break_when_any_done=False)
     assert (data["next", "reward"] < 0).all() and set(data["next", "env_reward"].unique().tolist()) <= {0.0, 1.0}

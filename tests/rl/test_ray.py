@@ -108,7 +108,9 @@ def test_ray_actors_act_with_the_learners_current_weights(ray_cluster, monkeypat
     env.close()
     with pytest.raises(ValueError, match="frames_per_batch=25 must be a multiple of collector.num_workers=2"):
         make_collector(env_fn, actor, frames_per_batch=25, total_frames=50, backend="ray", num_workers=2)
-    collector = make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray", num_workers=2, seed=0)
+    collector = make_collector(
+        env_fn, actor, frames_per_batch=20, total_frames=40, backend="ray", num_workers=2, seed=0
+    )
     try:
         batches = iter(collector)
         first = next(batches)
@@ -175,7 +177,9 @@ def test_sac_on_ray_resumes_and_tracks_single(tmp_path, ray_cluster):
     # per step spreads by 0.10-0.17 per row and ray - single stayed within 0.30.
     for a, b in zip(_numbers(ray_run["eval"], "return"), _numbers(single_run["eval"], "return"), strict=True):
         assert abs(a - b) < 20, (a, b)
-    for a, b in zip(_numbers(ray_run["train"], "reward_mean"), _numbers(single_run["train"], "reward_mean"), strict=True):
+    for a, b in zip(
+        _numbers(ray_run["train"], "reward_mean"), _numbers(single_run["train"], "reward_mean"), strict=True
+    ):
         assert abs(a - b) < 0.45, (a, b)
     for row in ray_run["eval"]:
         assert 0.0 <= float(row["progress_gt_final"]) <= 1.0 and float(row["episode_length"]) == 50.0
@@ -191,7 +195,13 @@ def test_a_sweep_on_ray_writes_its_runs_as_joblib_does(tmp_path, ray_cluster):
     assert (runs / "smoke" / "multirun.yaml").is_file()  # Hydra's sweep record, as with any launcher
     for reward in ("distance", "sparse"):
         run_dir = runs / "smoke" / "lap_joint" / reward / "seed_0"
-        assert sorted(p.name for p in run_dir.iterdir()) == ["checkpoints", "config.yaml", "hydra", "meta.json", "metrics"]
+        assert sorted(p.name for p in run_dir.iterdir()) == [
+            "checkpoints",
+            "config.yaml",
+            "hydra",
+            "meta.json",
+            "metrics",
+        ]
         assert sorted(p.name for p in (run_dir / "hydra").iterdir()) == [".hydra", "sac.log"]  # Hydra's job dir
         assert f"reward={reward}" in (run_dir / "hydra" / ".hydra" / "overrides.yaml").read_text()
         assert _numbers(read_rows(run_dir / "metrics" / "eval.csv"), "env_steps") == [0, 100]

@@ -35,12 +35,16 @@ def test_open_run_writes_the_config_and_refuses_a_changed_one(tmp_path):
     run = tmp_path / "run"
     start = open_run(run, CONFIG, resume=True, resumable=RESUMABLE, total_frames=400)
     assert start.checkpoint is None and not start.complete
-    assert (run / "config.yaml").is_file() and json.loads((run / "meta.json").read_text())["launches"][0]["resumed_from"] is None
+    assert (run / "config.yaml").is_file() and json.loads((run / "meta.json").read_text())["launches"][0][
+        "resumed_from"
+    ] is None
     # extending the run and switching the logger are allowed; another learning rate is not
     extended = {**CONFIG, "collector": {"total_frames": 800}, "logger": "wandb"}
     assert open_run(run, extended, resume=True, resumable=RESUMABLE, total_frames=800).checkpoint is None
     with pytest.raises(ValueError, match=r"other values of \['optim.lr'\]; rerun with the same values"):
-        open_run(run, {**CONFIG, "optim": {"lr": 1.0, "tau": 0.005}}, resume=True, resumable=RESUMABLE, total_frames=400)
+        open_run(
+            run, {**CONFIG, "optim": {"lr": 1.0, "tau": 0.005}}, resume=True, resumable=RESUMABLE, total_frames=400
+        )
     with pytest.raises(FileExistsError, match="pass resume=true"):
         open_run(run, CONFIG, resume=False, resumable=RESUMABLE, total_frames=400)
 
@@ -65,7 +69,10 @@ def test_counters_round_trip_through_a_checkpoint_and_the_log_is_cut(tmp_path, c
     start = open_run(run, CONFIG, resume=True, resumable=RESUMABLE, total_frames=400)
     net = torch.nn.Linear(2, 2)
     logger = MetricLogger(run, {"eval": ["env_steps", "success_rate"]})
-    assert restore_run(start.checkpoint, logger, modules={"loss": net}, optimizers={}, replay_buffer=None) == LoopCounters()
+    assert (
+        restore_run(start.checkpoint, logger, modules={"loss": net}, optimizers={}, replay_buffer=None)
+        == LoopCounters()
+    )
     for steps in (100, 200, 300):
         logger.log("eval", {"env_steps": steps, "success_rate": 0.5})
     counters = LoopCounters(env_steps=200, updates=150, episodes=4, last_eval=200, last_log=200, last_checkpoint=200,
@@ -100,7 +107,9 @@ def test_training_window_means_over_updates_and_env_steps():
     window = TrainingWindow()
     assert window.row()["reward_mean"] is None and "loss_actor" not in window.row()
     for value in (1.0, 3.0):
-        window.add_update({k: torch.tensor(value) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")})
+        window.add_update(
+            {k: torch.tensor(value) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")}
+        )
     done = torch.tensor([[False], [True], [False], [True]])
     batch = TensorDict(
         {

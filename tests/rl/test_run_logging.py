@@ -69,8 +69,16 @@ def test_wandb_mirror_offline_without_a_key(tmp_path, monkeypatch):
 
 def test_wandb_missing_is_a_one_line_error(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "wandb", None)  # as if not installed
-    with pytest.raises(ImportError, match=r'^logger=wandb needs wandb, which is not installed; pip install -e "\.\[wandb\]" \(or use logger=csv\)$'):
-        MetricLogger(tmp_path, {"eval": ["env_steps"]}, backend="wandb", wandb_options={"project": "p", "name": "n", "config": {}})
+    with pytest.raises(
+        ImportError,
+        match=r'^logger=wandb needs wandb, which is not installed; pip install -e "\.\[wandb\]" \(or use logger=csv\)$',
+    ):
+        MetricLogger(
+            tmp_path,
+            {"eval": ["env_steps"]},
+            backend="wandb",
+            wandb_options={"project": "p", "name": "n", "config": {}},
+        )
 
 
 def test_tensorboard_missing_is_a_clear_error(tmp_path):

@@ -83,8 +83,15 @@ def test_the_same_seed_gives_the_same_run(tmp_path):
         result = run_recipe("preset=smoke", "reward=distance", f"runs_dir={tmp_path / name}", cwd=tmp_path)
         assert result.returncode == 0, result.stderr[-3000:]
         metrics = tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0" / "metrics"
-        runs.append({f: [{k: v for k, v in row.items() if not k.startswith("time") and k not in ("fps", "updates_per_s")}
-                         for row in read_rows(metrics / f)] for f in ("train.csv", "eval.csv")})
+        runs.append(
+            {
+                f: [
+                    {k: v for k, v in row.items() if not k.startswith("time") and k not in ("fps", "updates_per_s")}
+                    for row in read_rows(metrics / f)
+                ]
+                for f in ("train.csv", "eval.csv")
+            }
+        )
     assert runs[0] == runs[1]  # every loss, reward and evaluation number, row by row
 
 

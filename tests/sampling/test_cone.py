@@ -188,9 +188,15 @@ def reference_cone_perturb(action, theta, generator, *, dims=None, norm="preserv
             if len(group) == 1:
                 direction = c * u
             else:
-                v = _unit_orthogonal_alone(torch.where(zero.unsqueeze(-1), torch.ones_like(u) / len(group) ** 0.5, u), generator)
+                v = _unit_orthogonal_alone(
+                    torch.where(zero.unsqueeze(-1), torch.ones_like(u) / len(group) ** 0.5, u), generator
+                )
                 direction = c * u + torch.sqrt((1.0 - c * c).clamp(min=0.0)) * v
-            radius = r if norm == "preserve" else r * (lo + (hi - lo) * torch.rand(r.shape, generator=generator, dtype=torch.float64))
+            radius = (
+                r
+                if norm == "preserve"
+                else r * (lo + (hi - lo) * torch.rand(r.shape, generator=generator, dtype=torch.float64))
+            )
             cand = _fit_in_box(radius * direction, a, g_low, g_high, origin_inside).clamp(g_low, g_high)
             ok = _cosine(cand, a) >= torch.cos(theta_t) - _COS_TOL
             result = torch.where((todo & ok).unsqueeze(-1), cand, result)
@@ -221,7 +227,9 @@ def test_branches_drawn_together_equal_branches_drawn_alone(dims, norm, low, hig
     opts = {"dims": dims, "norm": norm, "low": low, "high": high}
     together, cos = cone_perturb(actions, theta, [torch.Generator().manual_seed(100 + b) for b in range(6)], **opts)
     for b in range(6):
-        expected, expected_cos = reference_cone_perturb(actions[b], theta[b], torch.Generator().manual_seed(100 + b), **opts)
+        expected, expected_cos = reference_cone_perturb(
+            actions[b], theta[b], torch.Generator().manual_seed(100 + b), **opts
+        )
         assert torch.equal(together[b], expected) and torch.equal(cos[b], expected_cos)
         alone, alone_cos = cone_perturb(actions[b], theta[b], torch.Generator().manual_seed(100 + b), **opts)
         assert torch.equal(alone, expected) and torch.equal(alone_cos, expected_cos)

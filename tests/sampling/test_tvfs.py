@@ -168,8 +168,9 @@ def test_same_dataset_after_any_history_in_contact(tmp_path, monkeypatch):
     after the first seed state differed from 1 worker (10 rows, F/T off by up to 54 N). Restores now clear them."""
     from tvr_rl.demos.collect import record_demos
 
-    record_demos("lap_joint", "expert", tmp_path / "demos", episodes=2, seed=0, env_options={"camera": False},
-                 progress=False)
+    record_demos(
+        "lap_joint", "expert", tmp_path / "demos", episodes=2, seed=0, env_options={"camera": False}, progress=False
+    )
     opts = {"interval": 5, "progress": False}
     one = sample(tmp_path / "demos", tmp_path / "w1", **opts, workers=1)
     two = sample(tmp_path / "demos", tmp_path / "w2", **opts, workers=2)
@@ -238,7 +239,10 @@ def test_loader_shuffles_batches_from_the_memmap(dataset):
         ({"theta_max": 4.0}, "theta_max must be an angle in radians in \\(0, pi\\], got 4.0"),
         ({"theta_min": 0.0}, "theta_min must be an angle in radians in \\(0, pi\\], got 0.0"),
         ({"kernel": "cubic"}, "unknown kernel 'cubic'"),
-        ({"start_method": "thread"}, "start_method must be one of \\['auto', 'fork', 'forkserver', 'spawn'\\], got 'thread'"),
+        (
+            {"start_method": "thread"},
+            "start_method must be one of \\['auto', 'fork', 'forkserver', 'spawn'\\], got 'thread'",
+        ),
         ({"task": "door"}, "holds 'lap_joint' demos but task='door'"),
         ({"steps_per_branch": 25}, "demo_0001.*shorter than steps_per_branch=25"),
     ],

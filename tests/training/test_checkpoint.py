@@ -18,8 +18,27 @@ COMMITTED = Path(__file__).parents[2] / "docs" / "results" / "models" / "lap_joi
 
 def test_a_fresh_tvr_rl_train_checkpoint_loads_with_plain_weights_only(lap_joint_pairs, lap_joint_demos, tmp_path):
     out = tmp_path / "model"
-    assert main(["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out", str(out),
-                 "--preset", "smoke", "--iterations", "2", "--batch-size", "4", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(lap_joint_pairs),
+                "--demos",
+                str(lap_joint_demos["expert"]),
+                "--out",
+                str(out),
+                "--preset",
+                "smoke",
+                "--iterations",
+                "2",
+                "--batch-size",
+                "4",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     ckpt = torch.load(out / "checkpoint.pt", weights_only=True)  # no allowlist: tensors, numbers, strings, lists, dicts
     assert ckpt["step"] == 2 and set(ckpt["anchors"]) >= {"h_0", "h_g", "recon_ref"}
     name, key, *_ = ckpt["rng"]["numpy"]
@@ -54,6 +73,8 @@ def test_the_committed_model_of_the_older_layout_loads_with_the_same_anchors():
 
 def test_a_checkpoint_with_other_objects_is_a_one_line_error(tmp_path):
     path = save_checkpoint(tmp_path / "checkpoint.pt", {"format_version": 1, "config": {"data_dir": pathlib.Path("d")}})
-    with pytest.raises(ValueError, match=r"refuses \(GLOBAL pathlib.PosixPath\); a tvr_rl checkpoint holds tensors") as err:
+    with pytest.raises(
+        ValueError, match=r"refuses \(GLOBAL pathlib.PosixPath\); a tvr_rl checkpoint holds tensors"
+    ) as err:
         load_checkpoint(path)
     assert "\n" not in str(err.value)

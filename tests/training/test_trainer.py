@@ -141,8 +141,16 @@ def test_missing_dataset_says_how_to_make_one(tmp_path, demos) -> None:
 def test_loss_decreases_on_real_tvfs_pairs(tmp_path, lap_joint_pairs, lap_joint_demos) -> None:
     losses = []
     train(
-        lap_joint_pairs, lap_joint_demos["expert"], tmp_path / "run", preset="smoke", iterations=40, batch_size=8,
-        log_every=1, eval_every=40, checkpoint_every=40, progress=False,
+        lap_joint_pairs,
+        lap_joint_demos["expert"],
+        tmp_path / "run",
+        preset="smoke",
+        iterations=40,
+        batch_size=8,
+        log_every=1,
+        eval_every=40,
+        checkpoint_every=40,
+        progress=False,
         on_step=lambda step, metrics: losses.append(metrics["loss"]),
     )
     assert len(losses) == 40

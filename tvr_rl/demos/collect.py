@@ -62,7 +62,9 @@ def record_demos(
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not (isinstance(settle_steps, int) and settle_steps >= 0):
-        raise ValueError(f"settle_steps must be an integer >= 0 (steps recorded after the first success), got {settle_steps!r}")
+        raise ValueError(
+            f"settle_steps must be an integer >= 0 (steps recorded after the first success), got {settle_steps!r}"
+        )
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file; pass a folder (or a new path) for the demos")

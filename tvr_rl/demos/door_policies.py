@@ -174,8 +174,13 @@ class ScriptedDoorPolicy:
         # Opening direction: the one that moves the handle out of the door plane, towards the robot.
         hinge_sign = 1.0 if np.dot(np.cross(hinge_axis, handle - hinge_anchor), normal) > 0 else -1.0
         return {
-            "grasp": grasp, "rot": best[1], "normal": normal, "latch_anchor": latch_anchor,
-            "latch_axis": latch_sign * latch_axis, "hinge_anchor": hinge_anchor, "hinge_axis": hinge_sign * hinge_axis,
+            "grasp": grasp,
+            "rot": best[1],
+            "normal": normal,
+            "latch_anchor": latch_anchor,
+            "latch_axis": latch_sign * latch_axis,
+            "hinge_anchor": hinge_anchor,
+            "hinge_axis": hinge_sign * hinge_axis,
         }
 
     def _target(self, theta: float, phi: float) -> tuple[np.ndarray, np.ndarray]:

@@ -40,7 +40,9 @@ try:
     import h5py
     import mujoco
 except ModuleNotFoundError as err:  # the [door] extra
-    raise missing_extra(err.name, "door", "robosuite's demo.hdf5 import and export (tvr_rl.demos.robosuite_hdf5)") from None
+    raise missing_extra(
+        err.name, "door", "robosuite's demo.hdf5 import and export (tvr_rl.demos.robosuite_hdf5)"
+    ) from None
 
 DOOR_ROOT_BODY = "Door_main"
 POLICY_NAME = "robosuite_hdf5"
@@ -95,8 +97,10 @@ def _read_robosuite(hdf5_path: Path) -> list[dict]:
         raise ValueError(f"{hdf5_path} is not an hdf5 file ({err})") from err
     with f:
         if "data" not in f:
-            raise ValueError(f"{hdf5_path} has no 'data' group; expected robosuite's demo.hdf5 layout "
-                             "(data/demo_<i>/{{states, actions}})")
+            raise ValueError(
+                f"{hdf5_path} has no 'data' group; expected robosuite's demo.hdf5 layout "
+                "(data/demo_<i>/{{states, actions}})"
+            )
         data = f["data"]
         env_name = data.attrs.get("env")
         if env_name is None:
@@ -129,16 +133,27 @@ def _read_robosuite(hdf5_path: Path) -> list[dict]:
             states = np.asarray(grp["states"], dtype=np.float64)
             actions = np.asarray(grp["actions"], dtype=np.float64)
             if states.ndim != 2 or actions.ndim != 2 or actions.shape[1] != 7 or len(states) != len(actions):
-                raise ValueError(f"{where}: expected states (T, D) and actions (T, 7) of one length T, got "
-                                 f"{states.shape} and {actions.shape}")
+                raise ValueError(
+                    f"{where}: expected states (T, D) and actions (T, 7) of one length T, got "
+                    f"{states.shape} and {actions.shape}"
+                )
             if len(actions) == 0:
                 raise ValueError(f"{where} is empty (0 steps)")
             xml = grp.attrs["model_file"]
             xml = xml.decode() if isinstance(xml, bytes) else str(xml)
             pos, quat = _door_pose(xml, where)
             first_blob = np.asarray(grp["sim_states"][0], dtype=np.uint8) if "sim_states" in grp else None
-            demos.append({"name": name, "where": where, "states": states, "actions": actions,
-                          "door_pos": pos, "door_quat": quat, "first_blob": first_blob})
+            demos.append(
+                {
+                    "name": name,
+                    "where": where,
+                    "states": states,
+                    "actions": actions,
+                    "door_pos": pos,
+                    "door_quat": quat,
+                    "first_blob": first_blob,
+                }
+            )
     return demos
 
 
@@ -176,8 +191,10 @@ def import_robosuite(
     try:
         for demo, path in zip(demos, paths, strict=True):
             if demo["states"].shape[1] != nq_nv:
-                raise ValueError(f"{demo['where']}: states have {demo['states'].shape[1]} columns, the Door model "
-                                 f"has 1 + nq + nv = {nq_nv}; was it recorded with another robot or gripper?")
+                raise ValueError(
+                    f"{demo['where']}: states have {demo['states'].shape[1]} columns, the Door model "
+                    f"has 1 + nq + nv = {nq_nv}; was it recorded with another robot or gripper?"
+                )
             steps = len(demo["actions"])
             env.sim.set_horizon(steps)
             if demo["first_blob"] is not None:  # written by export_robosuite: restore our exact first state
@@ -190,9 +207,15 @@ def import_robosuite(
             rollout = env.rollout(steps, replay, auto_reset=False, tensordict=td, break_when_any_done=False).clone()
             if path.exists():
                 shutil.rmtree(path)
-            meta = {"task": "door", "env_options": env.options, "seed": None, "policy": POLICY_NAME,
-                    "source": str(hdf5_path), "source_demo": demo["name"],
-                    "replay_max_state_error": replay.max_state_error}
+            meta = {
+                "task": "door",
+                "env_options": env.options,
+                "seed": None,
+                "policy": POLICY_NAME,
+                "source": str(hdf5_path),
+                "source_demo": demo["name"],
+                "replay_max_state_error": replay.max_state_error,
+            }
             written.append(save_demo(rollout, path, metadata=meta))
     finally:
         env.close()
@@ -238,10 +261,13 @@ def export_robosuite(demos_dir: str | os.PathLike, hdf5_path: str | os.PathLike)
             data.attrs["time"] = f"{now.hour}:{now.minute}:{now.second}"
             data.attrs["repository_version"] = robosuite.__version__
             data.attrs["env"] = "Door"
-            data.attrs["env_info"] = json.dumps({
-                "env_name": "Door", "robots": "Panda",
-                "controller_configs": load_composite_controller_config(controller="BASIC", robot="Panda"),
-            })
+            data.attrs["env_info"] = json.dumps(
+                {
+                    "env_name": "Door",
+                    "robots": "Panda",
+                    "controller_configs": load_composite_controller_config(controller="BASIC", robot="Panda"),
+                }
+            )
         os.replace(tmp, hdf5_path)
     finally:
         sim.close()

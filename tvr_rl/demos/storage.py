@@ -92,9 +92,7 @@ def load_demo_meta(path: str | os.PathLike) -> dict[str, Any]:
     if missing:
         raise ValueError(f"{meta_file} is corrupted: missing fields {missing}")
     if meta["format_version"] != FORMAT_VERSION:
-        raise ValueError(
-            f"{meta_file} has format_version {meta['format_version']}, this tvr_rl reads {FORMAT_VERSION}"
-        )
+        raise ValueError(f"{meta_file} has format_version {meta['format_version']}, this tvr_rl reads {FORMAT_VERSION}")
     return meta
 
 
@@ -179,7 +177,9 @@ def demo_dirs(directory: str | os.PathLike) -> list[Path]:
         return [directory]
     dirs = sorted(p for p in directory.iterdir() if p.is_dir() and p.name.startswith("demo_"))
     if not dirs:
-        raise FileNotFoundError(f"{directory} holds no demos (no demo_*/ subdirectories); record some with `tvr-rl demo`")
+        raise FileNotFoundError(
+            f"{directory} holds no demos (no demo_*/ subdirectories); record some with `tvr-rl demo`"
+        )
     return dirs
 
 
@@ -191,4 +191,3 @@ def load_demos(directory: str | os.PathLike) -> list[TensorDict]:
 def load_demos_with_meta(directory: str | os.PathLike) -> list[tuple[TensorDict, dict[str, Any]]]:
     """Every demo under ``directory`` with its metadata."""
     return [(load_demo(p), load_demo_meta(p)) for p in demo_dirs(directory)]
-

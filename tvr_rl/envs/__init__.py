@@ -110,8 +110,10 @@ def register_task(
             raise ValueError(f"env of task {name!r} must be 'module:Class' or a class, got {env!r}")
     else:
         _check_class(name, env)
-    if isinstance(distance_gamma, bool) or not isinstance(distance_gamma, int | float) or not (
-        math.isfinite(distance_gamma) and distance_gamma > 0
+    if (
+        isinstance(distance_gamma, bool)
+        or not isinstance(distance_gamma, int | float)
+        or not (math.isfinite(distance_gamma) and distance_gamma > 0)
     ):
         raise ValueError(
             f"distance_gamma of task {name!r} must be a finite number > 0, got {distance_gamma!r}; "

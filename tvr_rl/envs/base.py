@@ -202,7 +202,9 @@ class SimGymEnv(gym.Env):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         key_specs = sim.key_specs()
         if render_mode == "rgb_array" and "pixels" not in key_specs:
-            raise ValueError(f"render_mode='rgb_array' renders the camera's pixels, but this {sim.task} env has no camera (camera=False)")
+            raise ValueError(
+                f"render_mode='rgb_array' renders the camera's pixels, but this {sim.task} env has no camera (camera=False)"
+            )
         self.sim = sim
         self.render_mode = render_mode
         self.privileged = bool(privileged)

@@ -64,8 +64,16 @@ SUCCESS_HINGE = 0.3  # rad, robosuite's Door._check_success
 CONTROL_FREQ = 20
 # The low-dimensional ``observation`` vector, in order: (name, size).
 OBSERVATION_LAYOUT: tuple[tuple[str, int], ...] = (
-    ("joint_pos", 7), ("joint_vel", 7), ("eef_pos", 3), ("eef_quat_xyzw", 4), ("gripper_qpos", 2),
-    ("gripper_qvel", 2), ("handle_pos", 3), ("handle_to_eef", 3), ("door_pos", 3), ("hinge_qpos", 1),
+    ("joint_pos", 7),
+    ("joint_vel", 7),
+    ("eef_pos", 3),
+    ("eef_quat_xyzw", 4),
+    ("gripper_qpos", 2),
+    ("gripper_qvel", 2),
+    ("handle_pos", 3),
+    ("handle_to_eef", 3),
+    ("door_pos", 3),
+    ("hinge_qpos", 1),
     ("handle_qpos", 1),
 )
 OBSERVATION_DIM = sum(n for _, n in OBSERVATION_LAYOUT)
@@ -130,8 +138,11 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self.reflections = bool(reflections)
         self.camera_quality = str(camera_quality)
         self.options: dict[str, Any] = {
-            "image_size": self.image_size, "camera": self.camera, "horizon": self.horizon,
-            "terminate_on_success": self.terminate_on_success, "reflections": self.reflections,
+            "image_size": self.image_size,
+            "camera": self.camera,
+            "horizon": self.horizon,
+            "terminate_on_success": self.terminate_on_success,
+            "reflections": self.reflections,
             "camera_quality": self.camera_quality,
         }
         # The first model is only there to be saved and reloaded (below), so it gets no render context
@@ -412,8 +423,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
 
     def _copy_raw(self, row: np.ndarray) -> None:
         d = self.data
-        row[0:3] = d.sensordata[self._f_adr:self._f_adr + 3]
-        row[3:6] = d.sensordata[self._t_adr:self._t_adr + 3]
+        row[0:3] = d.sensordata[self._f_adr : self._f_adr + 3]
+        row[3:6] = d.sensordata[self._t_adr : self._t_adr + 3]
         row[6:15] = d.site_xmat[self._ft_site]
         row[15:18] = d.subtree_com[self._ft_body]
         row[18:21] = d.site_xpos[self._ft_site]
@@ -437,19 +448,36 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._eef_site, self._vel, 0)
         hinge = d.qpos[self._hinge_adr]
         handle_q = d.qpos[self._handle_adr]
-        obs_vec = np.concatenate([
-            d.qpos[self._arm_qpos], d.qvel[self._arm_qvel], eef, quat_wxyz[[1, 2, 3, 0]], d.qpos[self._grip_qpos],
-            d.qvel[self._grip_qvel], handle, handle - eef, d.xpos[self._door_body], [hinge], [handle_q],
-        ])
+        obs_vec = np.concatenate(
+            [
+                d.qpos[self._arm_qpos],
+                d.qvel[self._arm_qvel],
+                eef,
+                quat_wxyz[[1, 2, 3, 0]],
+                d.qpos[self._grip_qpos],
+                d.qvel[self._grip_qvel],
+                handle,
+                handle - eef,
+                d.xpos[self._door_body],
+                [hinge],
+                [handle_q],
+            ]
+        )
         state = DoorState(
-            mode=self._mode, episode_step=self._episode_step, rs_timestep=self.env.timestep,
-            rs_cur_time=self.env.cur_time, rs_done=self.env.done, door_pos=m.body_pos[self._door_root],
+            mode=self._mode,
+            episode_step=self._episode_step,
+            rs_timestep=self.env.timestep,
+            rs_cur_time=self.env.cur_time,
+            rs_done=self.env.done,
+            door_pos=m.body_pos[self._door_root],
             door_quat=m.body_quat[self._door_root],
             grip=np.broadcast_to(np.asarray(self.gripper.current_action, dtype=np.float64), (self._n_grip,)),
             nullspace=np.asarray(self.arm_controller.initial_joint, dtype=np.float64),
             stale_cache=self._cache_qpos is not None,
             cache_qpos=self._cache_qpos if self._cache_qpos is not None else np.zeros(m.nq),
-            ft=self._ft, pre=self._pre, inputs=self._inputs,
+            ft=self._ft,
+            pre=self._pre,
+            inputs=self._inputs,
         )
         f32 = np.float32
         obs = {
@@ -513,7 +541,11 @@ class DoorEnv(SimEnv):
         device=None,
     ):
         sim = DoorSim(
-            image_size=image_size, camera=camera, horizon=horizon, terminate_on_success=terminate_on_success,
-            reflections=reflections, camera_quality=camera_quality,
+            image_size=image_size,
+            camera=camera,
+            horizon=horizon,
+            terminate_on_success=terminate_on_success,
+            reflections=reflections,
+            camera_quality=camera_quality,
         )
         super().__init__(sim, seed=seed, device=device)

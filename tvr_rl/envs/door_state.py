@@ -58,8 +58,9 @@ _HEADER = 13
 
 _S = mujoco.mjtState
 # What mj_step2 of the last substep starts from (its own results overwrite these)...
-PRE_SPEC = int(_S.mjSTATE_TIME | _S.mjSTATE_QPOS | _S.mjSTATE_QVEL | _S.mjSTATE_ACT | _S.mjSTATE_WARMSTART
-               | _S.mjSTATE_PLUGIN)
+PRE_SPEC = int(
+    _S.mjSTATE_TIME | _S.mjSTATE_QPOS | _S.mjSTATE_QVEL | _S.mjSTATE_ACT | _S.mjSTATE_WARMSTART | _S.mjSTATE_PLUGIN
+)
 # ...and what the controller and user write before it (mj_step leaves these untouched).
 INPUT_SPEC = int(_S.mjSTATE_INTEGRATION) & ~PRE_SPEC
 
@@ -96,8 +97,9 @@ class DoorStateLayout:
 
     @classmethod
     def for_model(cls, model: mujoco.MjModel, n_grip: int, n_arm: int) -> DoorStateLayout:
-        return cls(mujoco.mj_stateSize(model, PRE_SPEC), mujoco.mj_stateSize(model, INPUT_SPEC), n_grip, n_arm,
-                   model.nq)
+        return cls(
+            mujoco.mj_stateSize(model, PRE_SPEC), mujoco.mj_stateSize(model, INPUT_SPEC), n_grip, n_arm, model.nq
+        )
 
     @property
     def _sizes(self) -> tuple[int, int, int, int, int]:
@@ -113,12 +115,30 @@ class DoorStateLayout:
 
     def pack(self, state: DoorState) -> np.ndarray:
         """Encode ``state`` as a flat ``uint8`` array of ``n_bytes``."""
-        header = [MAGIC, VERSION, *self._sizes, state.mode, state.episode_step, state.rs_timestep,
-                  state.rs_cur_time, float(state.rs_done), float(state.stale_cache)]
-        flat = np.concatenate([
-            np.asarray(header, dtype=np.float64), state.door_pos, state.door_quat, state.grip, state.nullspace,
-            state.cache_qpos, state.ft.reshape(-1), state.pre, state.inputs,
-        ]).astype(np.float64, copy=False)
+        header = [
+            MAGIC,
+            VERSION,
+            *self._sizes,
+            state.mode,
+            state.episode_step,
+            state.rs_timestep,
+            state.rs_cur_time,
+            float(state.rs_done),
+            float(state.stale_cache),
+        ]
+        flat = np.concatenate(
+            [
+                np.asarray(header, dtype=np.float64),
+                state.door_pos,
+                state.door_quat,
+                state.grip,
+                state.nullspace,
+                state.cache_qpos,
+                state.ft.reshape(-1),
+                state.pre,
+                state.inputs,
+            ]
+        ).astype(np.float64, copy=False)
         return flat.view(np.uint8).copy()
 
     def unpack(self, blob: np.ndarray) -> DoorState:
@@ -143,20 +163,30 @@ class DoorStateLayout:
         i = _HEADER
         parts = []
         for n in (3, 4, self.n_grip, self.n_arm, self.n_q, WINDOW * 6, self.n_pre, self.n_inputs):
-            parts.append(flat[i:i + n].copy())
+            parts.append(flat[i : i + n].copy())
             i += n
         door_pos, door_quat, grip, nullspace, cache_qpos, ft, pre, inputs = parts
         return DoorState(
-            mode=int(flat[7]), episode_step=int(flat[8]), rs_timestep=int(flat[9]), rs_cur_time=float(flat[10]),
-            rs_done=bool(flat[11]), stale_cache=bool(flat[12]), cache_qpos=cache_qpos, door_pos=door_pos,
-            door_quat=door_quat, grip=grip, nullspace=nullspace,
-            ft=ft.reshape(WINDOW, 6), pre=pre, inputs=inputs,
+            mode=int(flat[7]),
+            episode_step=int(flat[8]),
+            rs_timestep=int(flat[9]),
+            rs_cur_time=float(flat[10]),
+            rs_done=bool(flat[11]),
+            stale_cache=bool(flat[12]),
+            cache_qpos=cache_qpos,
+            door_pos=door_pos,
+            door_quat=door_quat,
+            grip=grip,
+            nullspace=nullspace,
+            ft=ft.reshape(WINDOW, 6),
+            pre=pre,
+            inputs=inputs,
         )
 
 
 def qpos_qvel_time(model: mujoco.MjModel, pre: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Split a ``PRE_SPEC`` state into (time, qpos, qvel) — the parts robosuite's flat states hold."""
-    return float(pre[0]), pre[1:1 + model.nq].copy(), pre[1 + model.nq:1 + model.nq + model.nv].copy()
+    return float(pre[0]), pre[1 : 1 + model.nq].copy(), pre[1 + model.nq : 1 + model.nq + model.nv].copy()
 
 
 def compensate_ft(raw: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -173,9 +203,14 @@ def compensate_ft(raw: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """
     rot_t = raw[:, 6:15].reshape(-1, 3, 3).transpose(0, 2, 1)
     lever = raw[:, 15:18] - raw[:, 18:21]
-    moment = np.stack([lever[:, 1] * weight[2] - lever[:, 2] * weight[1],
-                       lever[:, 2] * weight[0] - lever[:, 0] * weight[2],
-                       lever[:, 0] * weight[1] - lever[:, 1] * weight[0]], axis=-1)
+    moment = np.stack(
+        [
+            lever[:, 1] * weight[2] - lever[:, 2] * weight[1],
+            lever[:, 2] * weight[0] - lever[:, 0] * weight[2],
+            lever[:, 0] * weight[1] - lever[:, 1] * weight[0],
+        ],
+        axis=-1,
+    )
     out = np.empty((len(raw), 6))
     out[:, :3] = raw[:, 0:3] + rot_t @ weight
     out[:, 3:] = raw[:, 3:6] + np.einsum("nij,nj->ni", rot_t, moment)

@@ -138,12 +138,20 @@ class LapJointSim(TaskSim):
         c = self.client
         half = [b[0] for b in boxes]
         offsets = [b[1] for b in boxes]
-        col = p.createCollisionShapeArray([p.GEOM_BOX] * len(boxes), halfExtents=half, collisionFramePositions=offsets, physicsClientId=c)
+        col = p.createCollisionShapeArray(
+            [p.GEOM_BOX] * len(boxes), halfExtents=half, collisionFramePositions=offsets, physicsClientId=c
+        )
         vis = p.createVisualShapeArray(
-            [p.GEOM_BOX] * len(boxes), halfExtents=half, visualFramePositions=offsets, rgbaColors=[color] * len(boxes), physicsClientId=c
+            [p.GEOM_BOX] * len(boxes),
+            halfExtents=half,
+            visualFramePositions=offsets,
+            rgbaColors=[color] * len(boxes),
+            physicsClientId=c,
         )
         body = p.createMultiBody(mass, col, vis, basePosition=position, physicsClientId=c)
-        p.changeDynamics(body, -1, lateralFriction=0.5, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c)
+        p.changeDynamics(
+            body, -1, lateralFriction=0.5, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c
+        )
         return body
 
     def _build_world(self, clearance: float) -> None:
@@ -171,13 +179,25 @@ class LapJointSim(TaskSim):
         ]
         self.beam_a = self._beam(beam_a, 0.0, SEAT.tolist(), [0.75, 0.55, 0.33, 1])
         self.beam_b = self._beam(beam_b, BEAM_B_MASS, (SEAT + [0, 0, 0.1]).tolist(), [0.35, 0.55, 0.8, 1])
-        floor = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.5, 0.5, 0.005], rgbaColor=[0.8, 0.8, 0.8, 1], physicsClientId=c)
-        stand = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.02, 0.02, 0.0375], rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=c)
+        floor = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.5, 0.5, 0.005], rgbaColor=[0.8, 0.8, 0.8, 1], physicsClientId=c
+        )
+        stand = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[0.02, 0.02, 0.0375], rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=c
+        )
         p.createMultiBody(0, -1, floor, basePosition=[0, 0, -0.005], physicsClientId=c)
         for x in (-0.12, 0.12):
             p.createMultiBody(0, -1, stand, basePosition=[x, 0, 0.0375], physicsClientId=c)
         self.constraint = p.createConstraint(
-            self.beam_b, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], (SEAT + [0, 0, 0.1]).tolist(), physicsClientId=c
+            self.beam_b,
+            -1,
+            -1,
+            -1,
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            [0, 0, 0],
+            (SEAT + [0, 0, 0.1]).tolist(),
+            physicsClientId=c,
         )
         p.changeConstraint(self.constraint, maxForce=MAX_FORCE, physicsClientId=c)
         self._fresh_world = p.saveState(physicsClientId=c)
@@ -218,7 +238,9 @@ class LapJointSim(TaskSim):
 
     @staticmethod
     def _seated(dp: np.ndarray, quat: np.ndarray) -> bool:
-        return bool(abs(dp[2]) < SUCCESS_DZ and np.hypot(dp[0], dp[1]) < SUCCESS_LATERAL and abs(yaw_of(quat)) < SUCCESS_YAW)
+        return bool(
+            abs(dp[2]) < SUCCESS_DZ and np.hypot(dp[0], dp[1]) < SUCCESS_LATERAL and abs(yaw_of(quat)) < SUCCESS_YAW
+        )
 
     def is_success(self) -> bool:
         """Seated: |dz| < 2 mm, lateral < 3 mm, |yaw| < 2 degrees."""
@@ -233,8 +255,14 @@ class LapJointSim(TaskSim):
         """RGB ``[H, W, 3]`` uint8 and metric depth ``[H, W, 1]`` float32 from the fixed camera."""
         s = self.image_size
         _, _, rgba, depth, _ = p.getCameraImage(
-            s, s, self._view, self._proj, renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK,
-            shadow=0, physicsClientId=self.client,
+            s,
+            s,
+            self._view,
+            self._proj,
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            shadow=0,
+            physicsClientId=self.client,
         )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(s, s, 4)[..., :3]
         d = np.asarray(depth, dtype=np.float64).reshape(s, s, 1)
@@ -269,8 +297,11 @@ class LapJointSim(TaskSim):
     # ----------------------------------------------------------------------------- dynamics
     def _drive(self) -> None:
         p.changeConstraint(
-            self.constraint, self._target_pos.tolist(), jointChildFrameOrientation=self._target_quat.tolist(),
-            maxForce=MAX_FORCE, physicsClientId=self.client,
+            self.constraint,
+            self._target_pos.tolist(),
+            jointChildFrameOrientation=self._target_quat.tolist(),
+            maxForce=MAX_FORCE,
+            physicsClientId=self.client,
         )
 
     def _substeps(self, n: int) -> None:
@@ -418,7 +449,11 @@ class LapJointEnv(SimEnv):
         device=None,
     ):
         sim = LapJointSim(
-            image_size=image_size, camera=camera, clearance=clearance, horizon=horizon,
-            terminate_on_success=terminate_on_success, sim_state=sim_state,
+            image_size=image_size,
+            camera=camera,
+            clearance=clearance,
+            horizon=horizon,
+            terminate_on_success=terminate_on_success,
+            sim_state=sim_state,
         )
         super().__init__(sim, seed=seed, device=device)

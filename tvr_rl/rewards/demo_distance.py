@@ -86,8 +86,11 @@ class _EmbedAndDemoError(torch.nn.Module):
 
 
 def make_demo_novelty_module(
-    model: torch.nn.Module, frames: dict[str, torch.Tensor], out_keys: tuple[str, ...] | None = None,
-    *, with_recon: bool = False,
+    model: torch.nn.Module,
+    frames: dict[str, torch.Tensor],
+    out_keys: tuple[str, ...] | None = None,
+    *,
+    with_recon: bool = False,
 ) -> TensorDictModule:
     """:math:`h_\\phi` and the demo distance as a ``TensorDictModule``: reads the model's static keys, writes
     ``out_keys`` (``("embedding", "demo_error")``: ``[..., Z]`` and ``[...]``; no decoder, cheaper than the
@@ -126,7 +129,7 @@ def demo_anchors(
 
 def frames_from_anchors(anchors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """The demo frames a checkpoint's anchors carry (``{"pixels": ..., "depth": ...}``, whichever are there)."""
-    return {key[len("demo_"):]: value for key, value in anchors.items() if key in ("demo_pixels", "demo_depth")}
+    return {key[len("demo_") :]: value for key, value in anchors.items() if key in ("demo_pixels", "demo_depth")}
 
 
 def novelty_embedder(model: torch.nn.Module, anchors: dict[str, torch.Tensor], novelty: str = "recon"):

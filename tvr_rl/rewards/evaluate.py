@@ -131,8 +131,11 @@ def _trajectory(
     novelty: str = "recon",
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    p = progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight,
-                            novelty=novelty).double().numpy()
+    p = (
+        progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight, novelty=novelty)
+        .double()
+        .numpy()
+    )
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
@@ -340,8 +343,19 @@ def evaluate(
     if rollouts is not None:
         env_options = loaded[0][2].get("env_options", {})
         metrics.update(
-            _offdemo(net, anchors, task, int(rollouts), rollout_horizon, env_options, distance, novelty_weight, out_dir,
-                     novelty, progress)
+            _offdemo(
+                net,
+                anchors,
+                task,
+                int(rollouts),
+                rollout_horizon,
+                env_options,
+                distance,
+                novelty_weight,
+                out_dir,
+                novelty,
+                progress,
+            )
         )
     metrics.update(
         {
@@ -433,25 +447,48 @@ def _write_figures(trajectories: list[Trajectory], out_dir: Path, label: str) ->
     return {"success_vs_failure": FIGURES[0], "vs_handcrafted": FIGURES[1], "vs_handcrafted_demo": inexpert.name}
 
 
-def _offdemo(net, anchors, task, rollouts, horizon, env_options, distance, novelty_weight, out_dir: Path,
-             novelty: str = "recon", progress: bool = False) -> dict:
+def _offdemo(
+    net,
+    anchors,
+    task,
+    rollouts,
+    horizon,
+    env_options,
+    distance,
+    novelty_weight,
+    out_dir: Path,
+    novelty: str = "recon",
+    progress: bool = False,
+) -> dict:
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
     from tvr_rl.rewards import offdemo
 
     # The task's settings that change what the camera sees or the physics, as the demos were recorded.
     options = {k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections")}
     runs = offdemo.offdemo_rollouts(
-        task, rollouts, image_size=int(net.config["image_size"]), horizon=horizon, env_options=options, progress=progress
+        task,
+        rollouts,
+        image_size=int(net.config["image_size"]),
+        horizon=horizon,
+        env_options=options,
+        progress=progress,
     )
-    scores = offdemo.score_rollouts(net, anchors, runs, distance=distance, novelty_weight=novelty_weight, novelty=novelty)
+    scores = offdemo.score_rollouts(
+        net, anchors, runs, distance=distance, novelty_weight=novelty_weight, novelty=novelty
+    )
     scale = float(latent_distance(anchors["h_0"], anchors["h_g"], distance))
     result = offdemo.offdemo_metrics(scores, scale)
     result.update(
-        offdemo_rollouts=rollouts, offdemo_seeds=[r.seed for r in runs], offdemo_task=task,
-        offdemo_figure="reward_landscape.png", offdemo_csv="offdemo.csv",
+        offdemo_rollouts=rollouts,
+        offdemo_seeds=[r.seed for r in runs],
+        offdemo_task=task,
+        offdemo_figure="reward_landscape.png",
+        offdemo_csv="offdemo.csv",
     )
     offdemo.plot_reward_landscape(
-        scores, out_dir / "reward_landscape.png", title=f"{task}: {len(runs)} off-demo rollouts from the reset distribution",
+        scores,
+        out_dir / "reward_landscape.png",
+        title=f"{task}: {len(runs)} off-demo rollouts from the reset distribution",
         novelty_weight=novelty_weight,
     )
     buf = io.StringIO()

@@ -211,6 +211,4 @@ def progress_along_demo(
     if not novelty_weight:
         return progress(torch.cat(out), h_0, h_g, distance).cpu()  # Eq. (1)
     h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
-    return progress(
-        h, h_0, h_g, distance, recon_error=err, recon_ref=ref, novelty_weight=novelty_weight
-    ).cpu()
+    return progress(h, h_0, h_g, distance, recon_error=err, recon_ref=ref, novelty_weight=novelty_weight).cpu()

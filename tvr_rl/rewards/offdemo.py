@@ -93,7 +93,9 @@ def check_rollout_args(
     if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1):
         raise ValueError(f"the rollout horizon must be an integer >= 1 (steps per rollout), got {horizon!r}")
     if horizon is None and task not in DEFAULT_HORIZON:
-        raise ValueError(f"task {task!r} has no default off-demo rollout horizon; pass one (--rollout-horizon, e.g. 100)")
+        raise ValueError(
+            f"task {task!r} has no default off-demo rollout horizon; pass one (--rollout-horizon, e.g. 100)"
+        )
     bad = [name for name in policies if name not in OFFDEMO_POLICIES]
     if bad or not policies:
         raise ValueError(f"off-demo policies must be among {list(OFFDEMO_POLICIES)}, got {list(policies)}")
@@ -221,8 +223,20 @@ def score_rollouts(
     """
     device = next(model.parameters()).device
     h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
-    names = ("rollout", "policy", "t", "p", "p_eq1", "progress_gt", "progress_raw", "distance_reward", "d_goal",
-             "d_start", "norm", "recon_error")
+    names = (
+        "rollout",
+        "policy",
+        "t",
+        "p",
+        "p_eq1",
+        "progress_gt",
+        "progress_raw",
+        "distance_reward",
+        "d_goal",
+        "d_start",
+        "norm",
+        "recon_error",
+    )
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
     from tvr_rl.rewards.demo_distance import novelty_embedder
 
@@ -233,9 +247,7 @@ def score_rollouts(
         for index, ro in enumerate(rollouts):
             n = len(ro.obs["progress_gt"])
             out = [
-                embed(
-                    **{k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
-                )
+                embed(**{k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys})
                 for i in range(0, n, batch_size)
             ]
             h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
@@ -308,8 +320,11 @@ def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -
         "offdemo_far_high_distance": everything["far_high_distance"],
         "offdemo_n_states": everything["n_states"],
         "offdemo_n_far": everything["n_far"],
-        **{f"offdemo_{key}": everything[key] for key in
-           ("spearman_raw", "spearman_raw_distance", "away_rewarded", "away_rewarded_distance", "n_away") if key in everything},
+        **{
+            f"offdemo_{key}": everything[key]
+            for key in ("spearman_raw", "spearman_raw_distance", "away_rewarded", "away_rewarded_distance", "n_away")
+            if key in everything
+        },
         "offdemo_per_policy": {
             name: block(scores["policy"] == k)
             for k, name in enumerate(OFFDEMO_POLICIES)
@@ -348,16 +363,27 @@ def plot_reward_landscape(scores: dict[str, np.ndarray], path, title: str = "", 
         for k, name in enumerate(OFFDEMO_POLICIES):
             mask = scores["policy"] == k
             if mask.any():
-                ax.scatter(x[mask], np.clip(scores[column][mask], -2.0, 1.5), s=4, alpha=0.35,
-                           color=colours[name], label=name, rasterized=True)
+                ax.scatter(
+                    x[mask],
+                    np.clip(scores[column][mask], -2.0, 1.5),
+                    s=4,
+                    alpha=0.35,
+                    color=colours[name],
+                    label=name,
+                    rasterized=True,
+                )
         ax.axhline(HIGH_P, color="0.6", lw=0.8, ls=":")
         ax.axvline(FAR_PROGRESS, color="0.6", lw=0.8, ls=":")
         ax.axvline(0.0, color="0.6", lw=0.8)
         rho = spearman(scores[column], scores["progress_gt"])
         rho_raw = f", unclipped {spearman(scores[column], raw):+.2f}" if raw is not None else ""
         ax.set_title(f"{label}\nSpearman with ground truth {rho:+.2f}{rho_raw}", fontsize=9)
-        ax.set_xlabel("ground-truth progress, unclipped (< 0: farther than at the start)" if raw is not None
-                      else "ground-truth progress (simulator)", fontsize=8)
+        ax.set_xlabel(
+            "ground-truth progress, unclipped (< 0: farther than at the start)"
+            if raw is not None
+            else "ground-truth progress (simulator)",
+            fontsize=8,
+        )
     axes[0].set_ylim(-2.1, 1.6)
     axes[0].set_ylabel("reward (clipped to [-2, 1.5] for display)")
     axes[0].legend(fontsize=7, loc="lower right", markerscale=3)

@@ -42,8 +42,10 @@ def check_demo_tolerance(demo_tolerance: float | None) -> float:
     if demo_tolerance is None:
         return DEFAULT_DEMO_TOLERANCE
     if not (float(demo_tolerance) > 0 and math.isfinite(float(demo_tolerance))):
-        raise ValueError(f"demo_tolerance must be a finite number > 0 (1: the demo distance is free up to demo_ref, "
-                         f"smaller: a tighter match to the demos' frames), got {demo_tolerance}")
+        raise ValueError(
+            f"demo_tolerance must be a finite number > 0 (1: the demo distance is free up to demo_ref, "
+            f"smaller: a tighter match to the demos' frames), got {demo_tolerance}"
+        )
     return float(demo_tolerance)
 
 
@@ -52,8 +54,10 @@ def check_demo_mode(demo_mode: str | None) -> str:
     if demo_mode is None:
         return "subtract"
     if demo_mode not in DEMO_MODES:
-        raise ValueError(f"demo_mode must be one of {list(DEMO_MODES)} (subtract: p - v * clip(p,0,1) * demo novelty; "
-                         f"scale: Eq. (1) times exp(-v * demo novelty)), got {demo_mode!r}")
+        raise ValueError(
+            f"demo_mode must be one of {list(DEMO_MODES)} (subtract: p - v * clip(p,0,1) * demo novelty; "
+            f"scale: Eq. (1) times exp(-v * demo novelty)), got {demo_mode!r}"
+        )
     return demo_mode
 
 
@@ -66,8 +70,10 @@ def check_novelty_weight(novelty_weight: float) -> float:
 
 def check_novelty(novelty: str) -> str:
     if novelty not in NOVELTIES:
-        raise ValueError(f"novelty must be one of {list(NOVELTIES)} (recon: reconstruction error, demo: distance to "
-                         f"the demo frames), got {novelty!r}")
+        raise ValueError(
+            f"novelty must be one of {list(NOVELTIES)} (recon: reconstruction error, demo: distance to "
+            f"the demo frames), got {novelty!r}"
+        )
     return novelty
 
 
@@ -83,8 +89,11 @@ def resolve_novelty_weight(
     novelty_weight = DEFAULT_WEIGHTS[novelty] if novelty_weight is None else novelty_weight
     novelty_weight = check_novelty_weight(novelty_weight)
     if novelty_weight > 0 and not has_ref:
-        fix = ("add it with tvr_rl.rewards.demo_distance.demo_anchors or retrain with `tvr-rl train`" if novelty == "demo"
-               else "retrain it with `tvr-rl train`")
+        fix = (
+            "add it with tvr_rl.rewards.demo_distance.demo_anchors or retrain with `tvr-rl train`"
+            if novelty == "demo"
+            else "retrain it with `tvr-rl train`"
+        )
         raise ValueError(
             f"{where} has no anchors[{ref_key!r}], so novelty={novelty!r} with novelty_weight={novelty_weight} cannot be "
             f"applied; {fix}, or pass novelty_weight=0"

@@ -89,7 +89,9 @@ class _ObservationReward(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if self.out_key == "reward":
-            tensordict_reset.set(ENV_REWARD_KEY, torch.zeros((*tensordict_reset.batch_size, 1), device=tensordict_reset.device))
+            tensordict_reset.set(
+                ENV_REWARD_KEY, torch.zeros((*tensordict_reset.batch_size, 1), device=tensordict_reset.device)
+            )
         self._extra_reset(tensordict_reset)
         return tensordict_reset
 
@@ -224,8 +226,10 @@ class ProgressRewardTransform(_ObservationReward):
                 f"got demo_ref={demo_ref}, out_keys={embedding.out_keys}"
             )
         if demo_weight > 0 and novelty_weight > 0 and self.error_key == "demo_error":
-            raise ValueError("demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
-                             "distance everywhere); pass one of them")
+            raise ValueError(
+                "demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
+                "distance everywhere); pass one of them"
+            )
         super().__init__(list(embedding.in_keys), out_key)
         self.embedding_key: NestedKey = embedding.out_keys[0]
         self.embedding = embedding.eval()
@@ -258,11 +262,15 @@ class ProgressRewardTransform(_ObservationReward):
         demo_weight = check_demo_weight(options.pop("demo_weight", None))
         demo_tolerance = check_demo_tolerance(options.pop("demo_tolerance", None))
         if demo_weight > 0 and "demo_ref" not in anchors:
-            raise ValueError(f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
-                             "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)")
+            raise ValueError(
+                f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
+                "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)"
+            )
         if demo_weight > 0:
             # beside the recon novelty; with novelty="demo" the constructor refuses the pair (one demo error)
-            module = make_demo_novelty_module(model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon")
+            module = make_demo_novelty_module(
+                model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon"
+            )
         elif weight == 0:
             module = make_embedding_module(model)
         elif novelty == "recon":
@@ -270,9 +278,15 @@ class ProgressRewardTransform(_ObservationReward):
         else:
             module = make_demo_novelty_module(model, frames_from_anchors(anchors))
         transform = cls(
-            module, anchors["h_0"], anchors["h_g"], task=task, novelty_weight=weight,
-            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]), demo_weight=demo_weight,
-            demo_ref=anchors["demo_ref"] * demo_tolerance if "demo_ref" in anchors else None, **options,
+            module,
+            anchors["h_0"],
+            anchors["h_g"],
+            task=task,
+            novelty_weight=weight,
+            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]),
+            demo_weight=demo_weight,
+            demo_ref=anchors["demo_ref"] * demo_tolerance if "demo_ref" in anchors else None,
+            **options,
         )
         return transform if device is None else transform.to(device)
 
@@ -285,7 +299,9 @@ class ProgressRewardTransform(_ObservationReward):
         super().set_container(container)
         env_task = _base_task(self.parent) if self.parent is not None else None
         if self.task is not None and env_task is not None and env_task != self.task:
-            raise ValueError(f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}")
+            raise ValueError(
+                f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}"
+            )
 
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
@@ -300,11 +316,17 @@ class ProgressRewardTransform(_ObservationReward):
     def _progress_flat(self, inputs: TensorDictBase) -> torch.Tensor:
         out = self.embedding(inputs.to(self.h_0.device))
         return progress(
-            out[self.embedding_key], self.h_0, self.h_g, self.distance,
+            out[self.embedding_key],
+            self.h_0,
+            self.h_g,
+            self.distance,
             recon_error=out.get(self.error_key, None) if self.error_key else None,
-            recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
+            recon_ref=self.recon_ref,
+            novelty_weight=self.novelty_weight,
             demo_error=out.get("demo_error", None) if self.demo_weight else None,
-            demo_ref=self.demo_ref, demo_weight=self.demo_weight, demo_mode=self.demo_mode,
+            demo_ref=self.demo_ref,
+            demo_weight=self.demo_weight,
+            demo_mode=self.demo_mode,
         )
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
@@ -334,7 +356,9 @@ class ProgressRewardTransform(_ObservationReward):
 
     def _extra_specs(self, observation_spec: Composite) -> None:
         batch = observation_spec.shape
-        observation_spec[self.progress_key] = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device)
+        observation_spec[self.progress_key] = Unbounded(
+            shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device
+        )
 
 
 class DistanceRewardTransform(_ObservationReward):
@@ -347,7 +371,14 @@ class DistanceRewardTransform(_ObservationReward):
         out_key: where the reward goes.
     """
 
-    def __init__(self, position_key: str = "position", goal_key: str = "goal_position", *, gamma: float = 10.0, out_key: str = "reward"):
+    def __init__(
+        self,
+        position_key: str = "position",
+        goal_key: str = "goal_position",
+        *,
+        gamma: float = 10.0,
+        out_key: str = "reward",
+    ):
         if not gamma > 0:
             raise ValueError(f"gamma must be > 0, got {gamma}")
         super().__init__([position_key, goal_key], out_key)

@@ -72,7 +72,9 @@ def make_collector(
     try:
         import ray  # noqa: F401
     except ModuleNotFoundError as err:
-        raise missing_extra(err.name, "ray", "collector.backend=ray", instead="pip install ray, or use multisync") from None
+        raise missing_extra(
+            err.name, "ray", "collector.backend=ray", instead="pip install ray, or use multisync"
+        ) from None
     if frames_per_batch % num_workers:
         raise ValueError(
             f"collector.frames_per_batch={frames_per_batch} must be a multiple of collector.num_workers={num_workers} "

@@ -30,7 +30,9 @@ REWARD_MODES = ("step", "batched")
 
 def check_reward_mode(reward_mode: str) -> str:
     if reward_mode not in REWARD_MODES:
-        raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)} (batched: once per collected batch), got {reward_mode!r}")
+        raise ValueError(
+            f"reward_mode must be one of {list(REWARD_MODES)} (batched: once per collected batch), got {reward_mode!r}"
+        )
     return reward_mode
 
 
@@ -103,10 +105,19 @@ def make_batched_reward(
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
-    return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
-                                               novelty_weight=novelty_weight, novelty=novelty,
-                                               demo_weight=demo_weight, demo_tolerance=demo_tolerance,
-                                               demo_mode=demo_mode))
+    return BatchedReward(
+        make_reward_transform(
+            "dense",
+            task=task,
+            reward_model=reward_model,
+            device=device,
+            novelty_weight=novelty_weight,
+            novelty=novelty,
+            demo_weight=demo_weight,
+            demo_tolerance=demo_tolerance,
+            demo_mode=demo_mode,
+        )
+    )
 
 
 def base_env_options(
@@ -209,9 +220,17 @@ def make_environment(
         base: EnvBase = make_env(task, **options)
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
-    dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight,
-                      "demo_tolerance": demo_tolerance, "demo_mode": demo_mode}
-                     if reward == "dense" else {})
+    dense_options = (
+        {
+            "novelty_weight": novelty_weight,
+            "novelty": novelty,
+            "demo_weight": demo_weight,
+            "demo_tolerance": demo_tolerance,
+            "demo_mode": demo_mode,
+        }
+        if reward == "dense"
+        else {}
+    )
     batched = reward == "dense" and reward_mode == "batched"
     # batched: the transform only names the keys to keep (BatchedReward runs the model on the learner), so it loads
     # on the CPU: a collector worker without a GPU (collector.backend=ray, device=cuda) can build this env too.

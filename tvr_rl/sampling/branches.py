@@ -129,9 +129,7 @@ def observation_keys(env: EnvBase) -> list[str]:
     return [k for k in base.full_observation_spec.keys() if k != "sim_state"]
 
 
-def sample_seed_state(
-    env: TransformedEnv, seed_state: SeedState, generators: Sequence[torch.Generator]
-) -> TensorDict:
+def sample_seed_state(env: TransformedEnv, seed_state: SeedState, generators: Sequence[torch.Generator]) -> TensorDict:
     """The ``N * K`` pairs of the ``N = len(generators)`` branches of one seed state, branch after branch.
 
     ``env`` is a :func:`tvfs_env`; branch ``b`` draws its actions from ``generators[b]``, all ``N`` in
@@ -148,8 +146,13 @@ def sample_seed_state(
             start = env.reset(TensorDict({"sim_state": seed_state.sim_state}, []), set_state=True)  # 1. Q_i
             into = {} if branches is None else {"out": branches[b]}
             branch = env.rollout(  # 2. K steps around the demo (a DemoReplay needs no policy checks: trusted)
-                steps, replay.restart(), tensordict=start, auto_reset=False, break_when_any_done=False,
-                trust_policy=True, **into,
+                steps,
+                replay.restart(),
+                tensordict=start,
+                auto_reset=False,
+                break_when_any_done=False,
+                trust_policy=True,
+                **into,
             )
             if branches is None:
                 branches = branch.apply(lambda x: x.new_empty((n, *x.shape)), batch_size=[n, steps])

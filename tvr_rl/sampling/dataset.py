@@ -258,7 +258,10 @@ def load_pairs_meta(directory: str | os.PathLike) -> dict[str, Any]:
     return meta
 
 
-META_FIELDS = ("format_version", "counts")  # what every reader needs; `tvr-rl sample` also records units (parts), checksum
+META_FIELDS = (
+    "format_version",
+    "counts",
+)  # what every reader needs; `tvr-rl sample` also records units (parts), checksum
 
 
 def _resample(directory: str | os.PathLike) -> str:
@@ -287,9 +290,7 @@ def load_pairs(directory: str | os.PathLike) -> TensorDict:
     except Exception as err:  # noqa: BLE001 - report any decoding failure with the path
         raise ValueError(f"{pairs_dir} could not be loaded as a TensorDict memmap ({err}); {fix}") from err
     if td.ndim != 1 or td.shape[0] != meta["counts"]["pairs"]:
-        raise ValueError(
-            f"{pairs_dir} holds {td.shape[0]} pairs but meta.json says {meta['counts']['pairs']}; {fix}"
-        )
+        raise ValueError(f"{pairs_dir} holds {td.shape[0]} pairs but meta.json says {meta['counts']['pairs']}; {fix}")
     return td
 
 

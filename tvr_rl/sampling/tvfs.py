@@ -86,7 +86,8 @@ def _check_seed_and_image_size(seed: Any, image_size: Any) -> None:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     if image_size is not None and (
-        isinstance(image_size, bool) or not isinstance(image_size, int | np.integer)
+        isinstance(image_size, bool)
+        or not isinstance(image_size, int | np.integer)
         or not MIN_IMAGE_SIZE <= image_size <= MAX_IMAGE_SIZE
     ):
         raise ValueError(

@@ -111,7 +111,9 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
             "retrain it (tvr-rl train --restart) or restore the file"
         ) from err
     if not isinstance(ckpt, dict):
-        raise ValueError(f"{path} is not a tvr_rl checkpoint (it holds a {type(ckpt).__name__}); pass a tvr-rl train output")
+        raise ValueError(
+            f"{path} is not a tvr_rl checkpoint (it holds a {type(ckpt).__name__}); pass a tvr-rl train output"
+        )
     version = ckpt.get("format_version")
     if version != FORMAT_VERSION:
         raise ValueError(f"{path} has checkpoint format_version {version!r}; this code reads {FORMAT_VERSION}")
