@@ -127,7 +127,7 @@ hydra:
     - preset=cpu
     - experiment=cpu_50k_seated_neargoal
     - task=lap_joint
-    - seed=0,1,2,3,4
+    - seed=5,6,7,8,9
     - reward=dense
     - demo_weight=2
     - reward_model=docs/results/models/lap_joint_seated
@@ -135,7 +135,7 @@ hydra:
   job:
     name: sac
     chdir: false
-    override_dirname: demo_weight=2,experiment=cpu_50k_seated_neargoal,preset=cpu,reward=dense,reward_model=docs/results/models/lap_joint_seated,runs_dir=docs/results/lap_joint_sac/runs,seed=0,1,2,3,4,task=lap_joint
+    override_dirname: demo_weight=2,experiment=cpu_50k_seated_neargoal,preset=cpu,reward=dense,reward_model=docs/results/models/lap_joint_seated,runs_dir=docs/results/lap_joint_sac/runs,seed=5,6,7,8,9,task=lap_joint
     id: ???
     num: ???
     config_name: config
@@ -184,7 +184,10 @@ reward_mode: batched
 novelty: null
 novelty_weight: null
 demo_weight: 2
+demo_mode: null
+demo_tolerance: null
 logger: csv
+progress_bar: auto
 resume: true
 device: cpu
 num_threads: 1
