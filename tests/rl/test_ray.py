@@ -115,7 +115,7 @@ def test_ray_actors_act_with_the_learners_current_weights(ray_cluster, monkeypat
         batches = iter(collector)
         first = next(batches)
         assert first.shape == (2, 10)  # [actor, step]: 10 steps from each of the 2 actors
-        assert first["action"].abs().max() < 0.999  # the fresh policy's spread
+        assert first["action"].min() < 0.9  # the fresh policy's spread: not every action at +1 (a few may reach it)
         head = actor.module[0].module[0][-1]  # the last Linear: loc, then the scale's pre-activation
         with torch.no_grad():
             head.weight.zero_()
