@@ -74,3 +74,18 @@ def smoke_checkpoint(tmp_path_factory, lap_joint_demos, lap_joint_pairs):
         progress=False,
     )
     return result.checkpoint
+
+
+@pytest.fixture
+def task_registry():
+    """Whatever a test registers (``register_task``) is gone afterwards, gymnasium ids included."""
+    import gymnasium as gym
+
+    from tvr_rl import envs
+
+    tasks, gym_ids = dict(envs._TASKS), set(gym.registry)
+    yield
+    envs._TASKS.clear()
+    envs._TASKS.update(tasks)
+    for gym_id in set(gym.registry) - gym_ids:
+        del gym.registry[gym_id]

@@ -32,21 +32,6 @@ def _modules_with_examples() -> list[str]:
 MODULES = _modules_with_examples()
 
 
-@pytest.fixture
-def task_registry():
-    """A task an example registers (``register_task``'s) is gone afterwards, gymnasium ids included."""
-    import gymnasium as gym
-
-    from tvr_rl import envs
-
-    tasks, gym_ids = dict(envs._TASKS), set(gym.registry)
-    yield
-    envs._TASKS.clear()
-    envs._TASKS.update(tasks)
-    for gym_id in set(gym.registry) - gym_ids:
-        del gym.registry[gym_id]
-
-
 def test_the_examples_are_found():
     assert {"tvr_rl.envs", "tvr_rl.sampling.cone", "tvr_rl.rewards.transforms"} <= set(MODULES)
 

@@ -17,7 +17,6 @@ import pytest
 import torch
 from torchrl.envs import TransformedEnv
 
-import tvr_rl.envs as envs
 from tvr_rl.cli import main
 from tvr_rl.envs import TASK_MODULES_VAR, TASKS, SimEnv, make_env, register_task, task_info, task_options
 from tvr_rl.envs.lap_joint import LapJointEnv, LapJointSim
@@ -40,17 +39,6 @@ class RotationFreeLapJointEnv(SimEnv):
 
     def __init__(self, *, camera: bool = False, seed: int | None = None):
         super().__init__(RotationFreeLapJointSim(camera=camera), seed=seed)
-
-
-@pytest.fixture
-def registry():
-    """Whatever a test registers is gone afterwards (tasks and gymnasium ids)."""
-    tasks, gym_ids = dict(envs._TASKS), set(gym.registry)
-    yield
-    envs._TASKS.clear()
-    envs._TASKS.update(tasks)
-    for gym_id in set(gym.registry) - gym_ids:
-        del gym.registry[gym_id]
 
 
 def _register(**overrides):
@@ -77,7 +65,7 @@ def test_builtin_tasks_carry_their_facts():
         TASKS["mine"] = lap  # a read-only view: register_task is the only way in
 
 
-def test_registered_task_gets_env_reward_groups_and_gym(registry):
+def test_registered_task_gets_env_reward_groups_and_gym(task_registry):
     info = _register()
     assert task_info(NAME) is TASKS[NAME] is info and info.action_groups == ((0, 1, 2),)
     assert {"clearance", "camera", "horizon", "seed", "device"} <= set(task_options(NAME))
@@ -99,7 +87,7 @@ def test_registered_task_gets_env_reward_groups_and_gym(registry):
     gym_env.close()
 
 
-def test_cli_demo_and_sample_take_a_registered_task(registry, tmp_path):
+def test_cli_demo_and_sample_take_a_registered_task(task_registry, tmp_path):
     """``tvr-rl demo`` and ``tvr-rl sample`` on it: the rotation (dims 3..5, in no group) is the demo's own."""
     _register()
     demos, data = tmp_path / "demos", tmp_path / "data"
@@ -191,7 +179,7 @@ def test_task_modules_variable_registers_for_the_cli(tmp_path):
         (NAME, RotationFreeLapJointSim, {"policies": "no such module"}, r"policies of task .* must be a module name"),
     ],
 )
-def test_bad_registrations_fail_in_one_line(registry, name, env, options, match):
+def test_bad_registrations_fail_in_one_line(task_registry, name, env, options, match):
     before = dict(TASKS)
     with pytest.raises(ValueError, match=match) as err:
         register_task(name, env, **options)
@@ -199,7 +187,7 @@ def test_bad_registrations_fail_in_one_line(registry, name, env, options, match)
     assert dict(TASKS) == before  # nothing half-registered
 
 
-def test_mismatches_found_when_the_class_is_built(registry):
+def test_mismatches_found_when_the_class_is_built(task_registry):
     """A path is imported on first use: its class's task name and action size are checked then."""
     register_task("renamed_lap_joint", "tvr_rl.envs.lap_joint:LapJointEnv")
     with pytest.raises(ValueError, match=r"simulation says task 'lap_joint'; set task = 'renamed_lap_joint'"):
@@ -214,12 +202,12 @@ def test_mismatches_found_when_the_class_is_built(registry):
         make_env("nope")
 
 
-def test_registering_the_same_entry_again_is_a_no_op(registry):
+def test_registering_the_same_entry_again_is_a_no_op(task_registry):
     assert _register() == _register()
     assert list(TASKS).count(NAME) == 1
 
 
-def test_the_docs_worked_example_runs(registry, tmp_path, monkeypatch, capsys):
+def test_the_docs_worked_example_runs(task_registry, tmp_path, monkeypatch, capsys):
     """docs/bring-your-own-env.md: its slide.py and run.py, as written there (a TaskSim from scratch)."""
     blocks = {
         m.group(1): m.group(0)
@@ -233,7 +221,9 @@ def test_the_docs_worked_example_runs(registry, tmp_path, monkeypatch, capsys):
     try:
         runpy.run_path(str(tmp_path / "run.py"), run_name="__main__")
     finally:
-        sys.modules.pop("slide", None)  # the registry fixture drops its task: a later import must register it again
+        sys.modules.pop(
+            "slide", None
+        )  # the task_registry fixture drops its task: a later import must register it again
     printed = capsys.readouterr().out
     assert "pairs, (" in printed and "distance reward:" in printed
     assert TASKS["slide"].distance_gamma == 10.0 and TASKS["slide"].fork_safe
