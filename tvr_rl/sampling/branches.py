@@ -95,6 +95,7 @@ class DemoReplay:
     def __init__(self, demo_action: torch.Tensor, tau: torch.Tensor):
         self.demo_action = demo_action
         self.tau = tau.to(torch.float32).unsqueeze(-1)
+        self._steps = list(zip(demo_action.unbind(0), self.tau.unbind(0), strict=True))  # indexed once, not per call
         self._k = 0
 
     def restart(self) -> DemoReplay:
@@ -103,10 +104,11 @@ class DemoReplay:
 
     def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
         k = self._k
-        if k >= self.demo_action.shape[0]:
+        if k >= len(self._steps):
             raise RuntimeError(f"DemoReplay has replayed its {k} steps; restart() it for the next branch")
         self._k += 1
-        return tensordict.update({"demo_action": self.demo_action[k], "tau": self.tau[k]})
+        demo_action, tau = self._steps[k]
+        return tensordict.update({"demo_action": demo_action, "tau": tau})
 
 
 def tvfs_env(
@@ -129,32 +131,43 @@ def observation_keys(env: EnvBase) -> list[str]:
     return [k for k in base.full_observation_spec.keys() if k != "sim_state"]
 
 
+def rollout_buffer(env: EnvBase, branches: int, steps: int) -> TensorDict:
+    """An uninitialised ``[branches, steps]`` tensordict shaped like ``env.rollout(steps)`` (from the env's specs)."""
+    return env.fake_tensordict().apply(lambda x: x.new_empty((branches, steps, *x.shape)), batch_size=[branches, steps])
+
+
 def sample_seed_state(
-    env: TransformedEnv, seed_state: SeedState, generators: Sequence[torch.Generator]
+    env: TransformedEnv,
+    seed_state: SeedState,
+    generators: Sequence[torch.Generator],
+    out: TensorDict | None = None,
 ) -> TensorDict:
     """The ``N * K`` pairs of the ``N = len(generators)`` branches of one seed state, branch after branch.
 
     ``env`` is a :func:`tvfs_env`; branch ``b`` draws its actions from ``generators[b]``, all ``N`` in
     one pass (:meth:`TemporalVariantActions.draw_branches`). Each branch restores the seed state and runs
     ``K`` steps with ``auto_reset=False, break_when_any_done=False``, so it always has ``K`` steps.
+
+    Args:
+        env: the env to branch on.
+        seed_state: the seed state and the demo steps its branches follow.
+        generators: one generator per branch.
+        out: where the branches roll out, a :func:`rollout_buffer` ``[N, K]`` (``None``: a new one). The
+            pairs are views of it: a buffer reused for the next seed state overwrites them.
     """
     cone = env.transform[-1]
     n, steps = len(generators), seed_state.demo_action.shape[0]
     replay = DemoReplay(seed_state.demo_action, seed_state.tau)
     cone.draw_branches(seed_state.demo_action, seed_state.tau, generators)
-    branches = None  # [N, K]: the branches after the first roll out into it, so joining them copies nothing
+    out = rollout_buffer(env, n, steps) if out is None else out
     with torch.no_grad():
         for b in range(n):
             start = env.reset(TensorDict({"sim_state": seed_state.sim_state}, []), set_state=True)  # 1. Q_i
-            into = {} if branches is None else {"out": branches[b]}
-            branch = env.rollout(  # 2. K steps around the demo (a DemoReplay needs no policy checks: trusted)
+            env.rollout(  # 2. K steps around the demo (a DemoReplay needs no policy checks: trusted)
                 steps, replay.restart(), tensordict=start, auto_reset=False, break_when_any_done=False,
-                trust_policy=True, **into,
+                trust_policy=True, out=out[b],
             )
-            if branches is None:
-                branches = branch.apply(lambda x: x.new_empty((n, *x.shape)), batch_size=[n, steps])
-                branches[0] = branch
-    return branch_pairs(branches, seed_state, observation_keys(env))  # 3. their N * K pairs
+    return branch_pairs(out, seed_state, observation_keys(env))  # 3. their N * K pairs
 
 
 def replay_demo(env: EnvBase, demo: TensorDictBase, demo_id: int) -> TensorDict:

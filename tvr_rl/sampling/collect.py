@@ -23,7 +23,14 @@ import torch
 from tensordict import TensorDict
 
 from tvr_rl.sampling import dataset as ds
-from tvr_rl.sampling.branches import SeedState, branch_generator, replay_demo, sample_seed_state, tvfs_env
+from tvr_rl.sampling.branches import (
+    SeedState,
+    branch_generator,
+    replay_demo,
+    rollout_buffer,
+    sample_seed_state,
+    tvfs_env,
+)
 from tvr_rl.sampling.variance import TemporalVariance
 
 START_METHODS = ("auto", "fork", "forkserver", "spawn")
@@ -135,6 +142,7 @@ class PartSampler:
         self.demos: dict[str, TensorDict] = {}  # mapped here, by path
         self.variance = TemporalVariance(**options.variance)
         self._env, self._env_key = None, None
+        self._buffer = None  # where the env's branches roll out, reused part after part (its pages stay mapped)
 
     def env(self, env_options: dict[str, Any]):
         """The TVFS env (:func:`~tvr_rl.sampling.branches.tvfs_env`) for ``env_options``, built on first use."""
@@ -144,6 +152,7 @@ class PartSampler:
             o = self.options
             self._env = tvfs_env(o.task, env_options, self.variance, o.groups, o.norm)
             self._env_key = key
+            self._buffer = rollout_buffer(self._env, o.branches, o.steps_per_branch)
             env_dim = int(self._env.base_env.action_spec.shape[-1])
             if env_dim != self.action_dim:
                 raise ValueError(f"demos have {self.action_dim}-D actions, the {o.task} env {env_dim}-D")
@@ -163,10 +172,10 @@ class PartSampler:
         o = self.options
         seed_state = SeedState.of_demo(demo, demo_id, part.seed_index, part.step, o.steps_per_branch)
         generators = [branch_generator(o.rng_seed, demo_id, part.seed_index, b) for b in range(o.branches)]
-        return sample_seed_state(env, seed_state, generators)
+        return sample_seed_state(env, seed_state, generators, out=self._buffer)
 
     def run(self, part: Part) -> int:
-        """Compute ``part`` and write it with its marker; return its rows."""
+        """Compute ``part`` and write it with its marker; return its rows (before the next part reuses the buffer)."""
         pairs = self.pairs(part)
         ds.write_part(self.writer, part.name, pairs, part.offset)
         return int(pairs.shape[0])
@@ -174,7 +183,7 @@ class PartSampler:
     def close(self) -> None:
         if self._env is not None:
             self._env.close()
-        self._env, self._env_key = None, None
+        self._env, self._env_key, self._buffer = None, None, None
 
 
 # ----------------------------------------------------------------------------- worker processes

@@ -119,8 +119,8 @@ class TemporalVariantActions(Transform):
         all ``N * K`` are drawn in one pass, branch ``b`` from ``generators[b]``: the numbers
         :func:`~tvr_rl.sampling.cone_perturb` draws for that branch alone, so a branch depends on its own
         generator only. The next ``N * K`` steps of the (unbatched) env take them, branch after branch,
-        each checking that the policy gave the demo action and ``tau`` it was drawn for; after those the
-        transform draws step by step again.
+        each checking that the policy gave the demo action it was drawn for; after those the transform
+        draws step by step again.
 
         Args:
             demo_action: ``[K, A]`` the demo actions of the ``K`` steps.
@@ -150,7 +150,7 @@ class TemporalVariantActions(Transform):
             )
         i = self._next
         want_action, want_tau, action, theta, cos = self._plan[i]
-        if not (torch.equal(demo_action, want_action) and torch.equal(tau, want_tau)):
+        if not torch.equal(demo_action, want_action):  # (tau goes with the demo action: not compared, every step)
             raise RuntimeError(
                 f"step {i % self._plan_steps} of drawn branch {i // self._plan_steps} was drawn for demo action "
                 f"{want_action.tolist()} at tau {float(want_tau)}, the policy gave {demo_action.tolist()} at tau "
