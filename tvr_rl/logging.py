@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from tvr_rl.extras import missing_extra
 from tvr_rl.io import atomic_write
@@ -55,6 +56,22 @@ PACKAGES = (
     "hydra-core",
     "wandb",
 )
+
+
+def progress_bar(
+    total: int | None, *, initial: int = 0, enabled: bool | str = True, desc: str | None = None, unit: str = "it"
+) -> tqdm:
+    """A tqdm bar on stderr (rate, elapsed and ETA; callers add their own fields with ``set_postfix``).
+
+    ``enabled``: ``True`` / ``False``, or ``"auto"``: shown only when stderr is a terminal (so the logs of a sweep's
+    jobs do not fill with redrawn bars). Its ``write(text, file=sys.stdout)`` prints a line above the bar.
+    """
+    if enabled not in (True, False, "auto"):
+        raise ValueError(f"a progress bar is enabled by true, false or auto (on a terminal only), got {enabled!r}")
+    disable = None if enabled == "auto" else not enabled  # tqdm: None = off unless a terminal
+    return tqdm(
+        total=total, initial=initial, disable=disable, desc=desc, unit=unit, dynamic_ncols=True, file=sys.stderr
+    )
 
 
 def run_directory(runs_dir: str | os.PathLike, experiment: str, task: str, reward: str, seed: int) -> Path:
@@ -255,6 +272,8 @@ class MetricLogger:
         backend: ``csv``, ``wandb`` or ``tensorboard`` (the latter two also write the CSVs).
         step_key: the column that orders rows (``env_steps``), used as the mirrors' step and by :meth:`truncate`.
         wandb_options: ``project``, ``name``, ``group``, ``mode``, ``config`` for :class:`WandbSink`.
+        metrics_dir: the CSV files' folder, relative to ``run_dir`` (``"."``: ``run_dir`` itself, as ``tvr-rl train``
+            writes ``train.csv`` beside its checkpoint).
     """
 
     def __init__(
@@ -265,6 +284,7 @@ class MetricLogger:
         backend: str = "csv",
         step_key: str = "env_steps",
         wandb_options: dict | None = None,
+        metrics_dir: str = "metrics",
     ):
         if backend not in LOGGERS:
             raise ValueError(f"unknown logger {backend!r}; valid loggers: {list(LOGGERS)}")
@@ -273,7 +293,8 @@ class MetricLogger:
         for split, cols in columns.items():
             if step_key not in cols:
                 raise ValueError(f"split {split!r} must have a {step_key!r} column, got {list(cols)}")
-        self.csv = {split: CSVSink(self.run_dir / "metrics" / f"{split}.csv", cols) for split, cols in columns.items()}
+        folder = self.run_dir / metrics_dir
+        self.csv = {split: CSVSink(folder / f"{split}.csv", cols) for split, cols in columns.items()}
         self.mirror: WandbSink | TensorBoardSink | None = None
         if backend == "wandb":
             self.mirror = WandbSink(self.run_dir, **(wandb_options or {}))

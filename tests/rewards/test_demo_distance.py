@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
 from tvr_rl.demos import load_demos
@@ -92,8 +93,11 @@ def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
         h, recon = model.embed_with_recon_error(pixels=nxt["pixels"], depth=nxt["depth"])
     e = DemoDistance(model.static_encoder, frames_from_anchors(anchors))(pixels=nxt["pixels"], depth=nxt["depth"])
     eq1 = progress(h, anchors["h_0"], anchors["h_g"])
-    expected = (eq1 - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
-                - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_ref"]).clamp_min(0))
+    expected = (
+        eq1
+        - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
+        - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_ref"]).clamp_min(0)
+    )
     torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=1e-4, rtol=1e-4)
     # at p <= 0 the discount is silent, at p = 1 it is the full demo novelty
     err, ref = torch.tensor([4.0, 4.0]), torch.tensor(1.0)
@@ -111,3 +115,37 @@ def test_the_near_goal_demo_discount_refuses_what_it_cannot_do(checkpoint_withou
         ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=-1)
     alone = ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty_weight=0, demo_weight=1)
     assert alone.novelty_weight == 0.0 and alone.demo_weight == 1.0  # Eq. (1) with the near-goal discount only
+
+
+def test_the_demo_tolerance_tightens_the_near_goal_discount(demo_checkpoint):
+    """demo_tolerance kappa (ours): the demo distance is free up to kappa * demo_ref; smaller kappa, earlier discount."""
+    anchors = load_checkpoint(demo_checkpoint)["anchors"]
+    loose = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0)
+    tight = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0.2)
+    torch.testing.assert_close(loose.demo_ref, anchors["demo_ref"].float())
+    torch.testing.assert_close(tight.demo_ref, 0.2 * anchors["demo_ref"].float())
+    # the demo's own seated frame (distance 0) pays the same; a state beside the demos' frames pays less
+    demo_pixels, demo_depth = anchors["demo_pixels"], anchors["demo_depth"]
+    shifted = torch.roll(demo_pixels[-1], shifts=2, dims=1)  # the goal image moved by 2 pixels
+    td = TensorDict(
+        {"pixels": torch.stack([demo_pixels[-1], shifted]), "depth": demo_depth[-1].expand(2, *demo_depth.shape[1:])},
+        [2],
+    )
+    p_loose, p_tight = loose.progress_of(td).squeeze(-1), tight.progress_of(td).squeeze(-1)
+    torch.testing.assert_close(p_tight[0], p_loose[0])
+    assert p_tight[1] < p_loose[1]
+    with pytest.raises(ValueError, match="demo_tolerance must be a finite number > 0.*got 0"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0)
+
+
+def test_the_scaled_demo_discount_multiplies_eq1(demo_checkpoint):
+    """demo_mode="scale" (ours): clip(Eq. (1), 0) * exp(-v * demo novelty) - w * recon novelty; below 0, Eq. (1) as is."""
+    err, ref = torch.tensor([4.0, 4.0, 4.0]), torch.tensor(1.0)
+    h_0, h_g = torch.zeros(2), torch.tensor([1.0, 0.0])
+    h = torch.stack([torch.tensor([-0.5, 0.0]), torch.tensor([0.5, 0.0]), h_g])  # p = -0.5, 0.5, 1
+    scaled = progress(h, h_0, h_g, demo_error=err, demo_ref=ref, demo_weight=1.0, demo_mode="scale")
+    torch.testing.assert_close(scaled, torch.tensor([-0.5, 0.5 / 4.0, 1.0 / 4.0]))  # exp(-ln 4) = 1/4
+    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="scale")
+    assert reward.demo_mode == "scale"
+    with pytest.raises(ValueError, match="demo_mode must be one of.*got 'times'"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="times")

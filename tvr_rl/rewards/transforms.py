@@ -23,6 +23,8 @@ from tvr_rl.envs import TASKS
 from tvr_rl.rewards.progress import (
     DISTANCES,
     NOVELTY_REF_KEY,
+    check_demo_mode,
+    check_demo_tolerance,
     check_demo_weight,
     check_novelty,
     check_novelty_weight,
@@ -87,7 +89,9 @@ class _ObservationReward(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if self.out_key == "reward":
-            tensordict_reset.set(ENV_REWARD_KEY, torch.zeros((*tensordict_reset.batch_size, 1), device=tensordict_reset.device))
+            tensordict_reset.set(
+                ENV_REWARD_KEY, torch.zeros((*tensordict_reset.batch_size, 1), device=tensordict_reset.device)
+            )
         self._extra_reset(tensordict_reset)
         return tensordict_reset
 
@@ -137,7 +141,10 @@ class ProgressRewardTransform(_ObservationReward):
         demo_weight: v of the near-goal demo discount ``- v * clip(p, 0, 1) * max(0, ln(e_demo / demo_ref))`` (ours,
             :func:`tvr_rl.rewards.progress.progress`): needs ``embedding`` to write ``"demo_error"``
             (``make_demo_novelty_module(..., with_recon=True)`` beside the reconstruction novelty). 0: off.
-        demo_ref: its reference distance (``anchors["demo_ref"]``).
+        demo_mode: how that discount applies (ours): ``"subtract"`` or ``"scale"``
+            (:func:`tvr_rl.rewards.progress.progress`).
+        demo_ref: its reference distance (``anchors["demo_ref"]``; ``from_checkpoint(..., demo_tolerance=kappa)``
+            passes ``kappa * anchors["demo_ref"]``: with kappa < 1 the discount starts closer to the demos' frames).
         chunk_size: most images per forward pass of the encoder (a relabel of a collected batch runs in
             chunks of this size: batched inference at a bounded memory).
 
@@ -155,10 +162,16 @@ class ProgressRewardTransform(_ObservationReward):
     is the SAC recipe's default, ``reward_mode=batched``).
 
     Examples:
+        With the lap-joint model committed with the docs (run from the repository root; any ``tvr-rl train``
+        output works the same):
+
         >>> from tvr_rl.envs import make_env
         >>> from torchrl.envs import TransformedEnv
-        >>> reward = ProgressRewardTransform.from_checkpoint("models/lap_joint")  # doctest: +SKIP
-        >>> env = TransformedEnv(make_env("lap_joint", image_size=64), reward)  # doctest: +SKIP
+        >>> reward = ProgressRewardTransform.from_checkpoint("docs/results/models/lap_joint")
+        >>> env = TransformedEnv(make_env("lap_joint", image_size=64, seed=0), reward)
+        >>> td = env.rollout(3)
+        >>> td["next", "reward"].shape, td["next", "env_reward"].shape
+        (torch.Size([3, 1]), torch.Size([3, 1]))
     """
 
     def __init__(
@@ -178,6 +191,7 @@ class ProgressRewardTransform(_ObservationReward):
         recon_ref: torch.Tensor | float | None = None,
         demo_weight: float = 0.0,
         demo_ref: torch.Tensor | float | None = None,
+        demo_mode: str = "subtract",
         chunk_size: int = 64,
     ):
         if distance not in DISTANCES:
@@ -212,8 +226,10 @@ class ProgressRewardTransform(_ObservationReward):
                 f"got demo_ref={demo_ref}, out_keys={embedding.out_keys}"
             )
         if demo_weight > 0 and novelty_weight > 0 and self.error_key == "demo_error":
-            raise ValueError("demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
-                             "distance everywhere); pass one of them")
+            raise ValueError(
+                "demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
+                "distance everywhere); pass one of them"
+            )
         super().__init__(list(embedding.in_keys), out_key)
         self.embedding_key: NestedKey = embedding.out_keys[0]
         self.embedding = embedding.eval()
@@ -227,6 +243,7 @@ class ProgressRewardTransform(_ObservationReward):
         self.novelty = "demo" if self.error_key == "demo_error" else "recon"
         self.chunk_size = int(chunk_size)
         self.demo_weight = demo_weight
+        self.demo_mode = check_demo_mode(demo_mode)
         self.register_buffer("demo_ref", torch.as_tensor(1.0 if demo_ref is None else demo_ref, dtype=torch.float32))
         self.register_buffer("recon_ref", torch.as_tensor(1.0 if recon_ref is None else recon_ref, dtype=torch.float32))
 
@@ -243,12 +260,17 @@ class ProgressRewardTransform(_ObservationReward):
         novelty = check_novelty(options.pop("novelty", None) or "recon")
         weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path, novelty)
         demo_weight = check_demo_weight(options.pop("demo_weight", None))
+        demo_tolerance = check_demo_tolerance(options.pop("demo_tolerance", None))
         if demo_weight > 0 and "demo_ref" not in anchors:
-            raise ValueError(f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
-                             "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)")
+            raise ValueError(
+                f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
+                "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)"
+            )
         if demo_weight > 0:
             # beside the recon novelty; with novelty="demo" the constructor refuses the pair (one demo error)
-            module = make_demo_novelty_module(model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon")
+            module = make_demo_novelty_module(
+                model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon"
+            )
         elif weight == 0:
             module = make_embedding_module(model)
         elif novelty == "recon":
@@ -256,9 +278,15 @@ class ProgressRewardTransform(_ObservationReward):
         else:
             module = make_demo_novelty_module(model, frames_from_anchors(anchors))
         transform = cls(
-            module, anchors["h_0"], anchors["h_g"], task=task, novelty_weight=weight,
-            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]), demo_weight=demo_weight,
-            demo_ref=anchors.get("demo_ref"), **options,
+            module,
+            anchors["h_0"],
+            anchors["h_g"],
+            task=task,
+            novelty_weight=weight,
+            recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]),
+            demo_weight=demo_weight,
+            demo_ref=anchors["demo_ref"] * demo_tolerance if "demo_ref" in anchors else None,
+            **options,
         )
         return transform if device is None else transform.to(device)
 
@@ -271,7 +299,9 @@ class ProgressRewardTransform(_ObservationReward):
         super().set_container(container)
         env_task = _base_task(self.parent) if self.parent is not None else None
         if self.task is not None and env_task is not None and env_task != self.task:
-            raise ValueError(f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}")
+            raise ValueError(
+                f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}"
+            )
 
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
@@ -286,11 +316,17 @@ class ProgressRewardTransform(_ObservationReward):
     def _progress_flat(self, inputs: TensorDictBase) -> torch.Tensor:
         out = self.embedding(inputs.to(self.h_0.device))
         return progress(
-            out[self.embedding_key], self.h_0, self.h_g, self.distance,
+            out[self.embedding_key],
+            self.h_0,
+            self.h_g,
+            self.distance,
             recon_error=out.get(self.error_key, None) if self.error_key else None,
-            recon_ref=self.recon_ref, novelty_weight=self.novelty_weight,
+            recon_ref=self.recon_ref,
+            novelty_weight=self.novelty_weight,
             demo_error=out.get("demo_error", None) if self.demo_weight else None,
-            demo_ref=self.demo_ref, demo_weight=self.demo_weight,
+            demo_ref=self.demo_ref,
+            demo_weight=self.demo_weight,
+            demo_mode=self.demo_mode,
         )
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
@@ -320,7 +356,9 @@ class ProgressRewardTransform(_ObservationReward):
 
     def _extra_specs(self, observation_spec: Composite) -> None:
         batch = observation_spec.shape
-        observation_spec[self.progress_key] = Unbounded(shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device)
+        observation_spec[self.progress_key] = Unbounded(
+            shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device
+        )
 
 
 class DistanceRewardTransform(_ObservationReward):
@@ -333,7 +371,14 @@ class DistanceRewardTransform(_ObservationReward):
         out_key: where the reward goes.
     """
 
-    def __init__(self, position_key: str = "position", goal_key: str = "goal_position", *, gamma: float = 10.0, out_key: str = "reward"):
+    def __init__(
+        self,
+        position_key: str = "position",
+        goal_key: str = "goal_position",
+        *,
+        gamma: float = 10.0,
+        out_key: str = "reward",
+    ):
         if not gamma > 0:
             raise ValueError(f"gamma must be > 0, got {gamma}")
         super().__init__([position_key, goal_key], out_key)

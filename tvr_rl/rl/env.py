@@ -30,7 +30,9 @@ REWARD_MODES = ("step", "batched")
 
 def check_reward_mode(reward_mode: str) -> str:
     if reward_mode not in REWARD_MODES:
-        raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)} (batched: once per collected batch), got {reward_mode!r}")
+        raise ValueError(
+            f"reward_mode must be one of {list(REWARD_MODES)} (batched: once per collected batch), got {reward_mode!r}"
+        )
     return reward_mode
 
 
@@ -98,12 +100,24 @@ def make_batched_reward(
     novelty_weight: float | None = None,
     novelty: str | None = None,
     demo_weight: float | None = None,
+    demo_tolerance: float | None = None,
+    demo_mode: str | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
-    return BatchedReward(make_reward_transform("dense", task=task, reward_model=reward_model, device=device,
-                                               novelty_weight=novelty_weight, novelty=novelty,
-                                               demo_weight=demo_weight))
+    return BatchedReward(
+        make_reward_transform(
+            "dense",
+            task=task,
+            reward_model=reward_model,
+            device=device,
+            novelty_weight=novelty_weight,
+            novelty=novelty,
+            demo_weight=demo_weight,
+            demo_tolerance=demo_tolerance,
+            demo_mode=demo_mode,
+        )
+    )
 
 
 def base_env_options(
@@ -138,6 +152,8 @@ def make_environment(
     novelty_weight: float | None = None,
     novelty: str | None = None,
     demo_weight: float | None = None,
+    demo_tolerance: float | None = None,
+    demo_mode: str | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -158,6 +174,9 @@ def make_environment(
             reconstruction error) or ``"demo"`` (the image distance to the nearest demo frame).
         demo_weight: ``dense`` only: v of the near-goal demo discount (ours; ``None``/0: off; see
             :func:`tvr_rl.rewards.progress.progress`).
+        demo_tolerance: ``dense`` only: kappa of that discount (ours; ``None``: 1): the demo distance is free up
+            to ``kappa * anchors["demo_ref"]``.
+        demo_mode: ``dense`` only: how that discount applies, ``"subtract"`` (``None``) or ``"scale"`` (ours).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -201,10 +220,23 @@ def make_environment(
         base: EnvBase = make_env(task, **options)
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
-    dense_options = ({"novelty_weight": novelty_weight, "novelty": novelty, "demo_weight": demo_weight}
-                     if reward == "dense" else {})
-    reward_transform = make_reward_transform(reward, task=task, reward_model=reward_model, device=device, **dense_options)
+    dense_options = (
+        {
+            "novelty_weight": novelty_weight,
+            "novelty": novelty,
+            "demo_weight": demo_weight,
+            "demo_tolerance": demo_tolerance,
+            "demo_mode": demo_mode,
+        }
+        if reward == "dense"
+        else {}
+    )
     batched = reward == "dense" and reward_mode == "batched"
+    # batched: the transform only names the keys to keep (BatchedReward runs the model on the learner), so it loads
+    # on the CPU: a collector worker without a GPU (collector.backend=ray, device=cuda) can build this env too.
+    reward_transform = make_reward_transform(
+        reward, task=task, reward_model=reward_model, device="cpu" if batched else device, **dense_options
+    )
     keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS
     emitted = list(base.observation_spec.keys())
     dropped = [key for key in emitted if key not in keep]

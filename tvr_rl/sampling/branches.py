@@ -164,8 +164,13 @@ def sample_seed_state(
         for b in range(n):
             start = env.reset(TensorDict({"sim_state": seed_state.sim_state}, []), set_state=True)  # 1. Q_i
             env.rollout(  # 2. K steps around the demo (a DemoReplay needs no policy checks: trusted)
-                steps, replay.restart(), tensordict=start, auto_reset=False, break_when_any_done=False,
-                trust_policy=True, out=out[b],
+                steps,
+                replay.restart(),
+                tensordict=start,
+                auto_reset=False,
+                break_when_any_done=False,
+                trust_policy=True,
+                out=out[b],
             )
     return branch_pairs(out, seed_state, observation_keys(env))  # 3. their N * K pairs
 

@@ -63,6 +63,10 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     return path
 
 
+REQUIRED_KEYS = ("step", "config", "model_config", "model", "anchors")
+"""What every reader of a training checkpoint needs (resume also reads ``optimizer`` and ``rng``)."""
+
+
 def load_weights_only(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Any:
     """``torch.load(path, weights_only=True)``: tensors, numbers, strings, lists and dicts, no arbitrary objects.
 
@@ -107,10 +111,18 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
             "retrain it (tvr-rl train --restart) or restore the file"
         ) from err
     if not isinstance(ckpt, dict):
-        raise ValueError(f"{path} is not a tvr_rl checkpoint (it holds a {type(ckpt).__name__}); pass a tvr-rl train output")
+        raise ValueError(
+            f"{path} is not a tvr_rl checkpoint (it holds a {type(ckpt).__name__}); pass a tvr-rl train output"
+        )
     version = ckpt.get("format_version")
     if version != FORMAT_VERSION:
         raise ValueError(f"{path} has checkpoint format_version {version!r}; this code reads {FORMAT_VERSION}")
+    missing = [key for key in REQUIRED_KEYS if key not in ckpt]
+    if missing:
+        raise ValueError(
+            f"{path} is not a `tvr-rl train` checkpoint: it lacks {missing} (it holds {sorted(map(str, ckpt))}); pass "
+            "the checkpoint.pt that `tvr-rl train --out DIR` writes (a SAC run's checkpoints/ hold another format)"
+        )
     return ckpt
 
 
@@ -133,9 +145,18 @@ def load_model(
         ``anchors["h_0_per_demo"]`` / ``["h_g_per_demo"]`` are ``[D, latent_dim]``.
 
     Examples:
-        >>> model, anchors = load_model("models/lap_joint")  # doctest: +SKIP
-        >>> h = make_embedding_module(model)(td)["embedding"]  # doctest: +SKIP
-        >>> p = tvr_rl.rewards.progress(h, anchors["h_0"], anchors["h_g"])  # Eq. (1)  # doctest: +SKIP
+        The lap-joint model committed with the docs (run from the repository root; any ``tvr-rl train`` output
+        works the same):
+
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tvr_rl.models import make_embedding_module
+        >>> from tvr_rl.rewards import progress
+        >>> model, anchors = load_model("docs/results/models/lap_joint")
+        >>> td = TensorDict({"pixels": torch.zeros(2, 64, 64, 3, dtype=torch.uint8), "depth": torch.ones(2, 64, 64, 1)}, [2])
+        >>> h = make_embedding_module(model)(td)["embedding"]
+        >>> progress(h, anchors["h_0"], anchors["h_g"]).shape  # Eq. (1)
+        torch.Size([2])
     """
     ckpt = load_checkpoint(path, map_location=device)
     model = TemporalVariantModel(**ckpt["model_config"]).to(device)
