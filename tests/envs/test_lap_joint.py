@@ -23,6 +23,7 @@ OBS_KEYS = [
     "force_torque",
     "velocity",
     "observation",
+    "pose",
     "position",
     "goal_position",
     "progress_gt",
@@ -126,7 +127,7 @@ def test_gymnasium_check_env_with_rgb_array_rendering():
 def test_gymnasium_observations_leave_out_ground_truth_unless_privileged():
     genv = gym.make("tvr_rl/LapJoint-v0", camera=False)
     obs, info = genv.reset(seed=2)
-    assert set(obs) == set(genv.observation_space.spaces) == {"force_torque", "velocity", "observation"}
+    assert set(obs) == set(genv.observation_space.spaces) == {"force_torque", "velocity", "observation", "pose"}
     assert not set(obs) & set(PRIVILEGED_KEYS) and set(info) == {"success", "progress_gt"}
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert genv.render() is None

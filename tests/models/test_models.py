@@ -63,6 +63,36 @@ def test_modalities_select_keys() -> None:
     assert out["embedding"].shape == (4, 64)
 
 
+def test_pose_modality_is_encoded_not_reconstructed() -> None:
+    """``rgbd+pose`` (the paper's "images, depth maps and poses"): the pose moves the embedding, the decoder and
+    the reconstruction error stay on the images."""
+    model = TemporalVariantModel("rgbd+pose", image_size=64)
+    module = make_representation_module(model)
+    assert module.in_keys == ["pixels", "depth", "pose", "force_torque", "velocity"]
+    assert module.out_keys == ["embedding", "delta_embedding", "recon_pixels", "recon_depth"]
+    obs = _obs((3,), 64)
+    obs["pose"] = torch.zeros(3, 6)
+    moved = obs.clone()
+    moved["pose"][:, 2] = 0.003  # 3 mm higher, same images
+    with torch.no_grad():
+        h, err = model.embed_with_recon_error(pixels=obs["pixels"], depth=obs["depth"], pose=obs["pose"])
+        h2, err2 = model.embed_with_recon_error(pixels=moved["pixels"], depth=moved["depth"], pose=moved["pose"])
+        out = module(obs)
+    assert (h - h2).norm(dim=-1).min() > 0
+    torch.testing.assert_close(out["embedding"], h)
+    # the reconstruction error compares the decoded images with the images only
+    with torch.no_grad():
+        recon = model.static_decoder(h)
+    assert sorted(recon) == ["depth", "pixels"]
+    x, _ = model.static_encoder.preprocess(pixels=obs["pixels"], depth=obs["depth"], pose=obs["pose"])
+    sq = sum((recon[k] - x[k]).pow(2).flatten(1).sum(1) for k in ("pixels", "depth"))
+    torch.testing.assert_close(err, sq / (64 * 64 * 4))
+    with pytest.raises(ValueError, match="needs 'pose'"):
+        model.embed(pixels=obs["pixels"], depth=obs["depth"])
+    with pytest.raises(ValueError, match=r"'pose' must be \[..., 6\]"):
+        model.embed(pixels=obs["pixels"], depth=obs["depth"], pose=torch.zeros(3, 7))
+
+
 def test_embedding_module_matches_full_module() -> None:
     model = TemporalVariantModel("rgbd", image_size=64)
     obs = _obs((3,), 64)

@@ -213,6 +213,7 @@ class LapJointSim(TaskSim):
             force_torque=KeySpec((FT_WINDOW, 6), np.dtype(np.float32)),
             velocity=KeySpec((6,), np.dtype(np.float32)),
             observation=KeySpec((18,), np.dtype(np.float32)),
+            pose=KeySpec((6,), np.dtype(np.float32)),
             position=KeySpec((3,), np.dtype(np.float32)),
             goal_position=KeySpec((3,), np.dtype(np.float32)),
             progress_gt=KeySpec((1,), np.dtype(np.float32), 0.0, 1.0),
@@ -283,6 +284,7 @@ class LapJointSim(TaskSim):
             "force_torque": self._ft.astype(np.float32),
             "velocity": vel.astype(np.float32),
             "observation": np.concatenate([dp, rv, vel, OBS_FT_SCALE * ft_mean]).astype(np.float32),
+            "pose": np.concatenate([pos, rv]).astype(np.float32),  # B's, as the robot holding it knows it
             "position": pos.astype(np.float32),
             "goal_position": SEAT.astype(np.float32),
             "progress_gt": np.array([min(max(progress, 0.0), 1.0)], dtype=np.float32),

@@ -9,7 +9,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from tvr_rl.models.decoder import StaticDecoder
-from tvr_rl.models.encoders import DynamicEncoder, StaticEncoder, static_keys
+from tvr_rl.models.encoders import DynamicEncoder, StaticEncoder, image_keys, static_keys
 
 DYNAMIC_KEYS: tuple[str, ...] = ("force_torque", "velocity")
 
@@ -18,7 +18,8 @@ class TemporalVariantModel(nn.Module):
     """:math:`\\mathbf{E^s}`, :math:`\\mathbf{\\bar E^d}` and :math:`\\mathbf{D^s}` together (Section III-B).
 
     Args:
-        modalities: static modalities, ``"rgb"``, ``"depth"`` or ``"rgbd"``.
+        modalities: static modalities, ``"rgb"``, ``"depth"``, ``"rgbd"`` or ``"rgbd+pose"`` (the paper's "images,
+            depth maps and poses": ``pose`` ``[..., 6]`` is encoded, the images are also reconstructed).
         latent_dim: size of :math:`h_\\phi` and :math:`\\Delta h_\\psi` (64 in the paper).
         image_size: working resolution of the static modalities (64, 128 or 256); inputs of another size are
             resized inside the model, so one checkpoint serves any camera resolution.
@@ -77,8 +78,13 @@ class TemporalVariantModel(nn.Module):
 
     @property
     def static_keys(self) -> tuple[str, ...]:
-        """Static TensorDict keys read (``pixels`` and/or ``depth``)."""
+        """Static TensorDict keys read (``pixels`` and/or ``depth``, and ``pose`` for ``"rgbd+pose"``)."""
         return static_keys(self._config["modalities"])
+
+    @property
+    def image_keys(self) -> tuple[str, ...]:
+        """The image keys among :attr:`static_keys`: what the decoder reconstructs."""
+        return image_keys(self._config["modalities"])
 
     @property
     def in_keys(self) -> tuple[str, ...]:
@@ -86,26 +92,28 @@ class TemporalVariantModel(nn.Module):
 
     @property
     def out_keys(self) -> tuple[str, ...]:
-        return ("embedding", "delta_embedding", *(f"recon_{key}" for key in self.static_keys))
+        return ("embedding", "delta_embedding", *(f"recon_{key}" for key in self.image_keys))
 
     # ---- computation -------------------------------------------------------------------------------------------
-    def embed(self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None) -> torch.Tensor:
+    def embed(
+        self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None, pose: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """:math:`h_\\phi(s) = \\mathbf{E^s}(s)` (Eq. (1), (2)) from the static modalities: ``[..., latent_dim]``."""
-        return self.static_encoder(pixels=pixels, depth=depth)
+        return self.static_encoder(pixels=pixels, depth=depth, pose=pose)
 
     def embed_with_recon_error(
-        self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None
+        self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None, pose: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """:math:`\\mathbf{E^s}(s)` ``[..., latent_dim]`` and the autoencoder's reconstruction error of ``s``
         ``[...]``: the MSE of :math:`\\mathbf{D^s}(\\mathbf{E^s}(s))` against the normalised inputs, over every
         channel of every pixel (Eq. (6) for one observation). High on images unlike the training data: the
         novelty of :func:`tvr_rl.rewards.progress.novelty`."""
         enc = self.static_encoder
-        x, batch_shape = enc.preprocess(pixels=pixels, depth=depth)
+        x, batch_shape = enc.preprocess(pixels=pixels, depth=depth, pose=pose)
         h = enc.encode(x)
         recon = self.static_decoder(h)
-        sq = sum((recon[key] - x[key]).pow(2).flatten(1).sum(1) for key in self.static_keys)
-        numel = sum(x[key][0].numel() for key in self.static_keys)
+        sq = sum((recon[key] - x[key]).pow(2).flatten(1).sum(1) for key in self.image_keys)
+        numel = sum(x[key][0].numel() for key in self.image_keys)
         return h.reshape(*batch_shape, -1), (sq / numel).reshape(batch_shape)
 
     def decode(self, embedding: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -123,11 +131,12 @@ class TemporalVariantModel(nn.Module):
         velocity: torch.Tensor,
         pixels: torch.Tensor | None = None,
         depth: torch.Tensor | None = None,
+        pose: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, ...]:
-        embedding = self.embed(pixels=pixels, depth=depth)
+        embedding = self.embed(pixels=pixels, depth=depth, pose=pose)
         delta = self.dynamic_encoder(force_torque, velocity)
         recon = self.decode(embedding)
-        return (embedding, delta, *(recon[key] for key in self.static_keys))
+        return (embedding, delta, *(recon[key] for key in self.image_keys))
 
 
 def make_representation_module(model: TemporalVariantModel) -> TensorDictModule:

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import nn
 
-from tvr_rl.models.encoders import CHANNELS, check_image_size, static_keys
+from tvr_rl.models.encoders import CHANNELS, check_image_size, image_keys
 
 _UP_CHANNELS = (128, 64, 32, 16, 8, 8)  # output channels of the successive 2x upsampling layers
 
@@ -39,7 +39,7 @@ class StaticDecoder(nn.Module):
 
     def __init__(self, modalities: str = "rgbd", latent_dim: int = 64, image_size: int = 128) -> None:
         super().__init__()
-        self.keys = static_keys(modalities)
+        self.keys = image_keys(modalities)  # the images only (a pose is encoded, not reconstructed)
         self.image_size = check_image_size(image_size)
         self.latent_dim = latent_dim
         n_up = int(math.log2(image_size // 4))

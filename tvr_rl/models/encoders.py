@@ -12,11 +12,25 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-MODALITIES: dict[str, tuple[str, ...]] = {"rgb": ("pixels",), "depth": ("depth",), "rgbd": ("pixels", "depth")}
-"""Static modality presets: the name a user passes, and the TensorDict keys it reads."""
+MODALITIES: dict[str, tuple[str, ...]] = {
+    "rgb": ("pixels",),
+    "depth": ("depth",),
+    "rgbd": ("pixels", "depth"),
+    "rgbd+pose": ("pixels", "depth", "pose"),
+}
+"""Static modality presets: the name a user passes, and the TensorDict keys it reads. The paper learns
+:math:`h_\\phi` from "static modalities such as images, depth maps and poses" (Sec. III-B); ``pose`` is the
+manipulated object's pose, ``[..., 6]`` (position in metres, rotation vector in radians, in the task's fixed
+frame), encoded but not reconstructed (the decoder and the reconstruction error are on the images)."""
 
 CHANNELS: dict[str, int] = {"pixels": 3, "depth": 1}
-"""Channels of each static key, channels-last in the TensorDict (``[..., H, W, C]``)."""
+"""Channels of each image key, channels-last in the TensorDict (``[..., H, W, C]``)."""
+
+VECTOR_SIZES: dict[str, int] = {"pose": 6}
+"""Size of each vector-valued static key (``[..., D]``)."""
+
+POSE_SCALE = 0.05
+"""Metres (and radians) mapped to 1.0 at the pose encoder's input: the lap joint's workspace is +-0.1 m."""
 
 MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 64, 256
 IMAGE_SIZES = (64, 128, 256)
@@ -28,10 +42,15 @@ _CONV_CHANNELS = (16, 32, 64, 64, 128)  # the sixth layer has ``latent_dim`` cha
 
 
 def static_keys(modalities: str) -> tuple[str, ...]:
-    """The TensorDict keys read for ``modalities`` (``"rgb"``, ``"depth"`` or ``"rgbd"``)."""
+    """The TensorDict keys read for ``modalities`` (``"rgb"``, ``"depth"``, ``"rgbd"`` or ``"rgbd+pose"``)."""
     if modalities not in MODALITIES:
         raise ValueError(f"modalities must be one of {sorted(MODALITIES)}, got {modalities!r}")
     return MODALITIES[modalities]
+
+
+def image_keys(modalities: str) -> tuple[str, ...]:
+    """The image keys among :func:`static_keys`: what the decoder reconstructs and the demo distance compares."""
+    return tuple(key for key in static_keys(modalities) if key in CHANNELS)
 
 
 def check_image_size(image_size: int) -> int:
@@ -50,9 +69,9 @@ def preprocess_static(
     """Turn one static modality from the env layout into a normalised channels-first float batch.
 
     Args:
-        key: ``"pixels"`` or ``"depth"``.
+        key: ``"pixels"``, ``"depth"`` or ``"pose"``.
         value: ``pixels`` ``[..., H, W, 3]`` uint8 (or float already in [0, 1]); ``depth`` ``[..., H, W, 1]`` float
-            metric depth in metres.
+            metric depth in metres; ``pose`` ``[..., 6]`` (divided by :data:`POSE_SCALE`, returned ``[B, 6]``).
         image_size: working resolution; inputs of another size are resized (bilinear, antialiased).
         depth_scale: depth is divided by it and clamped to [0, 1], so depths beyond ``depth_scale`` metres saturate.
 
@@ -60,6 +79,11 @@ def preprocess_static(
         ``(x, batch_shape)``: ``x`` is ``[B, C, image_size, image_size]`` float32 in [0, 1] with the leading dims
         flattened into ``B``; ``batch_shape`` restores them.
     """
+    if key in VECTOR_SIZES:
+        size = VECTOR_SIZES[key]
+        if value.ndim < 1 or value.shape[-1] != size:
+            raise ValueError(f"{key!r} must be [..., {size}], got shape {tuple(value.shape)}")
+        return value.reshape(-1, size).float() / POSE_SCALE, value.shape[:-1]
     channels = CHANNELS[key]
     if value.ndim < 3 or value.shape[-1] != channels:
         raise ValueError(
@@ -99,13 +123,26 @@ class _ImageConvNet(nn.Module):
         return self.fc(self.pool(self.convs(x)).flatten(1))
 
 
+class _VectorNet(nn.Module):
+    """A two-layer MLP for a vector-valued static modality (the pose): ``[B, D]`` -> ``[B, latent_dim]``."""
+
+    def __init__(self, size: int, latent_dim: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(size, 64), nn.LeakyReLU(0.1), nn.Linear(64, latent_dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
 class StaticEncoder(nn.Module):
     """:math:`\\mathbf{E^s}`: static modalities (RGB and/or depth) -> embedding :math:`h_\\phi(s)` (Eq. (2)).
 
-    One six-layer CNN per modality, fused by an MLP into a ``latent_dim`` (64 in the paper) embedding.
+    One six-layer CNN per image modality (a small MLP for the pose), fused by an MLP into a ``latent_dim`` (64 in
+    the paper) embedding.
 
     Args:
-        modalities: ``"rgb"`` (reads ``pixels``), ``"depth"`` (reads ``depth``) or ``"rgbd"`` (both).
+        modalities: ``"rgb"`` (reads ``pixels``), ``"depth"`` (reads ``depth``), ``"rgbd"`` (both) or
+            ``"rgbd+pose"`` (both and ``pose``, the object's pose ``[..., 6]``).
         latent_dim: embedding size (64 in the paper).
         image_size: working resolution (64, 128 or 256); inputs of another size are resized.
         depth_scale: metres mapped to 1.0; depth is ``clamp(depth / depth_scale, 0, 1)``.
@@ -130,7 +167,14 @@ class StaticEncoder(nn.Module):
         if depth_scale <= 0:
             raise ValueError(f"depth_scale must be > 0 metres, got {depth_scale}")
         self.depth_scale = float(depth_scale)
-        self.nets = nn.ModuleDict({key: _ImageConvNet(CHANNELS[key], latent_dim) for key in self.keys})
+        self.nets = nn.ModuleDict(
+            {
+                key: _VectorNet(VECTOR_SIZES[key], latent_dim)
+                if key in VECTOR_SIZES
+                else _ImageConvNet(CHANNELS[key], latent_dim)
+                for key in self.keys
+            }
+        )
         self.fusion = nn.Sequential(
             nn.Linear(len(self.keys) * latent_dim, 128), nn.LeakyReLU(0.1), nn.Linear(128, latent_dim)
         )
@@ -155,8 +199,10 @@ class StaticEncoder(nn.Module):
         """Embed already preprocessed inputs ``{key: [B, C, S, S]}`` -> ``[B, latent_dim]``."""
         return self.fusion(torch.cat([self.nets[key](inputs[key]) for key in self.keys], dim=-1))
 
-    def forward(self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None) -> torch.Tensor:
-        inputs, batch_shape = self.preprocess(pixels=pixels, depth=depth)
+    def forward(
+        self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None, pose: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        inputs, batch_shape = self.preprocess(pixels=pixels, depth=depth, pose=pose)
         return self.encode(inputs).reshape(*batch_shape, self.latent_dim)
 
 

@@ -66,12 +66,14 @@ class TemporalVariantLoss(LossModule):
         Attributes:
             pixels: RGB image ``[..., H, W, 3]`` uint8.
             depth: depth map ``[..., H, W, 1]`` float32, metres.
+            pose: the object's pose ``[..., 6]`` (modalities ``"rgbd+pose"``).
             force_torque: F/T window ``[..., 32, 6]``, newest last.
             velocity: end-effector velocity ``[..., 6]``.
         """
 
         pixels: NestedKey = "pixels"
         depth: NestedKey = "depth"
+        pose: NestedKey = "pose"
         force_torque: NestedKey = "force_torque"
         velocity: NestedKey = "velocity"
 
@@ -140,7 +142,7 @@ class TemporalVariantLoss(LossModule):
         recon = model.static_decoder(torch.cat([h_t, h_hat]))  # D^s(E^s(s_t)) and D^s(\hat h(s_{t+1}))
         sq_t = sq_next = 0.0
         numel = 0
-        for key in model.static_keys:
+        for key in model.image_keys:  # a pose is encoded, not reconstructed
             sq_t = sq_t + (recon[key][:n] - x_t[key]).pow(2).sum()  # Eq. (6)
             sq_next = sq_next + (recon[key][n:] - x_next[key]).pow(2).sum()  # Eq. (7)
             numel += x_t[key].numel()

@@ -22,6 +22,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 
+from tvr_rl.models.encoders import CHANNELS, preprocess_static
+
 DEMO_REF_QUANTILE = 0.9
 """Quantile of the TVFS pairs' demo distance that ``e_ref`` is (chosen on the tune block of the off-demo rollouts
 and the near-seat probe of ``docs/results/reward_quality.md``)."""
@@ -40,7 +42,8 @@ def demo_frames(demos: Sequence[TensorDictBase], keys: Sequence[str]) -> dict[st
 
 
 class DemoDistance(torch.nn.Module):
-    """``e(s)``: the mean squared difference of ``s``'s normalised static modalities to the nearest demo frame.
+    """``e(s)``: the mean squared difference of ``s``'s normalised images to the nearest demo frame (a model's pose
+    input, if it has one, is not part of it).
 
     Args:
         encoder: the model's static encoder (its ``preprocess`` normalises inputs and frames alike).
@@ -51,7 +54,7 @@ class DemoDistance(torch.nn.Module):
     def __init__(self, encoder: torch.nn.Module, frames: dict[str, torch.Tensor], chunk_size: int = 256):
         super().__init__()
         self.encoder = encoder
-        self.keys = list(encoder.keys)
+        self.keys = [key for key in encoder.keys if key in CHANNELS]
         missing = [key for key in self.keys if key not in frames]
         if missing:
             raise ValueError(f"demo frames lack {missing} (have {sorted(frames)}); the model reads {self.keys}")
@@ -59,8 +62,9 @@ class DemoDistance(torch.nn.Module):
         self.chunk_size = int(chunk_size)
 
     def _flat(self, **static: torch.Tensor) -> torch.Tensor:
-        x, _ = self.encoder.preprocess(**static)
-        return torch.cat([x[key].flatten(1) for key in self.keys], 1)
+        enc = self.encoder
+        x = [preprocess_static(key, static[key], enc.image_size, enc.depth_scale)[0] for key in self.keys]
+        return torch.cat([v.flatten(1) for v in x], 1)
 
     @torch.no_grad()
     def forward(self, **static: torch.Tensor) -> torch.Tensor:
@@ -78,8 +82,10 @@ class _EmbedAndDemoError(torch.nn.Module):
         super().__init__()
         self.model, self.distance, self.with_recon = model, distance, bool(with_recon)
 
-    def forward(self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None):
-        static = {key: value for key, value in (("pixels", pixels), ("depth", depth)) if value is not None}
+    def forward(
+        self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None, pose: torch.Tensor | None = None
+    ):
+        static = {k: v for k, v in (("pixels", pixels), ("depth", depth), ("pose", pose)) if v is not None}
         if self.with_recon:
             return (*self.model.embed_with_recon_error(**static), self.distance(**static))
         return self.model.embed(**static), self.distance(**static)
@@ -114,14 +120,14 @@ def demo_anchors(
 ) -> dict[str, torch.Tensor]:
     """What the demo-distance novelty needs in a checkpoint's anchors: the demo frames and ``demo_ref``, the
     ``quantile`` of the demo distance over (at most ``max_pairs``, evenly spaced) TVFS pairs' ``s_{t+1}``."""
-    frames = demo_frames(demos, model.static_keys)
+    frames = demo_frames(demos, model.image_keys)
     distance = DemoDistance(model.static_encoder, frames)
     n = int(pairs.shape[0])
     if n < 1:
         raise ValueError("demo_anchors needs at least one TVFS pair")
     index = torch.linspace(0, n - 1, min(n, max_pairs)).round().long().unique()
     nxt = pairs["next"][index]
-    errors = distance(**{key: nxt.get(key) for key in model.static_keys})
+    errors = distance(**{key: nxt.get(key) for key in model.image_keys})
     out = {f"demo_{key}": value for key, value in frames.items()}
     out["demo_ref"] = torch.quantile(errors.double(), quantile).float()
     return out

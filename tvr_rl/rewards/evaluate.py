@@ -110,7 +110,7 @@ def check_demo_matches_model(model: torch.nn.Module, demo: TensorDictBase, name:
             f"{name} has only {have}; record demos with the camera on, or evaluate a model trained on {have}"
         )
     size = int(config["image_size"])
-    for key in model.static_keys:
+    for key in model.image_keys:
         h, w = demo.get(key).shape[1:3]
         if (h, w) != (size, size) and not allow_resize:
             raise ValueError(

@@ -244,7 +244,7 @@ def _load_inputs(data_dir, demos, model: TemporalVariantModel, config: dict[str,
             f"pass a batch size <= {pairs.shape[0]} or sample more pairs"
         )
     demo_list = _load_demos(demos)
-    _check_image_sizes(pairs, demo_list, model.static_keys, data_dir, demos)
+    _check_image_sizes(pairs, demo_list, model.image_keys, data_dir, demos)
     config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
     config["demos_digest"] = demos_digest(demo_list, model.static_keys)
     return pairs, demo_list
