@@ -2,6 +2,8 @@
 
     python tools/jam_probe.py buffers <run dir> [<run dir> ...]
     python tools/jam_probe.py grid --model docs/results/models/lap_joint_seated [--demo-weight 2]
+    python tools/jam_probe.py ends <run dir> --frames 50000 [--model docs/results/models/lap_joint_seated]
+    python tools/jam_probe.py tilt --model docs/results/models/lap_joint_seated [--demo-weight 2]
 
 ``buffers`` reads a SAC run's replay buffer (its latest checkpoint) and counts, over the episodes of env steps
 15k-35k, those whose lowest point is 20-30 mm above the seat (B resting on A's shoulders), with B's x/y offset
@@ -9,7 +11,10 @@ there. ``grid`` places B at heights x lateral offsets x pitches, renders and sco
 model's Eq. (1), reconstruction novelty and demo distance, scores the off-demo ``tune`` block the same way, and
 prints, for each demo tolerance kappa, how much the best-paid 3 mm offset gets over the aligned state at each
 height and the tune block's Spearman with ground-truth progress (docs/results/reward_quality.md, "The jam at the
-engagement and the demo tolerance").
+engagement and the demo tolerance"). ``ends`` loads a run's actor from its checkpoint at ``--frames``, runs it
+deterministically on the fixed evaluation seeds 10000-10009 and prints where B ends (offset, rotation, the learned
+reward of the last 20 steps). ``tilt`` scores B placed above the seat with x offsets, a twist about its long
+axis (pitch) and a roll, through ``ProgressRewardTransform`` (the SAC reward), for any model (``rgbd+pose`` too).
 """
 
 from __future__ import annotations
@@ -117,6 +122,84 @@ def grid(model_path: str, demo_weight: float, kappas: list[float]) -> None:
         )
 
 
+def ends(run: str, frames: int, model_path: str) -> None:
+    from omegaconf import OmegaConf
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from tvr_rl.rl import make_environment, make_loss_module, make_sac_agent
+
+    torch.set_num_threads(1)
+    cfg = OmegaConf.load(f"{run}/config.yaml")
+    env = make_environment(
+        "lap_joint",
+        "dense",
+        reward_model=model_path,
+        demo_weight=cfg.get("demo_weight") or 2.0,
+        reward_mode="step",
+        image_size=64,
+        horizon=200,
+    )
+    actor, qvalue = make_sac_agent(
+        env.observation_spec["observation"].shape[-1], env.action_spec, hidden_sizes=cfg.network.hidden_sizes
+    )
+    loss, _ = make_loss_module(actor, qvalue, env.action_spec)
+    # checkpoints written before the weights-only format hold numpy scalars: trusted files of our own runs
+    state = torch.load(f"{run}/checkpoints/frames_{frames:012d}/state.pt", weights_only=False)
+    loss.load_state_dict(state["modules"]["loss"])
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        for seed in range(10000, 10010):
+            env.set_seed(seed)
+            td = env.rollout(200, actor, break_when_any_done=True, auto_reset=True)
+            obs = td["next", "observation"][-1].numpy()
+            dp, rv = obs[:3] * 1000, np.degrees(obs[3:6])
+            print(
+                f"seed {seed}: seated at any step {bool(td['next', 'success'].any())!s:5}, at the end "
+                f"{bool(td['next', 'success'][-1])!s:5}; B ends at x {dp[0]:+6.1f} y {dp[1]:+6.1f} z {dp[2]:+6.1f} mm, "
+                f"roll {rv[0]:+5.1f} pitch {rv[1]:+5.1f} yaw {rv[2]:+5.1f} deg; learned reward (last 20 steps) "
+                f"{td['next', 'reward'][-20:].mean().item():+.3f}; progress_gt {td['next', 'progress_gt'][-1].item():.3f}"
+            )
+
+
+def tilt(model_path: str, demo_weight: float) -> None:
+    import pybullet as p
+    from tensordict import TensorDict
+
+    from tvr_rl.envs import make_env
+    from tvr_rl.envs.lap_joint import SEAT, _quat_to_rotvec
+    from tvr_rl.rewards import ProgressRewardTransform
+
+    torch.set_num_threads(1)
+    reward = ProgressRewardTransform.from_checkpoint(model_path, demo_weight=demo_weight)
+    env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
+    sim = env.sim
+    sim.reset(np.random.default_rng(0))
+    places, obs = [], []
+    for dz in (0.05, 0.025, 0.01, 0.0025, 0.0):
+        for dx, roll, pitch in [(0, 0, 0), (0.003, 0, 0), (-0.003, 0, 0), (0.006, 0, 0), (-0.006, 0, 0)] + [
+            (-0.001, 0, 3),
+            (-0.001, 0, 6),
+            (-0.001, 0, -6),
+            (0, 3, 0),
+            (0, -3, 0),
+        ]:
+            q = p.getQuaternionFromEuler([np.radians(roll), np.radians(pitch), 0])
+            pos = SEAT + [dx, 0.0, dz]
+            p.resetBasePositionAndOrientation(sim.beam_b, pos.tolist(), q, physicsClientId=sim.client)
+            rgb, depth = sim.render()
+            pose = np.concatenate([pos, _quat_to_rotvec(np.asarray(q))]).astype(np.float32)
+            places.append((dz, dx, roll, pitch)), obs.append((rgb, depth, pose))
+    env.close()
+    td = TensorDict(
+        {key: torch.as_tensor(np.stack([o[i] for o in obs])) for i, key in enumerate(("pixels", "depth", "pose"))},
+        [len(obs)],
+    )
+    values = reward.progress_of(td).squeeze(-1).numpy()
+    for (dz, dx, roll, pitch), v in zip(places, values, strict=True):
+        print(
+            f"B {dz * 1000:4.1f} mm up, x {dx * 1000:+4.1f} mm, roll {roll:+d}, pitch {pitch:+d} deg: reward {v:+.3f}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -126,11 +209,22 @@ def main() -> None:
     g.add_argument("--model", required=True, help="a `tvr-rl train` checkpoint with demo anchors")
     g.add_argument("--demo-weight", type=float, default=2.0, help="v of the near-goal demo discount")
     g.add_argument("--kappas", type=float, nargs="+", default=[1.0, 0.5, 0.3, 0.2, 0.1], help="demo tolerances")
+    e = sub.add_parser("ends", help="where a SAC run's policy leaves B on the evaluation seeds")
+    e.add_argument("run", help="a run directory with checkpoints")
+    e.add_argument("--frames", type=int, required=True, help="the checkpoint's env step (e.g. 50000)")
+    e.add_argument("--model", default="docs/results/models/lap_joint_seated", help="the reward model to score with")
+    t = sub.add_parser("tilt", help="the SAC reward on B placed above the seat: offsets, twist, roll")
+    t.add_argument("--model", required=True, help="a `tvr-rl train` checkpoint")
+    t.add_argument("--demo-weight", type=float, default=2.0, help="v of the near-goal demo discount")
     args = parser.parse_args()
     if args.command == "buffers":
         buffers(args.runs)
-    else:
+    elif args.command == "grid":
         grid(args.model, args.demo_weight, args.kappas)
+    elif args.command == "ends":
+        ends(args.run, args.frames, args.model)
+    else:
+        tilt(args.model, args.demo_weight)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ class Rollout:
 
     policy: str
     seed: int
-    # key -> [T + 1, ...]: pixels, depth, position, goal_position, progress_gt and progress_raw (the unclipped
+    # key -> [T + 1, ...]: pixels, depth, pose (where the task has it), position, goal_position, progress_gt and progress_raw (the unclipped
     # ground truth, TaskSim.progress_raw)
     obs: dict[str, np.ndarray]
 
@@ -131,7 +131,7 @@ class _OffDemoPolicy:
         return np.clip(action, -1.0, 1.0)
 
 
-KEEP = ("pixels", "depth", "position", "goal_position", "progress_gt")
+KEEP = ("pixels", "depth", "pose", "position", "goal_position", "progress_gt")  # "pose": where the task has it
 
 
 def offdemo_rollouts(
@@ -182,12 +182,13 @@ def offdemo_rollouts(
                 env.set_seed(seed)
                 obs = sim.reset(env._rng)
                 policy = _OffDemoPolicy(name, task, env, seed, sim.action_dim)
-                frames = {key: [obs[key]] for key in KEEP}
+                keys = [key for key in KEEP if key in obs]
+                frames = {key: [obs[key]] for key in keys}
                 frames["progress_raw"] = [np.array([sim.progress_raw()])]
                 for _ in range(horizon):
                     result = sim.step(policy(obs))
                     obs = result.obs
-                    for key in KEEP:
+                    for key in keys:
                         frames[key].append(obs[key])
                     frames["progress_raw"].append(np.array([sim.progress_raw()]))
                     if result.terminated or result.truncated:
