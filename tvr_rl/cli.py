@@ -230,6 +230,8 @@ def _sample(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         task=args.task,
         start_method=args.start_method,
+        backend=args.backend,
+        address=args.address,
     )
     print(json.dumps(summary, indent=2, default=str))
     return 0
@@ -257,13 +259,25 @@ def _add_sample(sub) -> None:
         "--workers",
         type=int,
         default=1,
-        help="envs side by side: this process and workers - 1 worker processes (the data do not depend on it)",
+        help="envs side by side: this process and workers - 1 worker processes, or --backend ray: workers Ray "
+        "actors (the data do not depend on it)",
     )
     p.add_argument(
         "--start-method",
         default="auto",
         choices=["auto", "fork", "forkserver", "spawn"],
         help="how worker processes start (auto: fork on Linux where the task allows it, else spawn)",
+    )
+    p.add_argument(
+        "--backend",
+        default="process",
+        choices=["process", "ray"],
+        help="where the envs run: this machine's processes, or Ray actors of one CPU each (docs/scale-out.md)",
+    )
+    p.add_argument(
+        "--address",
+        help="--backend ray: the Ray cluster host:port (default: RAY_ADDRESS, else `ray start` on this machine, "
+        "else a new local instance)",
     )
     p.add_argument("--seed", type=int, default=0, help="RNG seed of the branches' perturbations (not a seed state)")
     p.add_argument("--image-size", type=int, help="re-render at another size than the demos'")

@@ -243,6 +243,9 @@ def test_loader_shuffles_batches_from_the_memmap(dataset):
             {"start_method": "thread"},
             "start_method must be one of \\['auto', 'fork', 'forkserver', 'spawn'\\], got 'thread'",
         ),
+        ({"backend": "dask"}, "backend must be one of \\['process', 'ray'\\], got 'dask'; pass e.g. --backend ray"),
+        ({"address": "10.0.0.1:6379"}, "address='10.0.0.1:6379' is a Ray cluster's, but backend='process'; pass"),
+        ({"backend": "ray", "start_method": "spawn"}, "start_method='spawn' is for backend='process'"),
         ({"task": "door"}, "holds 'lap_joint' demos but task='door'"),
         ({"steps_per_branch": 25}, "demo_0001.*shorter than steps_per_branch=25"),
     ],
@@ -251,6 +254,21 @@ def test_bad_input_fails_before_any_work(demos, tmp_path, kwargs, match):
     with pytest.raises(ValueError, match=match):
         sample(demos, tmp_path / "never", **{**OPTS, **kwargs})
     assert not (tmp_path / "never").exists()
+
+
+def test_bad_backend_options_are_one_line_cli_errors(demos, tmp_path, capsys, monkeypatch):
+    from tvr_rl.cli import main
+
+    args = ["sample", "--demos", str(demos), "--out", str(tmp_path / "never"), "--quiet"]
+    assert main([*args, "--address", "10.0.0.1:6379"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("tvr-rl sample: error: address='10.0.0.1:6379'") and "--backend ray" in err
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
+    assert main([*args, "--backend", "ray"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("""needs ray, which is not installed; pip install -e ".[ray]" (or pip install ray, or use \
+backend='process')""")
+    assert "\n" not in err and not (tmp_path / "never").exists()
 
 
 def test_worker_start_method():

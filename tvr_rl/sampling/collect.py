@@ -1,20 +1,24 @@
-"""Where TVFS runs: this process and ``workers - 1`` worker processes, each with its own env (Sec. III-A).
+"""Where TVFS runs: this process and ``workers - 1`` worker processes, or ``workers`` Ray actors, each with its
+own env (Sec. III-A).
 
 The dataset is made of parts with fixed row ranges (:mod:`tvr_rl.sampling.dataset`): a demo's own
-transitions, or one seed state's ``N`` branches. Every process runs whole parts with a
-:class:`PartSampler` (its env, the demos it has mapped, the dataset memmap) and writes their rows
-itself; :func:`sample_parts` hands the parts out, one queue for all processes.
+transitions, or one seed state's ``N`` branches. Every process (or Ray actor, :class:`RayPartSampler`) runs
+whole parts with a :class:`PartSampler` (its env, the demos it has mapped, the dataset memmap) and writes
+their rows itself; :func:`sample_parts` hands the parts out, one queue for all of them.
 """
 
 from __future__ import annotations
 
 import collections
+import hashlib
 import json
 import multiprocessing as mp
 import os
+import socket
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +26,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
+from tvr_rl.extras import missing_extra
 from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import (
     SeedState,
@@ -34,6 +39,23 @@ from tvr_rl.sampling.branches import (
 from tvr_rl.sampling.variance import TemporalVariance
 
 START_METHODS = ("auto", "fork", "forkserver", "spawn")
+BACKENDS = ("process", "ray")
+
+
+def check_backend(backend: str, address: str | None, start_method: str) -> None:
+    """Refuse an unknown ``backend``, and the options of one backend given to the other (before any work)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}; pass e.g. --backend ray")
+    if backend != "ray" and address is not None:
+        raise ValueError(
+            f"address={address!r} is a Ray cluster's, but backend={backend!r}; "
+            "pass backend='ray' (--backend ray) too, or drop the address"
+        )
+    if backend == "ray" and start_method != "auto":
+        raise ValueError(
+            f"start_method={start_method!r} is for backend='process' (worker processes); Ray starts its own "
+            "actors: drop start_method (--start-method)"
+        )
 
 
 def resolve_start_method(task: str, start_method: str = "auto") -> str:
@@ -122,6 +144,7 @@ class SamplingOptions:
     rng_seed: int
     workers: int = 1
     start_method: str = "spawn"
+    backend: str = "process"
 
 
 class PartSampler:
@@ -244,7 +267,8 @@ class _PartQueue:
 
 
 def sample_parts(parts: list[Part], options: SamplingOptions, writer: ds.PairWriter, bar, action_dim: int) -> None:
-    """Run ``parts``: ``options.workers`` envs side by side, this process's and ``workers - 1`` worker processes'.
+    """Run ``parts``: ``options.workers`` envs side by side, this process's and ``workers - 1`` worker processes'
+    (``backend="process"``), or ``workers`` Ray actors' (``backend="ray"``, :func:`sample_parts_on_ray`).
 
     Every process takes the next part from one queue as soon as it has written its last, so none waits on
     another, and the time a worker takes to start is spent sampling here. Only a part's identity goes to a
@@ -252,11 +276,13 @@ def sample_parts(parts: list[Part], options: SamplingOptions, writer: ds.PairWri
 
     Args:
         parts: the parts to compute, in dataset order.
-        options: the run's options (``workers``, ``start_method``).
+        options: the run's options (``workers``, ``start_method``, ``backend``).
         writer: the dataset being written.
         bar: a progress bar (``update(rows)``).
         action_dim: the demos' action size.
     """
+    if options.backend == "ray":
+        return sample_parts_on_ray(parts, options, writer, bar, action_dim)
     from concurrent.futures import Future, ProcessPoolExecutor
 
     here = PartSampler(options, writer, action_dim)
@@ -303,3 +329,142 @@ def sample_parts(parts: list[Part], options: SamplingOptions, writer: ds.PairWri
             pool.shutdown(wait=True, cancel_futures=True)
     if errors:
         raise errors[0]
+
+
+# ----------------------------------------------------------------------------- Ray actors
+def connect_ray(address: str | None) -> bool:
+    """Connect this process to Ray unless it is already: the cluster at ``address``, else ``RAY_ADDRESS``, else the
+    one ``ray start`` began on this machine, else a new local instance (this machine's cores, no dashboard).
+
+    Returns whether this call connected (the caller then disconnects with ``ray.shutdown()``, which also stops a
+    local instance it started).
+    """
+    try:
+        import ray
+    except ModuleNotFoundError as err:
+        raise missing_extra(
+            err.name, "ray", "backend='ray' (--backend ray)", instead="pip install ray, or use backend='process'"
+        ) from None
+    if ray.is_initialized():
+        return False
+    where = f"at {address!r}" if address else "of RAY_ADDRESS or `ray start` on this machine"
+    _check_listening(address or os.environ.get("RAY_ADDRESS"), where)
+    try:
+        ray.init(address=address, include_dashboard=False)
+    except (ConnectionError, ValueError, RuntimeError) as err:
+        raise ConnectionError(
+            f"could not connect to the Ray cluster {where} ({str(err).rstrip('.')}); start one with `ray start --head` "
+            "and pass its host:port (--address), or unset RAY_ADDRESS to start a local instance"
+        ) from None
+    return True
+
+
+def _check_listening(address: str | None, where: str, timeout: float = 10.0) -> None:
+    """Refuse a ``host:port`` where nothing listens (``ray.init`` would retry it forever)."""
+    if not address or "://" in address or address in ("auto", "local") or ":" not in address:
+        return
+    host, port = address.rsplit(":", 1)
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except (OSError, ValueError) as err:
+        raise ConnectionError(
+            f"no Ray cluster {where}: {address} does not answer ({err}); start one there with "
+            "`ray start --head --port=PORT`, or drop --address (and RAY_ADDRESS) to start a local instance"
+        ) from None
+
+
+def _file_digest(path: os.PathLike) -> str:
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+class RayPartSampler:
+    """One Ray actor: a :class:`PartSampler` with its own env, writing its parts into the dataset as a worker
+    process does (so ``out_dir`` and the demos must be at the same path on every machine of the cluster).
+
+    Args:
+        options: the run's options.
+        out_dir: the dataset directory.
+        total: rows of the finished dataset.
+        action_dim: the demos' action size.
+    """
+
+    def __init__(self, options: SamplingOptions, out_dir: str, total: int, action_dim: int):
+        torch.set_num_threads(1)
+        self.sampler = PartSampler(options, ds.PairWriter(out_dir, total), action_dim)
+
+    def ready(self, config_digest: str, demo_paths: list[str]) -> str | None:
+        """``None`` if this actor sees this run's ``config.json`` (by its SHA-256) and the demos, else why not."""
+        host, config = socket.gethostname(), self.sampler.writer.out_dir / "config.json"
+        if not config.is_file() or _file_digest(config) != config_digest:
+            return (
+                f"the Ray actor on {host} does not see this run's {config}; put the output directory on a "
+                "filesystem every machine of the cluster sees at the same path"
+            )
+        missing = [p for p in demo_paths if not os.path.isdir(p)]
+        if missing:
+            return (
+                f"the Ray actor on {host} does not see the demos {missing}; put them on a filesystem every "
+                "machine of the cluster sees at the same path"
+            )
+        return None
+
+    def run(self, part: Part) -> int:
+        """Compute ``part`` and write it with its marker (:meth:`PartSampler.run`); return its rows."""
+        return self.sampler.run(part)
+
+    def __repr__(self) -> str:  # Ray prefixes the actor's log lines with it
+        return "tvfs_actor"
+
+
+def sample_parts_on_ray(
+    parts: list[Part], options: SamplingOptions, writer: ds.PairWriter, bar, action_dim: int
+) -> None:
+    """Run ``parts`` on ``options.workers`` Ray actors (:class:`RayPartSampler`, one CPU each) of the Ray cluster
+    this process is connected to (:func:`connect_ray`).
+
+    An actor gets its first part once it has started and checked that it sees the dataset, then the next one
+    as soon as it has written its last; an actor that the cluster cannot place (no free CPU) just gets none.
+    Only a part's identity goes to an actor and only its row count comes back; this process steps no env.
+    """
+    import ray
+
+    if not parts:
+        return
+    cpus = ray.cluster_resources().get("CPU", 0)
+    if cpus < 1:
+        raise ValueError("the Ray cluster has no CPU for the TVFS actors; add a machine with `ray start --address ...`")
+    if cpus < options.workers:
+        warnings.warn(
+            f"the Ray cluster has {cpus:g} CPUs for {options.workers} TVFS actors of one CPU each: those that find "
+            "no free CPU get no part",
+            stacklevel=2,
+        )
+    remote = ray.remote(num_cpus=1, num_gpus=0)(RayPartSampler)
+    actors = [remote.remote(options, str(writer.out_dir), writer.total, action_dim) for _ in range(options.workers)]
+    queue = _PartQueue(parts, bar)
+    digest = _file_digest(writer.out_dir / "config.json")
+    demo_paths = sorted({p.demo.path for p in parts})
+    in_flight = {actor.ready.remote(digest, demo_paths): (actor, None) for actor in actors}  # ref -> (actor, part)
+    running = 0  # parts in flight (the other refs are actors not started yet)
+    try:
+        while in_flight:
+            (ref,), _ = ray.wait(list(in_flight), num_returns=1)
+            actor, part = in_flight.pop(ref)
+            result = ray.get(ref)
+            if part is None and result is not None:
+                raise FileNotFoundError(result)
+            if part is not None:
+                running -= 1
+                queue.update(result)
+            part = queue.take()
+            if part is not None:
+                in_flight[actor.run.remote(part)] = (actor, part)
+                running += 1
+            elif running == 0:
+                break  # every part is written; the actors left in flight never started
+    except BaseException:
+        queue.stopped.set()
+        raise
+    finally:
+        for actor in actors:  # a part cut short has no marker: a resume recomputes it
+            ray.kill(actor, no_restart=True)

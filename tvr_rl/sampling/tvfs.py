@@ -13,8 +13,8 @@ branch ``K = 10``, ``theta in [pi/12, pi/4]``):
    transitions: a demo yields exactly ``T + seeds * N * K`` pairs (:func:`num_pairs`).
 
 Each branch draws from its own generator, seeded from the RNG ``seed`` and ``(demo_id, seed_index,
-branch_index)``, so the dataset does not depend on the number of ``workers`` (processes side by side,
-:mod:`tvr_rl.sampling.collect`). Every seed state's branches own a fixed row range of the dataset and are
+branch_index)``, so the dataset does not depend on the number of ``workers`` (processes side by side, or
+Ray actors: :mod:`tvr_rl.sampling.collect`). Every seed state's branches own a fixed row range of the dataset and are
 marked when written (:mod:`tvr_rl.sampling.dataset`), so a killed run resumes where it stopped.
 
 This module checks the options and demos, plans the parts of the dataset and writes its metadata.
@@ -46,7 +46,15 @@ from tensordict import TensorDictBase
 from tvr_rl.envs import TASKS, recorded_render_options
 from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
-from tvr_rl.sampling.collect import DemoInfo, Part, SamplingOptions, resolve_start_method, sample_parts
+from tvr_rl.sampling.collect import (
+    DemoInfo,
+    Part,
+    SamplingOptions,
+    check_backend,
+    connect_ray,
+    resolve_start_method,
+    sample_parts,
+)
 from tvr_rl.sampling.cone import cone_options, normalize_groups
 from tvr_rl.sampling.variance import TemporalVariance, check_theta_range
 
@@ -247,6 +255,8 @@ def sample(
     action_groups: Sequence[Sequence[int]] | None = None,
     norm: str | tuple[float, float] = "preserve",
     start_method: str = "auto",
+    backend: str = "process",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run TVFS on every demo of ``demos_dir`` and write the pair dataset to ``out_dir`` (Sec. III-A).
 
@@ -260,8 +270,9 @@ def sample(
         theta_min, theta_max: range of the cone half-angle in radians, ``0 < theta_min <= theta_max <= pi``.
         kernel: the temporal variance kernel (:class:`TemporalVariance`); ``points`` for ``"piecewise"``.
             With ``workers > 1`` and ``start_method="spawn"`` a callable must be picklable (a module-level function).
-        workers: envs stepped side by side: this process and ``workers - 1`` worker processes, each with
-            its own env, each taking the next seed state from one queue. The data do not depend on it.
+        workers: envs stepped side by side, each taking the next seed state from one queue: this process and
+            ``workers - 1`` worker processes (``backend="process"``), or ``workers`` Ray actors
+            (``backend="ray"``). The data do not depend on it.
         seed: the RNG seed, root of every branch's generator (not a seed state).
         image_size: re-render pixels and depth at this size (camera turned on); the demo's own
             transitions are then replayed, one restored step at a time. ``None``: as recorded.
@@ -273,6 +284,13 @@ def sample(
         start_method: how worker processes start: ``"auto"`` (fork on Linux for tasks in
             ``fork_safe`` in the registry, :class:`tvr_rl.envs.TaskInfo`, else spawn), ``"fork"``, ``"forkserver"`` or ``"spawn"``.
             The data do not depend on it.
+        backend: where the envs run: ``"process"`` (this machine's processes) or ``"ray"`` (Ray actors of one
+            CPU each, anywhere on a Ray cluster; ``out_dir`` and the demos must then be at the same path on
+            every machine; needs the ``[ray]`` extra). The data do not depend on it, and a run killed on one
+            backend resumes on the other.
+        address: ``backend="ray"`` only: the Ray cluster to join (``host:port``), unless this process is
+            connected to one already (then that one is used). ``None``: ``RAY_ADDRESS``, else the cluster
+            ``ray start`` began on this machine, else a new local instance (stopped at the end).
 
     Returns:
         The summary also written to ``out_dir/summary.json``: ``pairs``, ``seeds``, ``demos``,
@@ -281,6 +299,8 @@ def sample(
 
     Raises:
         ValueError: for bad options or demos (before any sampling starts).
+        MissingExtraError: ``backend="ray"`` without Ray installed (before anything is written).
+        ConnectionError: ``backend="ray"`` and no Ray cluster at ``address`` (before anything is written).
         FileExistsError: ``out_dir`` holds a complete dataset and ``overwrite`` is false.
     """
     t0 = time.perf_counter()
@@ -288,11 +308,13 @@ def sample(
     # One intra-op thread: the tensors are small, the env steps dominate, and OpenMP threads
     # competing with the env workers for the same cores slow every copy down many times over.
     torch.set_num_threads(1)
+    connected = False  # to Ray, by this call
     try:
         interval = _check_count("interval", interval, "--interval 50")
         branches = _check_count("branches", branches, "--branches 5")
         steps_per_branch = _check_count("steps_per_branch", steps_per_branch, "--steps 10")
         workers = _check_count("workers", workers, "--workers 2")
+        check_backend(backend, address, start_method)
         check_theta_range(theta_min, theta_max)
         _check_seed_and_image_size(seed, image_size)
         variance = TemporalVariance(kernel, theta_min, theta_max, points=points)
@@ -314,8 +336,11 @@ def sample(
             rng_seed=int(seed),
             workers=workers,
             start_method=resolve_start_method(task, start_method),
+            backend=backend,
         )
         config = _run_config(options, variance, image_size, demos)
+        if backend == "ray":
+            connected = connect_ray(address)  # the last check: nothing is written if it fails
         out_dir = Path(out_dir)
         resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
         try:
@@ -328,6 +353,10 @@ def sample(
                 shutil.rmtree(stale, ignore_errors=True)
         return summary
     finally:
+        if connected:
+            import ray
+
+            ray.shutdown()
         torch.set_num_threads(threads)
 
 
