@@ -7,6 +7,12 @@
 2. Two workers against one, end to end (this process and one worker process, forked for the lap joint
    and spawned for the door; see ``start_method``). The start-up of the worker process is also taken out
    by a differential measurement (big run minus small run). Target: >= 1.7x on 2 cores.
+3. Two Ray actors (``backend="ray"``, only if ray is installed) against one process: end to end as
+   ``tvr-rl sample --backend ray`` runs (it starts a local Ray instance and stops it; with ``RAY_ADDRESS``
+   set it joins that cluster instead), on a Ray instance already running (the actors' start-up
+   included), and without any start-up (differential, as in 2). Target: >= 1.5x end to end on 2 cores.
+   Ray's and the actors' start-up (seconds each) weigh on the default ~10 s run: ``--demos 12`` is a
+   ~60 s one.
 
 Only branch pairs are counted (the demo's own transitions cost TVFS nothing but a copy).
 
@@ -16,6 +22,7 @@ Usage::
     python benchmarks/tvfs.py --no-camera --interval 10
     python benchmarks/tvfs.py --task door --demos 2 --horizon 300 --interval 25
                                                     # render-bound (~70 ms a step)
+    python benchmarks/tvfs.py --demos 12            # ~60 s a run: what Ray's start-up leaves of 2 actors
 """
 
 from __future__ import annotations
@@ -130,6 +137,33 @@ def main() -> None:
             == json.loads((tmp / "w1_0" / "meta.json").read_text())["checksum"]
         )
         print(f"   identical to the 1-worker dataset (checksum): {same}")
+
+        # 3. two Ray actors against one process.
+        try:
+            import ray
+        except ModuleNotFoundError:
+            print('TVFS, 2 Ray actors                : skipped, ray is not installed (pip install -e ".[ray]")')
+        else:
+            ray_s = timed(lambda: sample(tmp / "demos", tmp / "r2", **opts, workers=2, backend="ray"))
+            ray.init(address="local", num_cpus=2, include_dashboard=False)  # a running instance: sample() joins it
+            try:
+                ray_big = timed(lambda: sample(tmp / "demos", tmp / "r2b", **opts, workers=2, backend="ray"))
+                ray_little = timed(lambda: sample(tmp / "small", tmp / "rs2", **small, workers=2, backend="ray"))
+            finally:
+                ray.shutdown()
+            # The actors' start-up varies by seconds: on a run not much longer, the difference means nothing.
+            work = ray_big - ray_little
+            steady = f"{(tvfs - little1) / work:.2f}x" if work > 0.25 * ray_big else "n/a (a run too short: --demos 12)"
+            print(
+                f"TVFS, 2 Ray actors (end to end)  : {n_branch / ray_s:7.1f} pairs/s -> {tvfs / ray_s:.2f}x end to end "
+                f"(target >= 1.50x), {tvfs / ray_big:.2f}x on a running Ray instance, {steady} without the start-up"
+            )
+            same = all(
+                json.loads((tmp / name / "meta.json").read_text())["checksum"]
+                == json.loads((tmp / "w1_0" / "meta.json").read_text())["checksum"]
+                for name in ("r2", "r2b")
+            )
+            print(f"   identical to the 1-worker dataset (checksum): {same}")
         print(f"load average now {os.getloadavg()[0]:.2f}")
 
 
