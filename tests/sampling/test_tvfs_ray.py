@@ -7,6 +7,7 @@ leaves it running). Demos as in test_tvfs.py: two short expert demos with a 32 p
 
 from __future__ import annotations
 
+import os
 import secrets
 import shutil
 import socket
@@ -27,6 +28,16 @@ pytestmark = pytest.mark.slow
 PARTS = 2 + 4 + 3  # the two demos' own transitions, then their seed states (T = 30 and 23, I = 8, K = 4)
 
 
+def _forget_ray_token() -> None:
+    """Make the next ``ray.init`` of this process read its token again: Ray keeps the first one it read for the
+    process, and the other Ray tests (tests/rl/test_ray.py) join their own cluster, with a token of its own."""
+    try:
+        from ray._raylet import AuthenticationTokenLoader
+    except ImportError:  # a Ray without token authentication
+        return
+    AuthenticationTokenLoader.instance().reset_cache()
+
+
 @pytest.fixture(scope="module")
 def local_ray():
     """A fresh 2-CPU local Ray instance that this process is connected to."""
@@ -36,11 +47,13 @@ def local_ray():
     with pytest.MonkeyPatch.context() as env:
         env.setenv("RAY_AUTH_TOKEN_PATH", str(token))
         env.delenv("RAY_ADDRESS", raising=False)
+        _forget_ray_token()
         ray.init(address="local", num_cpus=2, include_dashboard=False, _temp_dir=str(root / "tmp"))
         try:
             yield
         finally:
             ray.shutdown()
+            _forget_ray_token()
             shutil.rmtree(root, ignore_errors=True)
 
 
@@ -54,8 +67,9 @@ def one_process(camera_demos, tmp_path_factory):
     return sample(camera_demos, tmp_path_factory.mktemp("ray_w1") / "tvfs", **OPTS, workers=1)
 
 
-def test_two_ray_actors_give_the_one_process_dataset(local_ray, camera_demos, one_process, tmp_path):
-    summary = sample(camera_demos, tmp_path / "ray", **OPTS, workers=2, backend="ray")
+def test_two_ray_actors_give_the_one_process_dataset(local_ray, camera_demos, one_process, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # relative paths, as on a command line (the actors work elsewhere)
+    summary = sample(os.path.relpath(camera_demos), "ray", **OPTS, workers=2, backend="ray")
     assert summary["checksum"] == one_process["checksum"] == ds.dataset_checksum(tmp_path / "ray")
     assert summary["pairs"] == one_process["pairs"] and summary["computed_chunks"] == PARTS
     assert load_pairs(tmp_path / "ray")["pixels"].shape[1:] == (32, 32, 3)

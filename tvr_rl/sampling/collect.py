@@ -10,6 +10,7 @@ their rows itself; :func:`sample_parts` hands the parts out, one queue for all o
 from __future__ import annotations
 
 import collections
+import dataclasses
 import hashlib
 import json
 import multiprocessing as mp
@@ -21,6 +22,7 @@ import time
 import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -374,7 +376,7 @@ def _check_listening(address: str | None, where: str, timeout: float = 10.0) -> 
 
 
 def _file_digest(path: os.PathLike) -> str:
-    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 class RayPartSampler:
@@ -439,8 +441,13 @@ def sample_parts_on_ray(
             "no free CPU get no part",
             stacklevel=2,
         )
+    # Absolute paths (not resolved: a shared filesystem may sit behind another symlink on each machine): an
+    # actor's working directory is its machine's Ray directory, not this process's.
+    out_dir = os.path.abspath(writer.out_dir)
+    demos = {p.demo.demo_id: dataclasses.replace(p.demo, path=os.path.abspath(p.demo.path)) for p in parts}
+    parts = [dataclasses.replace(p, demo=demos[p.demo.demo_id]) for p in parts]
     remote = ray.remote(num_cpus=1, num_gpus=0)(RayPartSampler)
-    actors = [remote.remote(options, str(writer.out_dir), writer.total, action_dim) for _ in range(options.workers)]
+    actors = [remote.remote(options, out_dir, writer.total, action_dim) for _ in range(options.workers)]
     queue = _PartQueue(parts, bar)
     digest = _file_digest(writer.out_dir / "config.json")
     demo_paths = sorted({p.demo.path for p in parts})
