@@ -108,17 +108,12 @@ def test_version():
     assert result.returncode == 0 and result.stdout.strip() == f"tvr-rl {tvr_rl.__version__}"
 
 
-# `sample` is being rewritten with tvr_rl/sampling (issue 17, item 1): its options are checked there.
-NOT_HERE = {"sample"}
-
-
 def test_every_option_has_help_and_every_help_prints():
     commands = _subparsers()
     assert set(commands) >= {"demo", "sample", "train", "evaluate", "plot", "import-robosuite", "export-robosuite"}
     missing = [
         f"{name} {action.option_strings or action.dest}"
         for name, parser in commands.items()
-        if name not in NOT_HERE
         for action in parser._actions
         if not action.help or action.help == argparse.SUPPRESS
     ]
@@ -140,6 +135,7 @@ def test_choices_come_from_the_registries():
     from tvr_rl.logging import LOGGERS
     from tvr_rl.models.encoders import IMAGE_SIZES, MODALITIES
     from tvr_rl.rewards.progress import DISTANCES, NOVELTIES
+    from tvr_rl.sampling.variance import KERNELS
     from tvr_rl.training.trainer import PRESETS
 
     commands = _subparsers()
@@ -155,11 +151,30 @@ def test_choices_come_from_the_registries():
     assert choices("evaluate", "--distance") == list(DISTANCES)
     assert choices("evaluate", "--novelty") == list(NOVELTIES)
     assert choices("plot", "--aggregate") == list(AGGREGATES)
+    assert choices("sample", "--kernel") == list(KERNELS)
     # the help lists them, and a bad value names them
     assert ", ".join(PRESETS) in " ".join(_run_cli("train", "--help").stdout.split())
     result = _run_cli("train", "--data", "d", "--demos", "d", "--out", "o", "--preset", "fast")
     assert result.returncode == 2
     assert f"invalid choice: 'fast' (choose from {', '.join(map(repr, PRESETS))})" in result.stderr
+
+
+def test_sample_piecewise_kernel_from_the_cli(tmp_path, lap_joint_demos, capsys):
+    """``--kernel piecewise --points`` gives the dataset of ``sample(points=...)``; bad points are one line."""
+    from tvr_rl.sampling import sample
+
+    demos = str(lap_joint_demos["expert"])
+    cli = ["sample", "--demos", demos, "--out", str(tmp_path / "cli"), "--interval", "40", "--quiet"]
+    assert main([*cli, "--kernel", "piecewise", "--points", "0:0,0.5:1,1:0.2"]) == 0
+    api = sample(demos, tmp_path / "api", interval=40, points=[(0, 0), (0.5, 1), (1, 0.2)], progress=False)
+    other = sample(demos, tmp_path / "quadratic", interval=40, progress=False)
+    assert json.loads(capsys.readouterr().out)["checksum"] == api["checksum"] != other["checksum"]
+    with pytest.raises(SystemExit, match="2"):  # argparse's own usage error
+        main([*cli[:4], str(tmp_path / "bad"), "--points", "0:0,x"])
+    assert "--points '0:0,x' is not a list of tau:weight pairs" in capsys.readouterr().err
+    assert main([*cli[:4], str(tmp_path / "bad"), "--kernel", "gaussian", "--points", "0:0,1:1"]) == 2
+    assert "--points is for --kernel piecewise" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
 
 
 def test_a_checkpoint_of_another_kind_is_a_one_line_error(lap_joint_demos, tmp_path, capsys):

@@ -158,6 +158,7 @@ DISTANCES = _Registry("tvr_rl.rewards.progress", "DISTANCES")
 NOVELTIES = _Registry("tvr_rl.rewards.progress", "NOVELTIES")
 AGGREGATES = _Registry("tvr_rl.analysis.stats", "AGGREGATES")
 LOGGERS = _Registry("tvr_rl.logging", "LOGGERS")
+KERNELS = _Registry("tvr_rl.sampling.variance", "KERNELS")
 
 
 def _add_logger_options(p) -> None:
@@ -210,10 +211,22 @@ def _add_demo(sub) -> None:
     p.set_defaults(func=_demo)
 
 
+def _points(text: str) -> list[tuple[float, float]]:
+    """``"0:0,0.5:1,1:0"`` -> ``[(0.0, 0.0), (0.5, 1.0), (1.0, 0.0)]`` (``--points`` of ``sample``)."""
+    try:
+        return [(float(tau), float(weight)) for tau, weight in (pair.split(":") for pair in text.split(","))]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--points {text!r} is not a list of tau:weight pairs; write e.g. --points 0:0,0.5:1,1:0"
+        ) from None
+
+
 def _sample(args: argparse.Namespace) -> int:
     from tvr_rl.sampling import sample
 
     _check_out(args.out)
+    if args.points is not None and args.kernel not in ("piecewise", "quadratic"):  # quadratic: the default
+        raise ValueError(f"--points is for --kernel piecewise, not --kernel {args.kernel}; drop one of them")
     summary = sample(
         args.demos,
         args.out,
@@ -223,6 +236,7 @@ def _sample(args: argparse.Namespace) -> int:
         theta_min=args.theta_min,
         theta_max=args.theta_max,
         kernel=args.kernel,
+        points=args.points,
         workers=args.workers,
         seed=args.seed,
         image_size=args.image_size,
@@ -253,7 +267,17 @@ def _add_sample(sub) -> None:
     )
     p.add_argument("--theta-max", type=float, default=math.pi / 4, help="widest cone half-angle, radians (paper: pi/4)")
     p.add_argument(
-        "--kernel", default="quadratic", choices=["quadratic", "constant", "gaussian"], help="theta over task time"
+        "--kernel",
+        default="quadratic",
+        choices=KERNELS,
+        metavar="KERNEL",
+        help="theta over task time: %(choices)s (piecewise: the weights of --points, interpolated)",
+    )
+    p.add_argument(
+        "--points",
+        type=_points,
+        default=None,
+        help="for --kernel piecewise: tau:weight pairs over task time, e.g. 0:0,0.5:1,1:0",
     )
     p.add_argument(
         "--workers",
@@ -283,7 +307,7 @@ def _add_sample(sub) -> None:
     p.add_argument("--image-size", type=int, help="re-render at another size than the demos'")
     p.add_argument("--task", choices=_task_names(), help="expected task (an error if the demos are of another)")
     p.add_argument("--overwrite", action="store_true", help="replace a complete dataset in --out")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_sample)
 
 
@@ -358,7 +382,7 @@ def _add_train(sub) -> None:
         "--modalities",
         choices=MODALITIES,
         metavar="MODALITIES",
-        help="the images the static encoder reads: %(choices)s",
+        help="the static modalities the encoder reads: %(choices)s (rgbd+pose: the images and the object's pose)",
     )
     p.add_argument(
         "--image-size",
