@@ -109,6 +109,11 @@ def test_cli_writes_demos_and_summary_and_refuses_to_overwrite(tmp_path, capsys)
     assert main([*args[:-1], "--overwrite", "--quiet"]) == 0 and len(load_demos(out)) == 2
 
 
+def test_a_tvfs_dataset_passed_as_demos_is_named_as_such(lap_joint_pairs):
+    with pytest.raises(ValueError, match="is a TVFS dataset .*not a demo directory; pass the demos"):
+        load_demos(lap_joint_pairs)
+
+
 def test_missing_or_corrupted_demo_directories_name_the_path(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
         load_demos(tmp_path / "nowhere")

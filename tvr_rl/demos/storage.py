@@ -89,6 +89,11 @@ def load_demo_meta(path: str | os.PathLike) -> dict[str, Any]:
     except json.JSONDecodeError as err:
         raise ValueError(f"{meta_file} is corrupted: not valid JSON ({err})") from err
     missing = [k for k in META_FIELDS if k not in meta]
+    if missing and (path / "pairs").is_dir():
+        raise ValueError(
+            f"{path} is a TVFS dataset (tvr-rl sample --out), not a demo directory; pass the demos it was sampled "
+            "from (tvr-rl demo --out)"
+        )
     if missing:
         raise ValueError(f"{meta_file} is corrupted: missing fields {missing}")
     if meta["format_version"] != FORMAT_VERSION:
