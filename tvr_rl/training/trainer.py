@@ -11,7 +11,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,36 @@ class TrainResult:
     checkpoint: Path  # out_dir / "checkpoint.pt"
     step: int  # optimizer steps done in total
     metrics: dict[str, float | None]  # last loss, loss_recon, loss_temporal, eval_spearman
+
+
+@dataclass
+class _Run:
+    """One call of :func:`train`: what it trains (config, model, loss, optimizer), on what (the TVFS pairs, the demos
+    of the anchors), into which files, and where it stands."""
+
+    config: dict[str, Any]
+    device: torch.device
+    model: TemporalVariantModel
+    loss_fn: TemporalVariantLoss
+    optimizer: torch.optim.Optimizer
+    pairs: TensorDictBase
+    demos: list[TensorDictBase]
+    out_dir: Path
+    step: int = 0  # optimizer steps done, over all launches
+    elapsed: float = 0.0  # seconds spent in optimizer steps, over all launches
+    metrics: dict[str, float | None] = field(default_factory=dict)  # of the last step that computed them
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / "checkpoint.pt"
+
+    @property
+    def csv_path(self) -> Path:
+        return self.out_dir / "train.csv"
+
+    @property
+    def curve_path(self) -> Path:
+        return self.out_dir / LOSS_CURVE
 
 
 def resolve_config(preset: str = "default", **overrides: Any) -> dict[str, Any]:
@@ -250,25 +280,31 @@ def _load_inputs(data_dir, demos, model: TemporalVariantModel, config: dict[str,
     return pairs, demo_list
 
 
-def _checkpoint_payload(step, config, model, optimizer, demo_list, pairs, metrics, elapsed) -> dict[str, Any]:
+def _checkpoint_payload(run: _Run) -> dict[str, Any]:
     """What ``checkpoint.pt`` holds (layout in :mod:`tvr_rl.training.checkpoint`): weights, optimizer and RNG state
     to resume, and the anchors of Eq. (1) and the novelty references from the current weights."""
     return {
         "format_version": FORMAT_VERSION,
-        "step": step,
-        "config": config,
-        "model_config": model.config,
-        "model": model.state_dict(),
-        "optimizer": optimizer.state_dict(),
+        "step": run.step,
+        "config": run.config,
+        "model_config": run.model.config,
+        "model": run.model.state_dict(),
+        "optimizer": run.optimizer.state_dict(),
         "rng": rng_state(),
         "anchors": {
-            **compute_anchors(model, demo_list),
-            "recon_ref": reference_recon_error(model, pairs),
-            **demo_anchors(model, demo_list, pairs),  # the demo-distance novelty (ours)
+            **compute_anchors(run.model, run.demos),
+            "recon_ref": reference_recon_error(run.model, run.pairs),
+            **demo_anchors(run.model, run.demos, run.pairs),  # the demo-distance novelty (ours)
         },
-        "metrics": metrics,
-        "elapsed_s": elapsed,
+        "metrics": run.metrics,
+        "elapsed_s": run.elapsed,
     }
+
+
+def _save_checkpoint(run: _Run) -> None:
+    """Write ``checkpoint.pt`` and redraw ``loss_curve.png`` from ``train.csv``."""
+    save_checkpoint(run.checkpoint_path, _checkpoint_payload(run))
+    plot_loss_curve(run.csv_path, run.curve_path)
 
 
 def _check_resumable(ckpt: dict[str, Any], ckpt_path: Path, config: dict[str, Any], data_dir, demos) -> None:
@@ -292,6 +328,73 @@ def _check_resumable(ckpt: dict[str, Any], ckpt_path: Path, config: dict[str, An
             f"{ckpt_path} was trained with other settings {{option: (checkpoint, now)}} = {changed}; "
             "pass the checkpoint's values, another out_dir, or resume=False to start over"
         )
+
+
+def _resume_or_start_over(run: _Run, resume: bool, data_dir, demos) -> bool:
+    """Continue from ``checkpoint.pt`` (weights, optimizer, RNG state, step, training time, last metrics) if
+    ``resume`` and there is one, checked by :func:`_check_resumable`; else remove the files of an earlier run, which
+    would be mistaken for this one's. Returns whether the run resumed."""
+    if not (resume and run.checkpoint_path.is_file()):
+        for stale in (run.csv_path, run.checkpoint_path, run.curve_path):
+            stale.unlink(missing_ok=True)
+        return False
+    ckpt = load_checkpoint(run.checkpoint_path, map_location=run.device)
+    _check_resumable(ckpt, run.checkpoint_path, run.config, data_dir, demos)
+    run.model.load_state_dict(ckpt["model"])
+    run.optimizer.load_state_dict(ckpt["optimizer"])
+    set_rng_state(ckpt["rng"])
+    run.step, run.elapsed, run.metrics = ckpt["step"], ckpt.get("elapsed_s", 0.0), ckpt.get("metrics", {})
+    return True
+
+
+def _optimizer_step(run: _Run) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """One step of Adam on the hybrid loss of Eq. (8) over batch ``run.step`` (a function of the seed and the step
+    only); returns the total loss and the loss module's terms."""
+    t0 = time.perf_counter()
+    n = int(run.pairs.shape[0])
+    batch = run.pairs[batch_indices(run.config["seed"], run.step, n, run.config["batch_size"])].to(run.device)
+    losses = run.loss_fn(batch)
+    loss = total_loss(losses)
+    run.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    run.optimizer.step()
+    run.step += 1
+    run.elapsed += time.perf_counter() - t0
+    return loss, losses
+
+
+def _optimize(run: _Run, log: MetricLogger, progress: bool, on_step: Callable[[int, dict[str, float]], None] | None):
+    """Optimizer steps up to ``iterations``; after each, when due (and all at the last step): the step's metrics, the
+    evaluation (``eval_spearman``: :func:`progress_spearman` with the current anchors), a row of ``train.csv``, a
+    checkpoint; then ``on_step``. ``progress``: a tqdm bar (loss, it/s, ETA)."""
+    config, total = run.config, int(run.config["iterations"])
+    run.model.train()
+    t_row, step_row = time.perf_counter(), run.step
+    with progress_bar(total, initial=run.step, enabled=progress, desc="train") as bar:
+        while run.step < total:
+            loss, losses = _optimizer_step(run)
+            bar.update(1)
+            log_now = run.step % config["log_every"] == 0 or run.step == total
+            eval_now = run.step % config["eval_every"] == 0 or run.step == total
+            if log_now or eval_now or on_step is not None:
+                run.metrics = {"loss": float(loss.detach())}
+                run.metrics.update({key: float(losses[term]) for key, term in _LOGGED_TERMS.items()})
+                run.metrics["eval_spearman"] = None
+            if eval_now:
+                run.metrics["eval_spearman"] = progress_spearman(
+                    run.model, run.demos, compute_anchors(run.model, run.demos)
+                )
+            if log_now or eval_now:
+                now = time.perf_counter()
+                it_per_s = (run.step - step_row) / max(now - t_row, 1e-9)
+                row = _log_row(run.step, run.metrics, config, it_per_s, run.elapsed)
+                log.log("train", row)
+                t_row, step_row = now, run.step
+                bar.set_postfix(loss=f"{row['loss']:.6g}", temporal=f"{row['loss_temporal']:.6g}", refresh=False)
+            if run.step % config["checkpoint_every"] == 0 or run.step == total:
+                _save_checkpoint(run)
+            if on_step is not None:
+                on_step(run.step, run.metrics)
 
 
 def _log_row(step: int, metrics: dict[str, float | None], config: dict[str, Any], it_per_s: float, elapsed: float):
@@ -388,82 +491,30 @@ def train(
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out_dir {out_dir} is a file; pass a folder for checkpoint.pt, train.csv and config.json")
-    ckpt_path, csv_path, curve_path = out_dir / "checkpoint.pt", out_dir / "train.csv", out_dir / LOSS_CURVE
 
     # ---- model, loss, optimizer; then the inputs, checked against the model before anything is written
     model, loss_fn, optimizer = _build_model(config, dev)
     pairs, demo_list = _load_inputs(data_dir, demos, model, config)
+    run = _Run(config, dev, model, loss_fn, optimizer, pairs, demo_list, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
 
-    # ---- resume from out_dir/checkpoint.pt, or start over (stale files would be mistaken for this run's)
-    step, elapsed = 0, 0.0
-    metrics: dict[str, float | None] = {}
-    resuming = resume and ckpt_path.is_file()
-    if resuming:
-        ckpt = load_checkpoint(ckpt_path, map_location=dev)
-        _check_resumable(ckpt, ckpt_path, config, data_dir, demos)
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        set_rng_state(ckpt["rng"])
-        step, elapsed, metrics = ckpt["step"], ckpt.get("elapsed_s", 0.0), ckpt.get("metrics", {})
-    else:
-        for stale in (csv_path, ckpt_path, curve_path):
-            stale.unlink(missing_ok=True)
+    # ---- resume from out_dir/checkpoint.pt, or start over; the log from the checkpoint's step on
+    resumed = _resume_or_start_over(run, resume, data_dir, demos)
     (out_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
     log = _training_logger(out_dir, logger, wandb_options, config)
-    if resuming:
-        log.truncate(step)  # rows logged after the checkpoint: the resumed run logs those steps again
-
-    def checkpoint() -> None:
-        save_checkpoint(
-            ckpt_path, _checkpoint_payload(step, config, model, optimizer, demo_list, pairs, metrics, elapsed)
-        )
-        plot_loss_curve(csv_path, curve_path)
+    if resumed:
+        log.truncate(run.step)  # rows logged after the checkpoint: the resumed run logs those steps again
 
     # ---- the loop: batch (a function of seed and step) -> loss -> step -> log / evaluate / checkpoint
-    bar = progress_bar(config["iterations"], initial=step, enabled=progress, desc="train")
-    model.train()
-    n, total = int(pairs.shape[0]), int(config["iterations"])
-    t_row, step_row = time.perf_counter(), step
     try:
-        while step < total:
-            t0 = time.perf_counter()
-            batch = pairs[batch_indices(config["seed"], step, n, config["batch_size"])].to(dev)
-            losses = loss_fn(batch)
-            loss = total_loss(losses)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            step += 1
-            elapsed += time.perf_counter() - t0
-            bar.update(1)
-
-            log_now = step % config["log_every"] == 0 or step == total
-            eval_now = step % config["eval_every"] == 0 or step == total
-            if log_now or eval_now or on_step is not None:
-                metrics = {"loss": float(loss.detach())}
-                metrics.update({key: float(losses[term]) for key, term in _LOGGED_TERMS.items()})
-                metrics["eval_spearman"] = None
-            if eval_now:
-                metrics["eval_spearman"] = progress_spearman(model, demo_list, compute_anchors(model, demo_list))
-            if log_now or eval_now:
-                now = time.perf_counter()
-                row = _log_row(step, metrics, config, (step - step_row) / max(now - t_row, 1e-9), elapsed)
-                log.log("train", row)
-                t_row, step_row = now, step
-                bar.set_postfix(loss=f"{row['loss']:.6g}", temporal=f"{row['loss_temporal']:.6g}", refresh=False)
-            if step % config["checkpoint_every"] == 0 or step == total:
-                checkpoint()
-            if on_step is not None:
-                on_step(step, metrics)
+        _optimize(run, log, progress, on_step)
     finally:
-        bar.close()
         log.close()
-    if not ckpt_path.is_file():  # resumed with nothing left to do, from a run whose checkpoint is gone
-        checkpoint()
-    elif not curve_path.is_file():  # resumed with nothing left to do, from a run of before the curve
-        plot_loss_curve(csv_path, curve_path)
-    return TrainResult(checkpoint=ckpt_path, step=step, metrics=metrics)
+    if not run.checkpoint_path.is_file():  # resumed with nothing left to do, from a run whose checkpoint is gone
+        _save_checkpoint(run)
+    elif not run.curve_path.is_file():  # resumed with nothing left to do, from a run of before the curve
+        plot_loss_curve(run.csv_path, run.curve_path)
+    return TrainResult(checkpoint=run.checkpoint_path, step=run.step, metrics=run.metrics)
 
 
 def _training_logger(out_dir: Path, backend: str, wandb_options: dict[str, Any] | None, config: dict[str, Any]):
