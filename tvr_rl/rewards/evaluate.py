@@ -60,6 +60,17 @@ class Trajectory:
     scores: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _LearnedReward:
+    """The reward under evaluation: the model, its mean anchors ``h_0``, ``h_g``, and how p is computed from them."""
+
+    net: torch.nn.Module
+    anchors: dict[str, torch.Tensor]
+    distance: str  # d of Eq. (1)
+    novelty_weight: float  # w of the novelty discount (ours; 0: Eq. (1) alone)
+    novelty: str  # "recon" or "demo"
+
+
 # ---- files ---------------------------------------------------------------------------------------------------------
 def _write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never half."""
@@ -120,30 +131,19 @@ def check_demo_matches_model(model: torch.nn.Module, demo: TensorDictBase, name:
 
 
 def _trajectory(
-    model: torch.nn.Module,
-    anchors: dict[str, torch.Tensor],
-    name: str,
-    demo: TensorDictBase,
-    meta: dict[str, Any],
-    source: str,
-    distance: str,
-    novelty_weight: float = 0.0,
-    novelty: str = "recon",
+    reward: _LearnedReward, name: str, demo: TensorDictBase, meta: dict[str, Any], source: str
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    p = (
-        progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight, novelty=novelty)
-        .double()
-        .numpy()
-    )
+    options = dict(distance=reward.distance, novelty_weight=reward.novelty_weight, novelty=reward.novelty)
+    p = progress_along_demo(reward.net, reward.anchors, demo, **options).double().numpy()
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
     if "progress_gt" in keys:
         traj.progress_gt = demo_observations(demo, ["progress_gt"])["progress_gt"].double().reshape(-1).numpy()[:n]
     if ("next", "reward") in demo.keys(True):
-        reward = demo.get(("next", "reward")).double().reshape(-1).numpy()
-        traj.env_reward = np.concatenate([[np.nan], reward])[:n]
+        env_reward = demo.get(("next", "reward")).double().reshape(-1).numpy()
+        traj.env_reward = np.concatenate([[np.nan], env_reward])[:n]
     if {"position", "goal_position"} <= keys:
         obs = demo_observations(demo, ["position", "goal_position"])
         dist = (obs["position"] - obs["goal_position"]).double().norm(dim=-1).numpy()[:n]
@@ -328,11 +328,8 @@ def evaluate(
         check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
 
     # ---- p of Eq. (1) along each trajectory, and the scores over them
-    trajectories = []
-    with progress_bar(len(loaded), enabled=progress, desc="evaluate", unit="trajectory") as bar:
-        for name, demo, meta, src in loaded:
-            trajectories.append(_trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight, novelty))
-            bar.update(1)
+    reward = _LearnedReward(net, anchors, distance, novelty_weight, novelty)
+    trajectories = _score_trajectories(reward, loaded, progress)
     metrics = demo_metrics(trajectories, tolerance, demos=demos, failures=failures)
 
     # ---- the report: figures, progress.csv, the off-demo rollouts, metrics.json
@@ -342,39 +339,38 @@ def evaluate(
     _write_csv(trajectories, out_dir / "progress.csv")
     if rollouts is not None:
         env_options = loaded[0][2].get("env_options", {})
-        metrics.update(
-            _offdemo(
-                net,
-                anchors,
-                task,
-                int(rollouts),
-                rollout_horizon,
-                env_options,
-                distance,
-                novelty_weight,
-                out_dir,
-                novelty,
-                progress,
-            )
-        )
-    metrics.update(
-        {
-            "model": str(ckpt_path),
-            "step": int(ckpt.get("step", 0)),
-            "model_config": net.config,
-            "distance": distance,
-            "tolerance": tolerance,
-            "novelty_weight": novelty_weight,
-            "novelty": novelty,
-            "demos": str(demos),
-            "failures": None if failures is None else str(failures),
-            "figures": figures,
-            "csv": "progress.csv",
-        }
-    )
+        metrics.update(_offdemo(reward, task, int(rollouts), rollout_horizon, env_options, out_dir, progress))
+    metrics.update(_what_was_evaluated(reward, ckpt_path, ckpt, demos, failures, tolerance, figures))
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
+
+
+def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[Trajectory]:
+    """:func:`_trajectory` of each loaded ``(name, demo, meta, source)``, under a progress bar."""
+    trajectories = []
+    with progress_bar(len(loaded), enabled=progress, desc="evaluate", unit="trajectory") as bar:
+        for name, demo, meta, src in loaded:
+            trajectories.append(_trajectory(reward, name, demo, meta, src))
+            bar.update(1)
+    return trajectories
+
+
+def _what_was_evaluated(reward: _LearnedReward, ckpt_path, ckpt, demos, failures, tolerance, figures) -> dict[str, Any]:
+    """The keys of ``metrics.json`` that say what was evaluated, how, and which files the report holds."""
+    return {
+        "model": str(ckpt_path),
+        "step": int(ckpt.get("step", 0)),
+        "model_config": reward.net.config,
+        "distance": reward.distance,
+        "tolerance": tolerance,
+        "novelty_weight": reward.novelty_weight,
+        "novelty": reward.novelty,
+        "demos": str(demos),
+        "failures": None if failures is None else str(failures),
+        "figures": figures,
+        "csv": "progress.csv",
+    }
 
 
 def _load_checked(net, demos, failures, allow_resize: bool) -> list[tuple[str, TensorDictBase, dict, str]]:
@@ -448,23 +444,14 @@ def _write_figures(trajectories: list[Trajectory], out_dir: Path, label: str) ->
 
 
 def _offdemo(
-    net,
-    anchors,
-    task,
-    rollouts,
-    horizon,
-    env_options,
-    distance,
-    novelty_weight,
-    out_dir: Path,
-    novelty: str = "recon",
-    progress: bool = False,
+    reward: _LearnedReward, task, rollouts, horizon, env_options, out_dir: Path, progress: bool = False
 ) -> dict:
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
     from tvr_rl.rewards import offdemo
 
     # The task's settings that change what the camera sees or the physics, as the demos were recorded.
     options = {k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections")}
+    net, anchors, novelty_weight = reward.net, reward.anchors, reward.novelty_weight
     runs = offdemo.offdemo_rollouts(
         task,
         rollouts,
@@ -474,9 +461,9 @@ def _offdemo(
         progress=progress,
     )
     scores = offdemo.score_rollouts(
-        net, anchors, runs, distance=distance, novelty_weight=novelty_weight, novelty=novelty
+        net, anchors, runs, distance=reward.distance, novelty_weight=novelty_weight, novelty=reward.novelty
     )
-    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], distance))
+    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], reward.distance))
     result = offdemo.offdemo_metrics(scores, scale)
     result.update(
         offdemo_rollouts=rollouts,
