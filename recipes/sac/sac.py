@@ -5,19 +5,19 @@
     python recipes/sac/sac.py -m task=lap_joint reward=dense,distance,sparse seed=0,1,2
 
 The script reads top to bottom: config checks, run directory, seeding, env, agent, loss, buffer,
-logger, resume, collector, then the loop (collect -> store -> update -> log -> evaluate ->
-checkpoint). The factories live in ``tvr_rl.rl`` and take explicit arguments; only this script
-reads the config. Killing the run and rerunning the same command continues from the last
+logger, resume, what the loop records, collector, then the loop (collect -> store -> update -> log ->
+evaluate -> checkpoint). The factories live in ``tvr_rl.rl`` and take explicit arguments; only this
+script reads the config. Killing the run and rerunning the same command continues from the last
 checkpoint (``resume=true``; ``tvr_rl.rl.resume``); the statistics of ``train.csv`` rows, the
-phase timers and the progress bar are in ``tvr_rl.rl.statistics``. See docs/recipes.md.
+phase timers and the progress bar are in ``tvr_rl.rl.statistics``; ``tvr_rl.rl.RunRecorder`` runs
+the evaluations and writes the metric rows, the checkpoints and ``metrics/timing.json``. See
+docs/recipes.md.
 """
 
 from __future__ import annotations
 
-import json
 import random
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import hydra
@@ -33,10 +33,10 @@ from tvr_rl.rl import (
     EVAL_METRICS,
     LoopProgress,
     PhaseTimers,
+    RunRecorder,
     TrainingWindow,
     check_reward_mode,
     environment_factory,
-    evaluate,
     evaluation_seeds,
     make_batched_reward,
     make_collector,
@@ -48,7 +48,6 @@ from tvr_rl.rl import (
     open_run,
     restore_run,
     sac_update,
-    save_training_state,
     training_env_seed,
 )
 
@@ -121,6 +120,26 @@ def check_config(cfg: DictConfig) -> None:
         )
 
 
+def env_settings(cfg: DictConfig) -> dict:
+    """The options of every task env: image size, horizon, whether an episode ends at its first success."""
+    return dict(
+        image_size=cfg.env.image_size, horizon=cfg.env.horizon, terminate_on_success=cfg.env.terminate_on_success
+    )
+
+
+def learned_reward_options(cfg: DictConfig) -> dict:
+    """The options of the learned reward (``reward=dense``; the other rewards ignore them): the novelty discount and
+    the near-goal demo discount (ours), and where the model runs."""
+    return dict(
+        novelty_weight=cfg.novelty_weight,
+        novelty=cfg.novelty,
+        demo_weight=cfg.demo_weight,
+        demo_tolerance=cfg.demo_tolerance,
+        demo_mode=cfg.demo_mode,
+        device=cfg.device,
+    )
+
+
 @hydra.main(config_path=".", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     check_config(cfg)
@@ -133,7 +152,6 @@ def main(cfg: DictConfig) -> None:
     total_frames = cfg.collector.total_frames
     start = open_run(run_dir, resolved, resume=cfg.resume, resumable=RESUMABLE_CHANGES, total_frames=total_frames)
     if start.complete:  # a finished run whose checkpoints are gone (a fresh clone of committed run metrics): keep it
-        print(f"complete: {run_dir} already reached {start.reached} env steps (metrics/timing.json); nothing to do")
         return
 
     # ---- seeding, once: python, numpy, torch here; the training env's resets via the collector below
@@ -143,22 +161,8 @@ def main(cfg: DictConfig) -> None:
 
     # ---- envs: the training env is built by the collector (in this process or in workers)
     reward_model = to_absolute_path(cfg.reward_model) if cfg.reward_model else None
-    dense = dict(
-        novelty_weight=cfg.novelty_weight,
-        novelty=cfg.novelty,
-        demo_weight=cfg.demo_weight,
-        demo_tolerance=cfg.demo_tolerance,
-        demo_mode=cfg.demo_mode,
-        device=cfg.device,
-    )
-    env_options = dict(
-        reward_model=reward_model,
-        reward_mode=cfg.reward_mode,
-        image_size=cfg.env.image_size,
-        horizon=cfg.env.horizon,
-        terminate_on_success=cfg.env.terminate_on_success,
-        **dense,
-    )
+    dense = learned_reward_options(cfg)
+    env_options = dict(reward_model=reward_model, reward_mode=cfg.reward_mode, **env_settings(cfg), **dense)
     train_env_fn = environment_factory(cfg.task, cfg.reward, num_envs=cfg.env.num_envs, **env_options)
     eval_env = make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
@@ -217,40 +221,19 @@ def main(cfg: DictConfig) -> None:
     resumed_seed = training_env_seed(cfg.seed, counters.env_steps, cfg.eval.seed_offset)
     train_env_seed = cfg.seed if start.checkpoint is None else resumed_seed
 
-    eval_seeds = evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset)
-    checkpoint_every = cfg.checkpoint.every or cfg.eval.every
+    # ---- what the loop records: evaluations (fixed seeds, whole episodes), metric rows, checkpoints, timing.json
     timers = PhaseTimers(*PHASES, elapsed_s=counters.elapsed_s)
     progress = LoopProgress(total_frames, initial=counters.env_steps, enabled=cfg.progress_bar)
-
-    def run_evaluation() -> None:
-        with timers.time("eval"):
-            actor.eval()
-            relabel = batched_reward.transform if batched_reward else None
-            metrics = evaluate(eval_env, actor, seeds=eval_seeds, max_steps=cfg.env.horizon, relabel=relabel)
-            actor.train()
-        logger.log("eval", {**counters.row(cfg.epoch_frames), **metrics, "time_s": timers.elapsed()})
-        counters.last_eval = counters.env_steps
-        progress.evaluated(counters.env_steps, metrics)
-
-    def write_checkpoint() -> None:
-        with timers.time("checkpoint"):
-            counters.elapsed_s = timers.elapsed()
-            counters.last_checkpoint = counters.env_steps
-            save_training_state(
-                run_dir / "checkpoints",
-                counters=asdict(counters),
-                modules=modules,
-                optimizers=optimizers,
-                replay_buffer=saved_buffer,
-                keep=cfg.checkpoint.keep,
-            )
+    recorder = RunRecorder(run_dir, logger, counters, timers, progress, epoch_frames=cfg.epoch_frames)
+    relabel = batched_reward.transform if batched_reward else None  # reward_mode=batched: eval episodes too
+    evaluation = dict(seeds=evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset), max_steps=cfg.env.horizon)
+    training_state = dict(modules=modules, optimizers=optimizers, replay_buffer=saved_buffer, keep=cfg.checkpoint.keep)
+    checkpoint_every = cfg.checkpoint.every or cfg.eval.every
 
     if counters.env_steps == 0 and cfg.eval.at_start and counters.last_eval < 0:
-        run_evaluation()
+        recorder.evaluate(eval_env, actor, relabel=relabel, **evaluation)
     if counters.env_steps >= total_frames:
-        progress.close()
-        print(f"{run_dir} already reached collector.total_frames={total_frames}; nothing to do")
-        logger.close()
+        recorder.nothing_to_do(total_frames)
         return
 
     # ---- collector: the rest of the run's frames; random actions until init_random_frames
@@ -289,25 +272,18 @@ def main(cfg: DictConfig) -> None:
         counters.episodes += window.add_batch(data)
         progress.collected(data.numel(), window.fps())
         if counters.env_steps - counters.last_log >= cfg.log_every:
-            row = {**counters.row(cfg.epoch_frames), **window.row(), "time_s": timers.elapsed(), **timers.columns()}
-            logger.log("train", row)
-            counters.last_log = counters.env_steps
-            window.reset()
+            recorder.log_train(window)
 
         finished = counters.env_steps >= total_frames
         if counters.due(counters.last_eval, cfg.eval.every) or finished:
-            run_evaluation()
+            recorder.evaluate(eval_env, actor, relabel=relabel, **evaluation)
         if counters.due(counters.last_checkpoint, checkpoint_every) or finished:
-            write_checkpoint()
+            recorder.checkpoint(**training_state)
         timers.start("collect")
 
-    progress.close()
     collector.shutdown()
     eval_env.close()
-    logger.close()
-    timing = {"env_steps": counters.env_steps, "updates": counters.updates, "loop_s": timers.elapsed()}
-    (run_dir / "metrics" / "timing.json").write_text(json.dumps({**timing, **timers.columns("{}_s")}, indent=2))
-    print(f"done: {run_dir} ({counters.env_steps} env steps, {counters.updates} updates, {timers.elapsed():.1f} s)")
+    recorder.finish()  # closes the bar and the logger; metrics/timing.json; "done: ..."
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@
 The vocabulary follows TorchRL's sota SAC: :func:`make_environment`, :func:`make_collector`,
 :func:`make_replay_buffer`, :func:`make_sac_agent`, :func:`make_loss_module`, :func:`make_optimizers`,
 plus :func:`evaluate` (fixed seeds, deterministic policy, whole episodes), resumable checkpoints, starting or
-resuming a run directory (:func:`open_run`, :func:`restore_run`) and the loop's statistics (:class:`TrainingWindow`,
-:class:`PhaseTimers`). ``recipes/sac/sac.py`` assembles them into the training loop.
+resuming a run directory (:func:`open_run`, :func:`restore_run`), the loop's statistics (:class:`TrainingWindow`,
+:class:`PhaseTimers`) and what it records (:class:`RunRecorder`: evaluations, metric rows, checkpoints,
+``timing.json``). ``recipes/sac/sac.py`` assembles them into the training loop.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from tvr_rl.rl.env import (
     make_environment,
 )
 from tvr_rl.rl.evaluation import EVAL_METRICS, EVAL_SEED_OFFSET, evaluate, evaluation_seeds
+from tvr_rl.rl.recorder import RunRecorder
 from tvr_rl.rl.replay import make_replay_buffer
 from tvr_rl.rl.resume import LoopCounters, RunStart, config_changes, open_run, restore_run, training_env_seed
 from tvr_rl.rl.statistics import UPDATE_KEYS, WINDOW_COLUMNS, LoopProgress, PhaseTimers, TrainingWindow
@@ -37,6 +39,7 @@ __all__ = [
     "LoopProgress",
     "PhaseTimers",
     "REWARD_MODES",
+    "RunRecorder",
     "RunStart",
     "TrainingWindow",
     "UPDATE_KEYS",

@@ -118,7 +118,8 @@ def open_run(
 
     Returns:
         :class:`RunStart`: the latest readable checkpoint (or None); ``complete`` when the run already reached
-        ``total_frames`` and has no checkpoint left (a fresh clone of committed run metrics): nothing is written then.
+        ``total_frames`` and has no checkpoint left (a fresh clone of committed run metrics): nothing is written then,
+        and a line says so.
 
     Raises:
         FileExistsError: ``run_dir`` holds a run and ``resume`` is false.
@@ -143,6 +144,7 @@ def open_run(
         if checkpoint is None and finished.is_file():
             reached = int(json.loads(finished.read_text()).get("env_steps", 0))
             if reached >= total_frames:
+                print(f"complete: {run_dir} already reached {reached} env steps (metrics/timing.json); nothing to do")
                 return RunStart(None, complete=True, reached=reached)
     OmegaConf.save(config, run_dir / "config.yaml")
     write_meta(run_dir, extra={"resumed_from": str(checkpoint) if checkpoint else None})
