@@ -310,17 +310,12 @@ def evaluate(
         ValueError: a bad ``distance``, ``rollouts`` < 1, a task without a reset distribution, or demos without the
             model's modalities / at another image size.
     """
-    from tvr_rl.training.checkpoint import checkpoint_task, load_checkpoint, load_model
+    from tvr_rl.training.checkpoint import checkpoint_task
 
-    if distance not in DISTANCES:
-        raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
-    ckpt_path = resolve_checkpoint(model)
-    ckpt = load_checkpoint(ckpt_path, map_location="cpu")
-    net, anchors = load_model(ckpt_path, device=device)
-    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
+    ckpt_path, ckpt, reward = _load_reward(model, device, distance, novelty_weight, novelty)
 
     # ---- the trajectories, checked against the model before anything is computed or written
-    loaded = _load_checked(net, demos, failures, allow_resize)
+    loaded = _load_checked(reward.net, demos, failures, allow_resize)
     task = checkpoint_task(ckpt["config"]) or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
         from tvr_rl.rewards.offdemo import check_rollout_args
@@ -328,14 +323,13 @@ def evaluate(
         check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
 
     # ---- p of Eq. (1) along each trajectory, and the scores over them
-    reward = _LearnedReward(net, anchors, distance, novelty_weight, novelty)
     trajectories = _score_trajectories(reward, loaded, progress)
     metrics = demo_metrics(trajectories, tolerance, demos=demos, failures=failures)
 
     # ---- the report: figures, progress.csv, the off-demo rollouts, metrics.json
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = _write_figures(trajectories, out_dir, reward_label(novelty_weight))
+    figures = _write_figures(trajectories, out_dir, reward_label(reward.novelty_weight))
     _write_csv(trajectories, out_dir / "progress.csv")
     if rollouts is not None:
         env_options = loaded[0][2].get("env_options", {})
@@ -344,6 +338,20 @@ def evaluate(
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
+
+
+def _load_reward(model, device, distance: str, novelty_weight: float | None, novelty: str):
+    """The checkpoint at ``model`` and the reward it defines: ``(checkpoint path, checkpoint, _LearnedReward)``;
+    ``novelty_weight=None`` resolved for this checkpoint (:func:`~tvr_rl.rewards.progress.resolve_novelty_weight`)."""
+    from tvr_rl.training.checkpoint import load_checkpoint, load_model
+
+    if distance not in DISTANCES:
+        raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
+    ckpt_path = resolve_checkpoint(model)
+    ckpt = load_checkpoint(ckpt_path, map_location="cpu")
+    net, anchors = load_model(ckpt_path, device=device)
+    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
+    return ckpt_path, ckpt, _LearnedReward(net, anchors, distance, novelty_weight, novelty)
 
 
 def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[Trajectory]:
