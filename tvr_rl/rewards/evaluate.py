@@ -60,6 +60,17 @@ class Trajectory:
     scores: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _LearnedReward:
+    """The reward under evaluation: the model, its mean anchors ``h_0``, ``h_g``, and how p is computed from them."""
+
+    net: torch.nn.Module
+    anchors: dict[str, torch.Tensor]
+    distance: str  # d of Eq. (1)
+    novelty_weight: float  # w of the novelty discount (ours; 0: Eq. (1) alone)
+    novelty: str  # "recon" or "demo"
+
+
 # ---- files ---------------------------------------------------------------------------------------------------------
 def _write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never half."""
@@ -120,30 +131,19 @@ def check_demo_matches_model(model: torch.nn.Module, demo: TensorDictBase, name:
 
 
 def _trajectory(
-    model: torch.nn.Module,
-    anchors: dict[str, torch.Tensor],
-    name: str,
-    demo: TensorDictBase,
-    meta: dict[str, Any],
-    source: str,
-    distance: str,
-    novelty_weight: float = 0.0,
-    novelty: str = "recon",
+    reward: _LearnedReward, name: str, demo: TensorDictBase, meta: dict[str, Any], source: str
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    p = (
-        progress_along_demo(model, anchors, demo, distance=distance, novelty_weight=novelty_weight, novelty=novelty)
-        .double()
-        .numpy()
-    )
+    options = dict(distance=reward.distance, novelty_weight=reward.novelty_weight, novelty=reward.novelty)
+    p = progress_along_demo(reward.net, reward.anchors, demo, **options).double().numpy()
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
     if "progress_gt" in keys:
         traj.progress_gt = demo_observations(demo, ["progress_gt"])["progress_gt"].double().reshape(-1).numpy()[:n]
     if ("next", "reward") in demo.keys(True):
-        reward = demo.get(("next", "reward")).double().reshape(-1).numpy()
-        traj.env_reward = np.concatenate([[np.nan], reward])[:n]
+        env_reward = demo.get(("next", "reward")).double().reshape(-1).numpy()
+        traj.env_reward = np.concatenate([[np.nan], env_reward])[:n]
     if {"position", "goal_position"} <= keys:
         obs = demo_observations(demo, ["position", "goal_position"])
         dist = (obs["position"] - obs["goal_position"]).double().norm(dim=-1).numpy()[:n]
@@ -310,17 +310,12 @@ def evaluate(
         ValueError: a bad ``distance``, ``rollouts`` < 1, a task without a reset distribution, or demos without the
             model's modalities / at another image size.
     """
-    from tvr_rl.training.checkpoint import checkpoint_task, load_checkpoint, load_model
+    from tvr_rl.training.checkpoint import checkpoint_task
 
-    if distance not in DISTANCES:
-        raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
-    ckpt_path = resolve_checkpoint(model)
-    ckpt = load_checkpoint(ckpt_path, map_location="cpu")
-    net, anchors = load_model(ckpt_path, device=device)
-    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
+    ckpt_path, ckpt, reward = _load_reward(model, device, distance, novelty_weight, novelty)
 
     # ---- the trajectories, checked against the model before anything is computed or written
-    loaded = _load_checked(net, demos, failures, allow_resize)
+    loaded = _load_checked(reward.net, demos, failures, allow_resize)
     task = checkpoint_task(ckpt["config"]) or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
         from tvr_rl.rewards.offdemo import check_rollout_args
@@ -328,53 +323,62 @@ def evaluate(
         check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
 
     # ---- p of Eq. (1) along each trajectory, and the scores over them
-    trajectories = []
-    with progress_bar(len(loaded), enabled=progress, desc="evaluate", unit="trajectory") as bar:
-        for name, demo, meta, src in loaded:
-            trajectories.append(_trajectory(net, anchors, name, demo, meta, src, distance, novelty_weight, novelty))
-            bar.update(1)
+    trajectories = _score_trajectories(reward, loaded, progress)
     metrics = demo_metrics(trajectories, tolerance, demos=demos, failures=failures)
 
     # ---- the report: figures, progress.csv, the off-demo rollouts, metrics.json
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = _write_figures(trajectories, out_dir, reward_label(novelty_weight))
+    figures = _write_figures(trajectories, out_dir, reward_label(reward.novelty_weight))
     _write_csv(trajectories, out_dir / "progress.csv")
     if rollouts is not None:
         env_options = loaded[0][2].get("env_options", {})
-        metrics.update(
-            _offdemo(
-                net,
-                anchors,
-                task,
-                int(rollouts),
-                rollout_horizon,
-                env_options,
-                distance,
-                novelty_weight,
-                out_dir,
-                novelty,
-                progress,
-            )
-        )
-    metrics.update(
-        {
-            "model": str(ckpt_path),
-            "step": int(ckpt.get("step", 0)),
-            "model_config": net.config,
-            "distance": distance,
-            "tolerance": tolerance,
-            "novelty_weight": novelty_weight,
-            "novelty": novelty,
-            "demos": str(demos),
-            "failures": None if failures is None else str(failures),
-            "figures": figures,
-            "csv": "progress.csv",
-        }
-    )
+        metrics.update(_offdemo(reward, task, int(rollouts), rollout_horizon, env_options, out_dir, progress))
+    metrics.update(_what_was_evaluated(reward, ckpt_path, ckpt, demos, failures, tolerance, figures))
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
+
+
+def _load_reward(model, device, distance: str, novelty_weight: float | None, novelty: str):
+    """The checkpoint at ``model`` and the reward it defines: ``(checkpoint path, checkpoint, _LearnedReward)``;
+    ``novelty_weight=None`` resolved for this checkpoint (:func:`~tvr_rl.rewards.progress.resolve_novelty_weight`)."""
+    from tvr_rl.training.checkpoint import load_checkpoint, load_model
+
+    if distance not in DISTANCES:
+        raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
+    ckpt_path = resolve_checkpoint(model)
+    ckpt = load_checkpoint(ckpt_path, map_location="cpu")
+    net, anchors = load_model(ckpt_path, device=device)
+    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
+    return ckpt_path, ckpt, _LearnedReward(net, anchors, distance, novelty_weight, novelty)
+
+
+def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[Trajectory]:
+    """:func:`_trajectory` of each loaded ``(name, demo, meta, source)``, under a progress bar."""
+    trajectories = []
+    with progress_bar(len(loaded), enabled=progress, desc="evaluate", unit="trajectory") as bar:
+        for name, demo, meta, src in loaded:
+            trajectories.append(_trajectory(reward, name, demo, meta, src))
+            bar.update(1)
+    return trajectories
+
+
+def _what_was_evaluated(reward: _LearnedReward, ckpt_path, ckpt, demos, failures, tolerance, figures) -> dict[str, Any]:
+    """The keys of ``metrics.json`` that say what was evaluated, how, and which files the report holds."""
+    return {
+        "model": str(ckpt_path),
+        "step": int(ckpt.get("step", 0)),
+        "model_config": reward.net.config,
+        "distance": reward.distance,
+        "tolerance": tolerance,
+        "novelty_weight": reward.novelty_weight,
+        "novelty": reward.novelty,
+        "demos": str(demos),
+        "failures": None if failures is None else str(failures),
+        "figures": figures,
+        "csv": "progress.csv",
+    }
 
 
 def _load_checked(net, demos, failures, allow_resize: bool) -> list[tuple[str, TensorDictBase, dict, str]]:
@@ -448,23 +452,14 @@ def _write_figures(trajectories: list[Trajectory], out_dir: Path, label: str) ->
 
 
 def _offdemo(
-    net,
-    anchors,
-    task,
-    rollouts,
-    horizon,
-    env_options,
-    distance,
-    novelty_weight,
-    out_dir: Path,
-    novelty: str = "recon",
-    progress: bool = False,
+    reward: _LearnedReward, task, rollouts, horizon, env_options, out_dir: Path, progress: bool = False
 ) -> dict:
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
     from tvr_rl.rewards import offdemo
 
     # The task's settings that change what the camera sees or the physics, as the demos were recorded.
     options = {k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections")}
+    net, anchors, novelty_weight = reward.net, reward.anchors, reward.novelty_weight
     runs = offdemo.offdemo_rollouts(
         task,
         rollouts,
@@ -474,9 +469,9 @@ def _offdemo(
         progress=progress,
     )
     scores = offdemo.score_rollouts(
-        net, anchors, runs, distance=distance, novelty_weight=novelty_weight, novelty=novelty
+        net, anchors, runs, distance=reward.distance, novelty_weight=novelty_weight, novelty=reward.novelty
     )
-    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], distance))
+    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], reward.distance))
     result = offdemo.offdemo_metrics(scores, scale)
     result.update(
         offdemo_rollouts=rollouts,
