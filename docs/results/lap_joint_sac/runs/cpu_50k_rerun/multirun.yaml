@@ -6,7 +6,7 @@ hydra:
     subdir: ${task}/${reward}/seed_${seed}/hydra
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 1
     backend: loky
     prefer: processes
     require: null
@@ -122,18 +122,20 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=local
+    - hydra.launcher.n_jobs=1
     - hydra.mode=MULTIRUN
     task:
     - preset=cpu
     - experiment=cpu_50k_rerun
     - task=lap_joint
-    - seed=0,1,2,3,4
+    - seed=6
     - reward=distance
+    - collector.total_frames=100000
     - runs_dir=docs/results/lap_joint_sac/runs
   job:
     name: sac
     chdir: false
-    override_dirname: experiment=cpu_50k_rerun,preset=cpu,reward=distance,runs_dir=docs/results/lap_joint_sac/runs,seed=0,1,2,3,4,task=lap_joint
+    override_dirname: collector.total_frames=100000,experiment=cpu_50k_rerun,preset=cpu,reward=distance,runs_dir=docs/results/lap_joint_sac/runs,seed=6,task=lap_joint
     id: ???
     num: ???
     config_name: config
@@ -147,12 +149,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/wt_runs
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/recipes/sac
+    - path: /work/wt_runs/recipes/sac
       schema: file
       provider: main
     - path: ''
@@ -173,7 +175,7 @@ hydra:
   verbose: false
 task: lap_joint
 reward: distance
-seed: 0
+seed: 6
 preset: cpu
 experiment: cpu_50k_rerun
 runs_dir: docs/results/lap_joint_sac/runs
@@ -182,7 +184,10 @@ reward_mode: batched
 novelty: null
 novelty_weight: null
 demo_weight: null
+demo_mode: null
+demo_tolerance: null
 logger: csv
+progress_bar: auto
 resume: true
 device: cpu
 num_threads: 1
@@ -200,7 +205,7 @@ collector:
   backend: single
   num_workers: 2
   frames_per_batch: 1000
-  total_frames: 50000
+  total_frames: 100000
   init_random_frames: 5000
 replay_buffer:
   size: 50000

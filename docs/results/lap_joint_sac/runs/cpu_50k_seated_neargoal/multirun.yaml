@@ -6,7 +6,7 @@ hydra:
     subdir: ${task}/${reward}/seed_${seed}/hydra
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 1
     backend: loky
     prefer: processes
     require: null
@@ -122,12 +122,13 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=local
+    - hydra.launcher.n_jobs=1
     - hydra.mode=MULTIRUN
     task:
     - preset=cpu
     - experiment=cpu_50k_seated_neargoal
     - task=lap_joint
-    - seed=5,6,7,8,9
+    - seed=7,8,9
     - reward=dense
     - demo_weight=2
     - reward_model=docs/results/models/lap_joint_seated
@@ -135,7 +136,7 @@ hydra:
   job:
     name: sac
     chdir: false
-    override_dirname: demo_weight=2,experiment=cpu_50k_seated_neargoal,preset=cpu,reward=dense,reward_model=docs/results/models/lap_joint_seated,runs_dir=docs/results/lap_joint_sac/runs,seed=5,6,7,8,9,task=lap_joint
+    override_dirname: demo_weight=2,experiment=cpu_50k_seated_neargoal,preset=cpu,reward=dense,reward_model=docs/results/models/lap_joint_seated,runs_dir=docs/results/lap_joint_sac/runs,seed=7,8,9,task=lap_joint
     id: ???
     num: ???
     config_name: config
@@ -149,12 +150,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /work/wt_runs
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/recipes/sac
+    - path: /work/wt_runs/recipes/sac
       schema: file
       provider: main
     - path: ''

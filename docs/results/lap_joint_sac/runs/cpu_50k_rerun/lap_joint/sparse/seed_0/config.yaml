@@ -9,7 +9,10 @@ reward_mode: batched
 novelty: null
 novelty_weight: null
 demo_weight: null
+demo_mode: null
+demo_tolerance: null
 logger: csv
+progress_bar: auto
 resume: true
 device: cpu
 num_threads: 1
