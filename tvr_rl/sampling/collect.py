@@ -42,6 +42,7 @@ from tvr_rl.sampling.variance import TemporalVariance
 
 START_METHODS = ("auto", "fork", "forkserver", "spawn")
 BACKENDS = ("process", "ray")
+RAY_PARTS_AHEAD = 2  # parts queued on each Ray actor at a time
 
 
 def check_backend(backend: str, address: str | None, start_method: str) -> None:
@@ -463,11 +464,15 @@ def sample_parts_on_ray(
             if part is not None:
                 running -= 1
                 queue.update(result)
-            part = queue.take()
-            if part is not None:
+            # A started actor holds RAY_PARTS_AHEAD parts (the next one waits in its queue while it runs one),
+            # so it never idles for the round trip of its last part's result.
+            for _ in range(RAY_PARTS_AHEAD if part is None else 1):
+                part = queue.take()
+                if part is None:
+                    break
                 in_flight[actor.run.remote(part)] = (actor, part)
                 running += 1
-            elif running == 0:
+            if running == 0:
                 break  # every part is written; the actors left in flight never started
     except BaseException:
         queue.stopped.set()
