@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tvr_rl.envs import TASKS
 from tvr_rl.logging import MetricLogger, run_directory
-from tvr_rl.rewards.transforms import REWARDS
+from tvr_rl.rewards.transforms import PRECISIONS, REWARDS
 from tvr_rl.rl import (
     EVAL_METRICS,
     LoopProgress,
@@ -93,6 +93,10 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.reward not in REWARDS:
         raise ValueError(f"reward={cfg.reward!r} is not a reward; valid rewards: {list(REWARDS)}")
     check_reward_mode(cfg.reward_mode)
+    if cfg.reward_precision not in (None, *PRECISIONS):
+        raise ValueError(
+            f"reward_precision={cfg.reward_precision!r} must be null (float32) or one of {list(PRECISIONS)}"
+        )
     if cfg.progress_bar not in ("auto", True, False):
         raise ValueError(f"progress_bar={cfg.progress_bar!r} must be auto (on a terminal only), true or false")
     if cfg.reward == "dense":
@@ -129,13 +133,14 @@ def env_settings(cfg: DictConfig) -> dict:
 
 def learned_reward_options(cfg: DictConfig) -> dict:
     """The options of the learned reward (``reward=dense``; the other rewards ignore them): the novelty discount and
-    the near-goal demo discount (ours), and where the model runs."""
+    the near-goal demo discount (ours), its precision, and where the model runs."""
     return dict(
         novelty_weight=cfg.novelty_weight,
         novelty=cfg.novelty,
         demo_weight=cfg.demo_weight,
         demo_tolerance=cfg.demo_tolerance,
         demo_mode=cfg.demo_mode,
+        precision=cfg.reward_precision,
         device=cfg.device,
     )
 

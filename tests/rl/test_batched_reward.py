@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import partial
+from pathlib import Path
 
 import pytest
 import torch
@@ -90,3 +91,24 @@ def test_evaluation_of_a_batched_env_scores_the_learned_reward(smoke_checkpoint)
         assert a[key] == pytest.approx(b[key], abs=1e-3), key
     with pytest.raises(ValueError, match="reward_mode must be one of"):
         make_environment("lap_joint", "dense", reward_mode="later", **options)
+
+
+def test_bfloat16_precision_gives_the_float32_rewards_within_its_round_off():
+    # The committed lap-joint model (a trained one: the smoke model's anchors lie too close for a tolerance in
+    # reward units), on the images of a real rollout, episode ends included.
+    model = Path(__file__).resolve().parents[2] / "docs" / "results" / "models" / "lap_joint"
+    env = make_environment("lap_joint", "dense", reward_model=model, reward_mode="batched", horizon=HORIZON, seed=7)
+    data = env.rollout(4 * HORIZON, _policy(), break_when_any_done=False)
+    rewards = {}
+    for precision in ("float32", "bfloat16"):
+        labeller = make_batched_reward("lap_joint", model, precision=precision)
+        assert labeller.transform.precision == precision
+        rewards[precision] = labeller(data.clone())["next", "reward"]
+    assert rewards["bfloat16"].dtype == torch.float32
+    assert not torch.equal(rewards["bfloat16"], rewards["float32"])  # computed in another precision...
+    torch.testing.assert_close(rewards["bfloat16"], rewards["float32"], atol=0.05, rtol=0.0)  # ...to within 0.05
+
+
+def test_an_unknown_precision_is_refused_naming_it(smoke_checkpoint):
+    with pytest.raises(ValueError, match=r"precision must be one of \['float32', 'bfloat16'\].*'float16'"):
+        ProgressRewardTransform.from_checkpoint(smoke_checkpoint, precision="float16")

@@ -102,6 +102,7 @@ def make_batched_reward(
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
+    precision: str | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
@@ -116,6 +117,7 @@ def make_batched_reward(
             demo_weight=demo_weight,
             demo_tolerance=demo_tolerance,
             demo_mode=demo_mode,
+            precision=precision or "float32",
         )
     )
 
@@ -154,6 +156,7 @@ def make_environment(
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
+    precision: str | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -177,6 +180,8 @@ def make_environment(
         demo_tolerance: ``dense`` only: kappa of that discount (ours; ``None``: 1): the demo distance is free up
             to ``kappa * anchors["demo_ref"]``.
         demo_mode: ``dense`` only: how that discount applies, ``"subtract"`` (``None``) or ``"scale"`` (ours).
+        precision: ``dense`` only: ``"float32"`` (``None``) or ``"bfloat16"`` (ours, for speed: the reward model under
+            ``torch.autocast``; :data:`tvr_rl.rewards.transforms.PRECISIONS`).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -227,6 +232,7 @@ def make_environment(
             "demo_weight": demo_weight,
             "demo_tolerance": demo_tolerance,
             "demo_mode": demo_mode,
+            "precision": precision or "float32",
         }
         if reward == "dense"
         else {}
