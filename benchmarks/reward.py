@@ -8,7 +8,9 @@ Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random ac
 - ``step``: ``reward_mode="step"``, :class:`~tvr_rl.rewards.ProgressRewardTransform` inside the env (one image per
   encoder pass);
 - ``batched``: ``reward_mode="batched"``, :class:`~tvr_rl.rl.BatchedReward` labels each collected batch of
-  ``--batch`` steps (the recipe's default).
+  ``--batch`` steps (the recipe's default);
+- ``bf16``: the same with ``precision="bfloat16"`` (ours, the recipe's ``reward_precision=bfloat16``: the model
+  under ``torch.autocast``; fast on CPUs with AMX / AVX-512 BF16).
 
 The reward model is an untrained ``TemporalVariantModel`` at the env's image size (speed does not depend on the
 weights), saved as a checkpoint so the env loads it the way the recipe does; ``--novelty-weight`` (default 2, the
@@ -17,7 +19,8 @@ joint batched >= 0.85x of camera at 128 px, >= 0.80x at 64 px.
 
     python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000] [--device cuda]
 
-The last line is ``lap_joint 128px batched ratio=<x>`` when that row runs.
+The last lines are ``lap_joint 128px batched bfloat16 ratio=<x>`` and ``lap_joint 128px batched ratio=<x>`` (the
+default float32) when that row runs.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ def write_model(task: str, size: int, folder: Path) -> Path:
         path,
         {
             "format_version": FORMAT_VERSION,
+            "step": 0,
             "config": {"data_meta": {"config": {"task": task}}},
             "model_config": model.config,
             "model": model.state_dict(),
@@ -111,9 +115,10 @@ def main() -> None:
         f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}"
     )
     print(
-        f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'step ratio':>12}{'batched ratio':>15}"
+        f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'bf16 steps/s':>14}"
+        f"{'step ratio':>12}{'batched ratio':>15}{'bf16 ratio':>12}"
     )
-    last = None
+    last = last_bf16 = None
     with tempfile.TemporaryDirectory() as tmp:
         for task in args.tasks:
             frames = args.frames if task == "lap_joint" else args.door_frames
@@ -134,19 +139,26 @@ def main() -> None:
 
                 camera = collect_steps_per_s(lambda: env("batched"), frames, batch)  # images kept, no reward
                 step = collect_steps_per_s(lambda: env("step"), frames, batch)
-                label = BatchedReward(
-                    ProgressRewardTransform.from_checkpoint(
-                        model, device=args.device, novelty_weight=args.novelty_weight
+                batched, bf16 = (
+                    collect_steps_per_s(
+                        lambda: env("batched"),
+                        frames,
+                        batch,
+                        BatchedReward(
+                            ProgressRewardTransform.from_checkpoint(
+                                model, device=args.device, novelty_weight=args.novelty_weight, precision=precision
+                            )
+                        ),
                     )
+                    for precision in ("float32", "bfloat16")
                 )
-                batched = collect_steps_per_s(lambda: env("batched"), frames, batch, label)
                 print(
-                    f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{step / camera:>12.2f}"
-                    f"{batched / camera:>15.2f}",
+                    f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{bf16:>14.1f}{step / camera:>12.2f}"
+                    f"{batched / camera:>15.2f}{bf16 / camera:>12.2f}",
                     flush=True,
                 )
                 if task == "lap_joint" and size == 128:
-                    last = batched / camera
+                    last, last_bf16 = batched / camera, bf16 / camera
     print("\nencoder alone (no_grad), images/s:")
     for size in args.sizes:
         for novelty in (False, True):
@@ -155,6 +167,7 @@ def main() -> None:
             )
             print(f"  {size:>4} px {'+decoder' if novelty else 'encoder ':<8}  {row}")
     if last is not None:
+        print(f"lap_joint 128px batched bfloat16 ratio={last_bf16:.2f}")
         print(f"lap_joint 128px batched ratio={last:.2f}")
 
 

@@ -3,7 +3,7 @@
 Runs ``recipes/sac/sac.py`` as a user does, one run after the other on the same machine, with the preset's
 networks, batch and evaluation but ``--frames`` env steps (default 10,000: 5,000 random, then updates), and reads
 each run's ``metrics/timing.json`` (the loop alone). Rows: ``distance``; ``dense`` with ``reward_mode=batched``
-(the recipe's default) and with ``reward_mode=step``. Target (issue "The learned reward at the env's speed"):
+(the recipe's default), the same with ``reward_precision=bfloat16`` (ours), and with ``reward_mode=step``. Target (issue "The learned reward at the env's speed"):
 dense within 1.25x the wall time of distance.
 
     python benchmarks/sac_rewards.py --reward-model docs/results/models/lap_joint [--frames 10000]
@@ -22,7 +22,7 @@ from pathlib import Path
 RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "sac" / "sac.py"
 
 
-def run(runs: Path, reward: str, frames: int, extra: list[str]) -> dict:
+def run(runs: Path, name: str, reward: str, frames: int, extra: list[str]) -> dict:
     cmd = [
         sys.executable,
         str(RECIPE),
@@ -39,10 +39,9 @@ def run(runs: Path, reward: str, frames: int, extra: list[str]) -> dict:
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    mode = next((e.split("=", 1)[1] for e in extra if e.startswith("reward_mode=")), "")
-    name = reward if not mode else f"{reward}_{mode}"
-    (runs / "bench" / "lap_joint" / reward / "seed_0").rename(runs / name)
-    return json.loads((runs / name / "metrics" / "timing.json").read_text())
+    folder = runs / name.replace(" ", "_")
+    (runs / "bench" / "lap_joint" / reward / "seed_0").rename(folder)
+    return json.loads((folder / "metrics" / "timing.json").read_text())
 
 
 def main() -> None:
@@ -50,15 +49,20 @@ def main() -> None:
     parser.add_argument("--reward-model", required=True, help="a tvr-rl train output for reward=dense")
     parser.add_argument("--frames", type=int, default=10000)
     parser.add_argument("--novelty", default=None, help="recon | demo (default: the recipe's)")
+    parser.add_argument("--demo-weight", type=float, default=None, help="v of the near-goal demo discount (ours)")
     args = parser.parse_args()
     model = Path(args.reward_model).resolve()
     dense = [f"reward_model={model}"] + ([f"novelty={args.novelty}"] if args.novelty else [])
+    dense += [f"demo_weight={args.demo_weight}"] if args.demo_weight is not None else []
     with tempfile.TemporaryDirectory() as tmp:
         runs = Path(tmp)
         rows = {
-            "distance": run(runs, "distance", args.frames, []),
-            "dense batched": run(runs, "dense", args.frames, [*dense, "reward_mode=batched"]),
-            "dense step": run(runs, "dense", args.frames, [*dense, "reward_mode=step"]),
+            "distance": run(runs, "distance", "distance", args.frames, []),
+            "dense batched": run(runs, "dense batched", "dense", args.frames, [*dense, "reward_mode=batched"]),
+            "dense bf16": run(
+                runs, "dense bf16", "dense", args.frames, [*dense, "reward_mode=batched", "reward_precision=bfloat16"]
+            ),
+            "dense step": run(runs, "dense step", "dense", args.frames, [*dense, "reward_mode=step"]),
         }
     base = rows["distance"]["loop_s"]
     print(f"{'run':<15}{'loop s':>9}{'collect s':>11}{'train s':>9}{'eval s':>8}{'/ distance':>12}")
@@ -67,6 +71,7 @@ def main() -> None:
             f"{name:<15}{t['loop_s']:>9.1f}{t['collect_s']:>11.1f}{t['train_s']:>9.1f}{t['eval_s']:>8.1f}"
             f"{t['loop_s'] / base:>12.2f}"
         )
+    print(f"lap_joint sac dense batched bfloat16 / distance wall time={rows['dense bf16']['loop_s'] / base:.2f}")
     print(f"lap_joint sac dense batched / distance wall time={rows['dense batched']['loop_s'] / base:.2f}")
 
 
