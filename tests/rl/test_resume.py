@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from dataclasses import asdict
 
 import pytest
@@ -47,6 +49,32 @@ def test_open_run_writes_the_config_and_refuses_a_changed_one(tmp_path):
         )
     with pytest.raises(FileExistsError, match="pass resume=true"):
         open_run(run, CONFIG, resume=False, resumable=RESUMABLE, total_frames=400)
+
+
+def test_a_run_directory_takes_one_launch_at_a_time_and_a_killed_one_leaves_no_lock(tmp_path):
+    run = tmp_path / "run"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from tvr_rl.rl import open_run; "
+            f"open_run({str(run)!r}, {CONFIG!r}, resume=True, resumable=[], total_frames=400); "
+            "print('open', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        config_before = (run / "config.yaml").read_text()
+        with pytest.raises(RuntimeError, match=rf"is in use by pid {holder.pid} .*another seed= or experiment="):
+            open_run(run, CONFIG, resume=True, resumable=RESUMABLE, total_frames=400)
+        assert (run / "config.yaml").read_text() == config_before  # refused before writing anything
+    finally:
+        holder.kill()
+        holder.wait()
+    assert open_run(run, CONFIG, resume=True, resumable=RESUMABLE, total_frames=400).checkpoint is None  # killed: free
+    assert open_run(run, CONFIG, resume=True, resumable=RESUMABLE, total_frames=400).checkpoint is None  # this process
 
 
 def test_open_run_keeps_a_finished_run_without_checkpoints(tmp_path):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,6 +98,43 @@ def config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
     return out
 
 
+LOCK_FILE = ".lock"
+_held: dict[Path, Any] = {}  # run dir -> the open lock file of this process (held until the process ends)
+
+
+def lock_run(run_dir: Path) -> None:
+    """Hold an exclusive lock on ``run_dir`` for the rest of this process, or refuse naming who holds it.
+
+    Two launches writing one run directory (two sweeps over the same seeds) would interleave their metrics rows and
+    overwrite each other's checkpoints; the second one is refused instead. The lock is an ``flock`` of
+    ``run_dir/.lock``: the kernel drops it when its process ends, however it ends, so a killed run leaves none
+    behind. Not on platforms without ``fcntl`` (Windows): there, nothing is locked.
+    """
+    run_dir = Path(run_dir).resolve()
+    if run_dir in _held:
+        return
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        return
+    handle = open(run_dir / LOCK_FILE, "a+")  # noqa: SIM115 - held open for the process's lifetime
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise RuntimeError(
+            f"{run_dir} is in use by {holder}: one run directory takes one launch at a time; wait for it to end, "
+            "or give this launch another seed= or experiment="
+        ) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()} ({' '.join(sys.argv[:1])})\n")
+    handle.flush()
+    _held[run_dir] = handle
+
+
 def open_run(
     run_dir: str | os.PathLike,
     config: dict[str, Any],
@@ -122,11 +160,13 @@ def open_run(
         and a line says so.
 
     Raises:
+        RuntimeError: another process has ``run_dir`` open (:func:`lock_run`; this one then holds it until it ends).
         FileExistsError: ``run_dir`` holds a run and ``resume`` is false.
         ValueError: ``run_dir`` was started with other values of keys outside ``resumable``.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    lock_run(run_dir)
     resumable = set(resumable)
     checkpoint = latest_checkpoint(run_dir / "checkpoints")
     if (run_dir / "config.yaml").is_file():
