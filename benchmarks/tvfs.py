@@ -23,6 +23,7 @@ Usage::
     python benchmarks/tvfs.py --task door --demos 2 --horizon 300 --interval 25
                                                     # render-bound (~70 ms a step)
     python benchmarks/tvfs.py --demos 12            # ~60 s a run: what Ray's start-up leaves of 2 actors
+    python benchmarks/tvfs.py --demos 24 --ray-only # the 1-worker baseline and the Ray line only (~5 min)
 """
 
 from __future__ import annotations
@@ -81,6 +82,11 @@ def main() -> None:
     parser.add_argument("--interval", type=int, default=5)
     parser.add_argument("--branches", type=int, default=5)
     parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument(
+        "--ray-only",
+        action="store_true",
+        help="only the 1-worker TVFS baseline (one round) and the Ray line: no plain loops, no process pool",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)  # what sample() uses; the same for every measurement here
     options = {"image_size": args.image_size, "camera": not args.no_camera, "horizon": args.horizon}
@@ -108,35 +114,42 @@ def main() -> None:
 
         # 1. one worker, end to end, against the plain loop (alternated, best of 2 each).
         tvfs_s, plain_s, bare_s = [], [], []
-        for r in range(2):
+        for r in range(1 if args.ray_only else 2):
             tvfs_s.append(timed(lambda r=r: sample(tmp / "demos", tmp / f"w1_{r}", **opts, workers=1)))
+            if args.ray_only:
+                break
             pairs = load_pairs(tmp / "w1_0")
             plain_s.append(plain_loop(env, demos, pairs, args.interval, args.branches, args.steps, keep=True))
             bare_s.append(plain_loop(env, demos, pairs, args.interval, args.branches, args.steps, keep=False))
-        tvfs, plain, bare = min(tvfs_s), min(plain_s), min(bare_s)
+        tvfs = min(tvfs_s)
         env.close()
-        print(f"plain env.step loop, discarding  : {n_branch / bare:7.1f} pairs/s")
-        print(f"plain env.step loop, keeping     : {n_branch / plain:7.1f} pairs/s")
-        print(
-            f"TVFS, 1 worker (end to end)      : {n_branch / tvfs:7.1f} pairs/s -> {plain / tvfs:.2f}x the keeping loop "
-            f"(target >= 0.90x), {bare / tvfs:.2f}x the discarding one"
-        )
+        if args.ray_only:
+            print(f"TVFS, 1 worker (end to end)      : {n_branch / tvfs:7.1f} pairs/s (one round)")
+        else:
+            plain, bare = min(plain_s), min(bare_s)
+            print(f"plain env.step loop, discarding  : {n_branch / bare:7.1f} pairs/s")
+            print(f"plain env.step loop, keeping     : {n_branch / plain:7.1f} pairs/s")
+            print(
+                f"TVFS, 1 worker (end to end)      : {n_branch / tvfs:7.1f} pairs/s -> {plain / tvfs:.2f}x the keeping "
+                f"loop (target >= 0.90x), {bare / tvfs:.2f}x the discarding one"
+            )
 
         # 2. two workers against one.
         small = {**opts, "interval": max(args.horizon, 1)}  # one seed state: mostly start-up
-        big = timed(lambda: sample(tmp / "demos", tmp / "w2", **opts, workers=2))
-        little = timed(lambda: sample(tmp / "small", tmp / "s2", **small, workers=2))
         little1 = timed(lambda: sample(tmp / "small", tmp / "s1", **small, workers=1))
-        steady = (tvfs - little1) / max(big - little, 1e-9)
-        print(
-            f"TVFS, 2 workers (end to end)     : {n_branch / big:7.1f} pairs/s -> {tvfs / big:.2f}x end to end, "
-            f"{steady:.2f}x without the worker start-up (target >= 1.70x)"
-        )
-        same = (
-            json.loads((tmp / "w2" / "meta.json").read_text())["checksum"]
-            == json.loads((tmp / "w1_0" / "meta.json").read_text())["checksum"]
-        )
-        print(f"   identical to the 1-worker dataset (checksum): {same}")
+        if not args.ray_only:
+            big = timed(lambda: sample(tmp / "demos", tmp / "w2", **opts, workers=2))
+            little = timed(lambda: sample(tmp / "small", tmp / "s2", **small, workers=2))
+            steady = (tvfs - little1) / max(big - little, 1e-9)
+            print(
+                f"TVFS, 2 workers (end to end)     : {n_branch / big:7.1f} pairs/s -> {tvfs / big:.2f}x end to end, "
+                f"{steady:.2f}x without the worker start-up (target >= 1.70x)"
+            )
+            same = (
+                json.loads((tmp / "w2" / "meta.json").read_text())["checksum"]
+                == json.loads((tmp / "w1_0" / "meta.json").read_text())["checksum"]
+            )
+            print(f"   identical to the 1-worker dataset (checksum): {same}")
 
         # 3. two Ray actors against one process.
         try:
