@@ -17,6 +17,8 @@ novelty: null            # reward=dense: the novelty measure (ours): null/recon 
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)
 demo_weight: null        # reward=dense: v of the near-goal demo discount - v * clip(p,0,1) * demo novelty (ours); null/0: off
 demo_mode: null          # reward=dense: how that discount applies (ours): null/subtract | scale (Eq. (1) x exp(-v * demo novelty))
+progress_mode: null      # reward=dense: null/progress (the paper's: p of s_t+1, Eq. (1)) | delta (p_t+1 - p_t, potential-based shaping)
+reward_scale: null       # reward=dense: multiplies the learned reward; null: 1
 reward_precision: null   # reward=dense: null/float32 | bfloat16 (ours, for speed: the model under torch.autocast; 2-4x on CPUs with AMX/AVX-512 BF16, rewards within ~0.03)
 demo_tolerance: null     # reward=dense: kappa of that discount: the demo distance is free up to kappa * demo_ref (ours); null: 1
 logger: csv              # csv (always written) | wandb (CSV + wandb mirror) | tensorboard (CSV + event files)

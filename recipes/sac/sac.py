@@ -97,6 +97,10 @@ def check_config(cfg: DictConfig) -> None:
         raise ValueError(
             f"reward_precision={cfg.reward_precision!r} must be null (float32) or one of {list(PRECISIONS)}"
         )
+    if cfg.progress_mode not in (None, "progress", "delta"):
+        raise ValueError(f"progress_mode={cfg.progress_mode!r} must be null/progress (Eq. (1)) or delta (p_t+1 - p_t)")
+    if cfg.reward_scale is not None and not cfg.reward_scale > 0:
+        raise ValueError(f"reward_scale={cfg.reward_scale} must be > 0 (null: 1)")
     if cfg.progress_bar not in ("auto", True, False):
         raise ValueError(f"progress_bar={cfg.progress_bar!r} must be auto (on a terminal only), true or false")
     if cfg.reward == "dense":
@@ -133,7 +137,7 @@ def env_settings(cfg: DictConfig) -> dict:
 
 def learned_reward_options(cfg: DictConfig) -> dict:
     """The options of the learned reward (``reward=dense``; the other rewards ignore them): the novelty discount and
-    the near-goal demo discount (ours), its precision, and where the model runs."""
+    the near-goal demo discount (ours), Eq. (1) or its difference, a scale, the precision, and where the model runs."""
     return dict(
         novelty_weight=cfg.novelty_weight,
         novelty=cfg.novelty,
@@ -141,6 +145,8 @@ def learned_reward_options(cfg: DictConfig) -> dict:
         demo_tolerance=cfg.demo_tolerance,
         demo_mode=cfg.demo_mode,
         precision=cfg.reward_precision,
+        progress_mode=cfg.progress_mode,
+        reward_scale=cfg.reward_scale,
         device=cfg.device,
     )
 

@@ -112,3 +112,14 @@ def test_bfloat16_precision_gives_the_float32_rewards_within_its_round_off():
 def test_an_unknown_precision_is_refused_naming_it(smoke_checkpoint):
     with pytest.raises(ValueError, match=r"precision must be one of \['float32', 'bfloat16'\].*'float16'"):
         ProgressRewardTransform.from_checkpoint(smoke_checkpoint, precision="float16")
+
+
+def test_progress_mode_and_reward_scale_reach_the_batched_reward(smoke_checkpoint):
+    env = make_environment(
+        "lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched", horizon=HORIZON, seed=7
+    )
+    data = env.rollout(2 * HORIZON, _policy(), break_when_any_done=False)
+    plain = make_batched_reward("lap_joint", smoke_checkpoint)(data.clone())
+    delta = make_batched_reward("lap_joint", smoke_checkpoint, progress_mode="delta", reward_scale=2.0)(data.clone())
+    torch.testing.assert_close(plain["next", "reward"], plain["next", "progress"])  # Eq. (1): p of s_{t+1}
+    torch.testing.assert_close(delta["next", "reward"], 2.0 * (plain["next", "progress"] - plain["progress"]))

@@ -75,6 +75,8 @@ def test_bad_values_fail(tmp_path):
         result.returncode != 0
         and "eval.every=75 must be a positive multiple of collector.frames_per_batch=50" in result.stderr
     )
+    result = run_recipe("preset=smoke", "progress_mode=potential", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0 and "progress_mode='potential' must be null/progress" in result.stderr
     result = run_recipe("preset=smoke", "reward_precision=float16", f"runs_dir={tmp_path}", cwd=tmp_path)
     assert result.returncode != 0 and "reward_precision='float16' must be null (float32) or one of" in result.stderr
 

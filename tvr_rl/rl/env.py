@@ -103,6 +103,8 @@ def make_batched_reward(
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
     precision: str | None = None,
+    progress_mode: str | None = None,
+    reward_scale: float | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
@@ -118,6 +120,8 @@ def make_batched_reward(
             demo_tolerance=demo_tolerance,
             demo_mode=demo_mode,
             precision=precision or "float32",
+            mode=progress_mode or "progress",
+            scale=1.0 if reward_scale is None else reward_scale,
         )
     )
 
@@ -157,6 +161,8 @@ def make_environment(
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
     precision: str | None = None,
+    progress_mode: str | None = None,
+    reward_scale: float | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -182,6 +188,9 @@ def make_environment(
         demo_mode: ``dense`` only: how that discount applies, ``"subtract"`` (``None``) or ``"scale"`` (ours).
         precision: ``dense`` only: ``"float32"`` (``None``) or ``"bfloat16"`` (ours, for speed: the reward model under
             ``torch.autocast``; :data:`tvr_rl.rewards.transforms.PRECISIONS`).
+        progress_mode: ``dense`` only: ``"progress"`` (``None``: the reward is p of s_{t+1}, Eq. (1)) or ``"delta"``
+            (p_{t+1} - p_t, potential-based shaping).
+        reward_scale: ``dense`` only: multiplies the learned reward (``None``: 1).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -233,6 +242,8 @@ def make_environment(
             "demo_tolerance": demo_tolerance,
             "demo_mode": demo_mode,
             "precision": precision or "float32",
+            "mode": progress_mode or "progress",
+            "scale": 1.0 if reward_scale is None else reward_scale,
         }
         if reward == "dense"
         else {}
