@@ -31,6 +31,7 @@ import subprocess
 import sys
 import time
 import uuid
+import warnings
 from collections.abc import Iterable, Sequence
 from importlib import metadata
 from pathlib import Path
@@ -150,7 +151,10 @@ class CSVSink:
         path: the file (its folder is created).
         columns: the header; a row may omit columns (empty cells) but not add new ones.
 
-    Reopening an existing file checks its header is ``columns`` and appends after its rows.
+    Reopening an existing file checks its header is ``columns`` and appends after its rows. A file replaced or
+    deleted under a running sink (``git stash`` / ``git checkout`` of committed run metrics while the run goes on)
+    would otherwise take the rows that follow into the unlinked file, silently: the next :meth:`write` puts this
+    sink's own rows back at ``path`` instead, and warns.
     """
 
     def __init__(self, path: str | os.PathLike, columns: Sequence[str]):
@@ -168,14 +172,38 @@ class CSVSink:
         else:
             with open(self.path, "w", newline="") as f:
                 csv.writer(f).writerow(self.columns)
-        self._file = open(self.path, "a", newline="")
+        self._open()
+
+    def _open(self) -> None:
+        self._file = open(self.path, "a+", newline="")  # noqa: SIM115 - held for appends; "+" to read it back
         self._writer = csv.DictWriter(self._file, fieldnames=self.columns)
+
+    def _restore_if_replaced(self) -> None:
+        """If ``path`` is no longer the file this sink appends to, write this sink's rows back there."""
+        try:
+            same = os.path.samestat(os.fstat(self._file.fileno()), os.stat(self.path))
+        except FileNotFoundError:
+            same = False
+        if same:
+            return
+        self._file.seek(0)
+        mine = self._file.read()
+        self._file.close()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.path, mine)
+        warnings.warn(
+            f"{self.path} was replaced or deleted while this run wrote it (a git stash or checkout?); "
+            "rewrote it with this run's rows",
+            stacklevel=3,
+        )
+        self._open()
 
     def write(self, row: dict[str, Any]) -> None:
         """Append ``row`` (values through :func:`to_scalar`) and flush it to disk."""
         unknown = sorted(set(row) - set(self.columns))
         if unknown:
             raise KeyError(f"{self.path.name} has no column(s) {unknown}; its columns are {self.columns}")
+        self._restore_if_replaced()
         self._writer.writerow({key: to_scalar(value) for key, value in row.items()})
         self._file.flush()
         os.fsync(self._file.fileno())
@@ -195,8 +223,7 @@ class CSVSink:
         writer.writeheader()
         writer.writerows(kept)
         atomic_write(self.path, text.getvalue())
-        self._file = open(self.path, "a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=self.columns)
+        self._open()
         return len(rows) - len(kept)
 
     def close(self) -> None:

@@ -35,6 +35,31 @@ def test_csv_sink_appends_truncates_and_checks_header(tmp_path):
         CSVSink(path, ["env_steps", "other"])
 
 
+def test_a_csv_replaced_or_deleted_under_a_running_sink_gets_the_sinks_rows_back(tmp_path):
+    path = tmp_path / "m" / "eval.csv"
+    sink = CSVSink(path, ["env_steps", "success_rate"])
+    sink.write({"env_steps": 0, "success_rate": 0.0})
+    stale = path.read_text()  # what a `git stash` puts back: the committed, older version
+    sink.write({"env_steps": 100, "success_rate": 0.5})
+    path.unlink()
+    path.write_text(stale)  # a new file at the path; the sink's file is now unlinked
+    with pytest.warns(UserWarning, match="was replaced or deleted while this run wrote it"):
+        sink.write({"env_steps": 200, "success_rate": 1.0})
+    assert [r["env_steps"] for r in sink.rows()] == ["0", "100", "200"]
+    path.unlink()  # deleted outright
+    with pytest.warns(UserWarning, match="replaced or deleted"):
+        sink.write({"env_steps": 300, "success_rate": 1.0})
+    sink.write({"env_steps": 400, "success_rate": 1.0})  # nothing to restore: no warning needed
+    sink.close()
+    assert [r["env_steps"] for r in CSVSink(path, ["env_steps", "success_rate"]).rows()] == [
+        "0",
+        "100",
+        "200",
+        "300",
+        "400",
+    ]
+
+
 def test_metric_logger_and_meta(tmp_path):
     run_dir = run_directory(tmp_path, "exp", "lap_joint", "dense", 2)
     assert run_dir == tmp_path / "exp" / "lap_joint" / "dense" / "seed_2"
