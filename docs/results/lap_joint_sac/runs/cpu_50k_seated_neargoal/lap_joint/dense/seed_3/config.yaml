@@ -9,7 +9,10 @@ reward_mode: batched
 novelty: null
 novelty_weight: null
 demo_weight: 2
+demo_mode: null
+demo_tolerance: null
 logger: csv
+progress_bar: auto
 resume: true
 device: cpu
 num_threads: 1
@@ -27,7 +30,7 @@ collector:
   backend: single
   num_workers: 2
   frames_per_batch: 1000
-  total_frames: 50000
+  total_frames: 100000
   init_random_frames: 5000
 replay_buffer:
   size: 50000

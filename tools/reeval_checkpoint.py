@@ -1,0 +1,106 @@
+"""Evaluate a SAC run's checkpoint again, as the recipe's evaluation does, and print the ``eval.csv`` row.
+
+    python tools/reeval_checkpoint.py <run dir> --frames 100000 [--frames 95000 ...]
+
+The run's own ``config.yaml`` builds the evaluation env and the agent (``recipes/sac/sac.py``'s code path:
+``make_environment``, ``make_sac_agent``, ``make_loss_module``, the batched learned reward as the relabel of
+``reward_mode=batched`` runs); the checkpoint's networks act deterministically on the fixed evaluation seeds
+(``eval.seed_offset`` + 0 … ``eval.episodes`` - 1). The columns are ``eval.csv``'s; ``env_steps``, ``updates`` and
+``episodes`` come from the checkpoint's counters, ``time_s`` is its loop time. The same checkpoint gives the same
+row the run wrote at that step (the evaluation depends on nothing else), which is what this checks when both
+exist, and what restores a row the run wrote but lost (docs/results/lap_joint_sac.md, ninth session).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+EVAL_COLUMNS_TAIL = ("episodes", "time_s")
+
+
+def reevaluate(run: Path, frames: int) -> dict:
+    from tvr_rl.rl import (
+        EVAL_METRICS,
+        evaluate,
+        evaluation_seeds,
+        make_batched_reward,
+        make_environment,
+        make_loss_module,
+        make_sac_agent,
+    )
+
+    cfg = OmegaConf.load(run / "config.yaml")
+    torch.set_num_threads(1)
+    dense = dict(
+        novelty_weight=cfg.get("novelty_weight"),
+        novelty=cfg.get("novelty"),
+        demo_weight=cfg.get("demo_weight"),
+        demo_tolerance=cfg.get("demo_tolerance"),
+        demo_mode=cfg.get("demo_mode"),
+        precision=cfg.get("reward_precision"),
+        progress_mode=cfg.get("progress_mode"),
+        reward_scale=cfg.get("reward_scale"),
+    )
+    reward_model = cfg.reward_model
+    env = make_environment(
+        cfg.task,
+        cfg.reward,
+        num_envs=1,
+        reward_model=reward_model,
+        reward_mode=cfg.reward_mode,
+        image_size=cfg.env.image_size,
+        horizon=cfg.env.horizon,
+        terminate_on_success=cfg.env.terminate_on_success,
+        **dense,
+    )
+    batched = cfg.reward == "dense" and cfg.reward_mode == "batched"
+    relabel = make_batched_reward(cfg.task, reward_model, **dense).transform if batched else None
+    actor, qvalue = make_sac_agent(
+        env.observation_spec["observation"].shape[-1],
+        env.action_spec,
+        hidden_sizes=cfg.network.hidden_sizes,
+        activation=cfg.network.activation,
+    )
+    loss, _ = make_loss_module(actor, qvalue, env.action_spec)
+    # checkpoints of runs begun before the weights-only format hold numpy scalars: files of our own runs
+    state = torch.load(run / "checkpoints" / f"frames_{frames:012d}" / "state.pt", weights_only=False)
+    loss.load_state_dict(state["modules"]["loss"])
+    actor.eval()
+    metrics = evaluate(
+        env,
+        actor,
+        seeds=evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset),
+        max_steps=cfg.env.horizon,
+        relabel=relabel,
+    )
+    env.close()
+    c = state["counters"]
+    row = {"env_steps": c["env_steps"], "epoch": c["env_steps"] / cfg.epoch_frames, "updates": c["updates"]}
+    row.update({key: metrics[key] for key in EVAL_METRICS})
+    row.update({"episodes": c["episodes"], "time_s": c["elapsed_s"]})
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=Path, help="a SAC run directory (config.yaml, checkpoints/)")
+    parser.add_argument("--frames", type=int, action="append", required=True, help="the checkpoint's env steps")
+    args = parser.parse_args()
+    writer = None
+    for frames in args.frames:
+        row = reevaluate(args.run, frames)
+        if writer is None:
+            writer = csv.DictWriter(sys.stdout, fieldnames=list(row))
+            writer.writeheader()
+        writer.writerow(row)
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
