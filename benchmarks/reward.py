@@ -17,7 +17,7 @@ weights), saved as a checkpoint so the env loads it the way the recipe does; ``-
 recipe's default reward) runs the decoder too. The targets (issue "The learned reward at the env's speed"): lap
 joint batched >= 0.85x of camera at 128 px, >= 0.80x at 64 px.
 
-    python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000] [--device cuda]
+    python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000 --repeats 3] [--device cuda]
 
 The last lines are ``lap_joint 128px batched bfloat16 ratio=<x>`` and ``lap_joint 128px batched ratio=<x>`` (the
 default float32) when that row runs.
@@ -108,6 +108,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1000, help="collector frames_per_batch (the recipe's: 1000)")
     parser.add_argument("--novelty-weight", type=float, default=2.0, help="0: Eq. (1) alone, no decoder")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3, help="rounds of the four ways, alternated; best of each")
     parser.add_argument("--device", default="cpu", help="where the reward model runs (cpu, cuda)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -137,21 +138,24 @@ def main() -> None:
                 def env(mode, common=common, task=task):
                     return make_environment(task, "dense", reward_mode=mode, **common)
 
-                camera = collect_steps_per_s(lambda: env("batched"), frames, batch)  # images kept, no reward
-                step = collect_steps_per_s(lambda: env("step"), frames, batch)
-                batched, bf16 = (
-                    collect_steps_per_s(
-                        lambda: env("batched"),
-                        frames,
-                        batch,
-                        BatchedReward(
-                            ProgressRewardTransform.from_checkpoint(
-                                model, device=args.device, novelty_weight=args.novelty_weight, precision=precision
-                            )
-                        ),
+                def labeller(precision, model=model):
+                    return BatchedReward(
+                        ProgressRewardTransform.from_checkpoint(
+                            model, device=args.device, novelty_weight=args.novelty_weight, precision=precision
+                        )
                     )
-                    for precision in ("float32", "bfloat16")
-                )
+
+                # Each way --repeats times, alternated (the machine's speed drifts between rounds); the best of each.
+                best = dict.fromkeys(("camera", "step", "batched", "bf16"), 0.0)
+                for _ in range(args.repeats):
+                    rates = {
+                        "camera": collect_steps_per_s(lambda: env("batched"), frames, batch),  # images, no reward
+                        "step": collect_steps_per_s(lambda: env("step"), frames, batch),
+                        "batched": collect_steps_per_s(lambda: env("batched"), frames, batch, labeller("float32")),
+                        "bf16": collect_steps_per_s(lambda: env("batched"), frames, batch, labeller("bfloat16")),
+                    }
+                    best = {key: max(best[key], rates[key]) for key in best}
+                camera, step, batched, bf16 = best["camera"], best["step"], best["batched"], best["bf16"]
                 print(
                     f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{bf16:>14.1f}{step / camera:>12.2f}"
                     f"{batched / camera:>15.2f}{bf16 / camera:>12.2f}",

@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -85,7 +86,8 @@ def main() -> None:
     parser.add_argument(
         "--ray-only",
         action="store_true",
-        help="only the 1-worker TVFS baseline (one round) and the Ray line: no plain loops, no process pool",
+        help="only the 1-worker TVFS baseline and the Ray line (two alternated rounds, best of each): no plain loops, "
+        "no process pool",
     )
     args = parser.parse_args()
     torch.set_num_threads(1)  # what sample() uses; the same for every measurement here
@@ -124,7 +126,7 @@ def main() -> None:
         tvfs = min(tvfs_s)
         env.close()
         if args.ray_only:
-            print(f"TVFS, 1 worker (end to end)      : {n_branch / tvfs:7.1f} pairs/s (one round)")
+            print(f"TVFS, 1 worker (end to end)      : {n_branch / tvfs:7.1f} pairs/s")
         else:
             plain, bare = min(plain_s), min(bare_s)
             print(f"plain env.step loop, discarding  : {n_branch / bare:7.1f} pairs/s")
@@ -158,6 +160,12 @@ def main() -> None:
             print('TVFS, 2 Ray actors                : skipped, ray is not installed (pip install -e ".[ray]")')
         else:
             ray_s = timed(lambda: sample(tmp / "demos", tmp / "r2", **opts, workers=2, backend="ray"))
+            if args.ray_only:  # a second round of both, alternated (this VM's speed drifts): the best of each
+                shutil.rmtree(tmp / "w1_0")
+                tvfs = min(tvfs, timed(lambda: sample(tmp / "demos", tmp / "w1_0", **opts, workers=1)))
+                shutil.rmtree(tmp / "r2")
+                ray_s = min(ray_s, timed(lambda: sample(tmp / "demos", tmp / "r2", **opts, workers=2, backend="ray")))
+                print(f"TVFS, 1 worker, best of 2 rounds : {n_branch / tvfs:7.1f} pairs/s")
             ray.init(address="local", num_cpus=2, include_dashboard=False)  # a running instance: sample() joins it
             try:
                 ray_big = timed(lambda: sample(tmp / "demos", tmp / "r2b", **opts, workers=2, backend="ray"))

@@ -28,6 +28,8 @@ def test_the_reward_benchmark_runs_and_prints_its_ratio_lines():
             "100",
             "--batch",
             "50",
+            "--repeats",
+            "1",
         ],
         cwd=ROOT,
         env=dict(os.environ, OMP_NUM_THREADS="1"),
