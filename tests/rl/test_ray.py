@@ -196,6 +196,7 @@ def test_a_sweep_on_ray_writes_its_runs_as_joblib_does(tmp_path, ray_cluster):
     for reward in ("distance", "sparse"):
         run_dir = runs / "smoke" / "lap_joint" / reward / "seed_0"
         assert sorted(p.name for p in run_dir.iterdir()) == [
+            ".lock",  # the launch's lock (tvr_rl.rl.resume.lock_run), free once it ended
             "checkpoints",
             "config.yaml",
             "hydra",
