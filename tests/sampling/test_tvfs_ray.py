@@ -12,6 +12,7 @@ import secrets
 import shutil
 import socket
 import tempfile
+import threading
 from pathlib import Path
 
 import pytest
@@ -69,11 +70,27 @@ def one_process(camera_demos, tmp_path_factory):
 
 def test_two_ray_actors_give_the_one_process_dataset(local_ray, camera_demos, one_process, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # relative paths, as on a command line (the actors work elsewhere)
+    monkeypatch.setattr(collect, "RAY_DRIVER_SAMPLES", False)  # every part on an actor
     summary = sample(os.path.relpath(camera_demos), "ray", **OPTS, workers=2, backend="ray")
     assert summary["checksum"] == one_process["checksum"] == ds.dataset_checksum(tmp_path / "ray")
     assert summary["pairs"] == one_process["pairs"] and summary["computed_chunks"] == PARTS
     assert load_pairs(tmp_path / "ray")["pixels"].shape[1:] == (32, 32, 3)
     assert ray.is_initialized()  # sample() joined the running instance and left it running
+
+
+def test_this_process_samples_while_the_actors_start(local_ray, camera_demos, one_process, tmp_path, monkeypatch):
+    """The actors take seconds to start (a Python with torch and the simulator each): this process samples parts
+    meanwhile, on a thread of its own, and the dataset is the same."""
+    real_run, threads = collect.PartSampler.run, []
+
+    def run(sampler, part):  # in this process only: the actors are processes of their own
+        threads.append(threading.current_thread().name)
+        return real_run(sampler, part)
+
+    monkeypatch.setattr(collect.PartSampler, "run", run)
+    summary = sample(camera_demos, tmp_path / "mixed", **OPTS, workers=2, backend="ray")
+    assert summary["checksum"] == one_process["checksum"] and summary["computed_chunks"] == PARTS
+    assert threads and set(threads) == {"tvfs-here"}  # here: on the sampling thread (the others are Ray's)
 
 
 def test_a_killed_run_resumes_on_ray(local_ray, camera_demos, one_process, tmp_path, monkeypatch):
@@ -113,8 +130,9 @@ def test_a_killed_run_resumes_on_ray(local_ray, camera_demos, one_process, tmp_p
 
     resumed = sample(camera_demos, out, **OPTS, workers=2, backend="ray")
     assert resumed["checksum"] == one_process["checksum"] and resumed["pairs"] == one_process["pairs"]
-    # 4 + 2 parts were marked when the run was stopped; the other actor may have marked its part before it died
-    assert 6 <= resumed["resumed_chunks"] <= 7 and resumed["computed_chunks"] == PARTS - resumed["resumed_chunks"]
+    # 4 + 2 parts were marked when the run was stopped; an actor, or this process's sampling thread, may have
+    # marked the part it was writing before it stopped
+    assert 6 <= resumed["resumed_chunks"] <= PARTS and resumed["computed_chunks"] == PARTS - resumed["resumed_chunks"]
 
 
 def test_an_address_where_nothing_listens_is_refused_at_once():

@@ -43,6 +43,7 @@ from tvr_rl.sampling.variance import TemporalVariance
 START_METHODS = ("auto", "fork", "forkserver", "spawn")
 BACKENDS = ("process", "ray")
 RAY_PARTS_AHEAD = 2  # parts queued on each Ray actor at a time
+RAY_DRIVER_SAMPLES = True  # the driver samples parts itself while Ray and its actors start
 
 
 def check_backend(backend: str, address: str | None, start_method: str) -> None:
@@ -148,6 +149,7 @@ class SamplingOptions:
     workers: int = 1
     start_method: str = "spawn"
     backend: str = "process"
+    address: str | None = None  # backend="ray": the cluster to join (connect_ray)
 
 
 class PartSampler:
@@ -264,6 +266,11 @@ class _PartQueue:
     def __iter__(self):
         return iter(self.take, None)
 
+    def left(self) -> int:
+        """Parts not taken yet (0 once stopped)."""
+        with self._lock:
+            return 0 if self.stopped.is_set() else len(self._parts)
+
     def update(self, rows: int) -> None:  # the progress bar, from any thread
         with self._lock:
             self._bar.update(rows)
@@ -335,6 +342,19 @@ def sample_parts(parts: list[Part], options: SamplingOptions, writer: ds.PairWri
 
 
 # ----------------------------------------------------------------------------- Ray actors
+def check_ray(address: str | None) -> None:
+    """Refuse ``backend="ray"`` without Ray installed, or with an ``address`` (or ``RAY_ADDRESS``) where nothing
+    listens: the checks :func:`connect_ray` makes that need no connection (so a run makes them before it writes)."""
+    try:
+        import ray  # noqa: F401
+    except ModuleNotFoundError as err:
+        raise missing_extra(
+            err.name, "ray", "backend='ray' (--backend ray)", instead="pip install ray, or use backend='process'"
+        ) from None
+    where = f"at {address!r}" if address else "of RAY_ADDRESS or `ray start` on this machine"
+    _check_listening(address or os.environ.get("RAY_ADDRESS"), where)
+
+
 def connect_ray(address: str | None) -> bool:
     """Connect this process to Ray unless it is already: the cluster at ``address``, else ``RAY_ADDRESS``, else the
     one ``ray start`` began on this machine, else a new local instance (this machine's cores, no dashboard).
@@ -342,16 +362,12 @@ def connect_ray(address: str | None) -> bool:
     Returns whether this call connected (the caller then disconnects with ``ray.shutdown()``, which also stops a
     local instance it started).
     """
-    try:
-        import ray
-    except ModuleNotFoundError as err:
-        raise missing_extra(
-            err.name, "ray", "backend='ray' (--backend ray)", instead="pip install ray, or use backend='process'"
-        ) from None
+    check_ray(address)
+    import ray
+
     if ray.is_initialized():
         return False
     where = f"at {address!r}" if address else "of RAY_ADDRESS or `ray start` on this machine"
-    _check_listening(address or os.environ.get("RAY_ADDRESS"), where)
     try:
         ray.init(address=address, include_dashboard=False)
     except (ConnectionError, ValueError, RuntimeError) as err:
@@ -423,16 +439,74 @@ def sample_parts_on_ray(
     parts: list[Part], options: SamplingOptions, writer: ds.PairWriter, bar, action_dim: int
 ) -> None:
     """Run ``parts`` on ``options.workers`` Ray actors (:class:`RayPartSampler`, one CPU each) of the Ray cluster
-    this process is connected to (:func:`connect_ray`).
+    at ``options.address`` (:func:`connect_ray`; a local instance started here is stopped at the end).
 
-    An actor gets its first part once it has started and checked that it sees the dataset, then the next one
-    as soon as it has written its last; an actor that the cluster cannot place (no free CPU) just gets none.
-    Only a part's identity goes to an actor and only its row count comes back; this process steps no env.
+    While Ray starts (a new local instance takes seconds) and its actors start (each imports torch and the
+    simulator), this process samples parts itself, on a thread of its own, as the process backend's driver
+    does; it stops after its current part once every actor has started (``RAY_DRIVER_SAMPLES = False``: never). An actor gets its first part once it
+    has started and checked that it sees the dataset, then the next one as soon as it has written its last; an
+    actor that the cluster cannot place (no free CPU) just gets none. Only a part's identity goes to an actor
+    and only its row count comes back.
     """
-    import ray
-
     if not parts:
         return
+    demo_paths = sorted({os.path.abspath(p.demo.path) for p in parts})
+    queue = _PartQueue(parts, bar)
+    actors_started = threading.Event()  # this process stops sampling
+    errors: list[BaseException] = []
+
+    def sample_here() -> None:
+        if not RAY_DRIVER_SAMPLES:
+            return
+        here = PartSampler(options, writer, action_dim)
+        try:
+            while not actors_started.is_set():
+                part = queue.take()
+                if part is None:
+                    break
+                queue.update(here.run(part))
+        except BaseException as err:  # noqa: BLE001 - re-raised by the main thread
+            errors.append(err)
+            queue.stopped.set()
+        finally:
+            here.close()
+
+    local = threading.Thread(target=sample_here, name="tvfs-here", daemon=True)
+    local.start()
+    connected, actors = False, []
+    try:
+        connected = connect_ray(options.address)  # in this thread: ray.init wants the main thread
+        actors = _dispatch_on_ray(queue, options, writer, action_dim, demo_paths, actors_started, errors)
+    except BaseException:
+        queue.stopped.set()  # the thread here finishes (and marks) its part; nothing new starts
+        raise
+    finally:
+        actors_started.set()
+        local.join()
+        if actors or connected:
+            import ray
+
+            for actor in actors:  # a part cut short has no marker: a resume recomputes it
+                ray.kill(actor, no_restart=True)
+            if connected:
+                ray.shutdown()
+    if errors:
+        raise errors[0]
+
+
+def _dispatch_on_ray(
+    queue: _PartQueue,
+    options: SamplingOptions,
+    writer: ds.PairWriter,
+    action_dim: int,
+    demo_paths: list[str],
+    actors_started: threading.Event,
+    errors: list[BaseException],
+) -> list:
+    """Start the actors and keep each busy until ``queue`` is empty; set ``actors_started`` once all have
+    started. Returns the actors (the caller kills them)."""
+    import ray
+
     cpus = ray.cluster_resources().get("CPU", 0)
     if cpus < 1:
         raise ValueError("the Ray cluster has no CPU for the TVFS actors; add a machine with `ray start --address ...`")
@@ -440,43 +514,38 @@ def sample_parts_on_ray(
         warnings.warn(
             f"the Ray cluster has {cpus:g} CPUs for {options.workers} TVFS actors of one CPU each: those that find "
             "no free CPU get no part",
-            stacklevel=2,
+            stacklevel=3,
         )
     # Absolute paths (not resolved: a shared filesystem may sit behind another symlink on each machine): an
     # actor's working directory is its machine's Ray directory, not this process's.
     out_dir = os.path.abspath(writer.out_dir)
-    demos = {p.demo.demo_id: dataclasses.replace(p.demo, path=os.path.abspath(p.demo.path)) for p in parts}
-    parts = [dataclasses.replace(p, demo=demos[p.demo.demo_id]) for p in parts]
     remote = ray.remote(num_cpus=1, num_gpus=0)(RayPartSampler)
     actors = [remote.remote(options, out_dir, writer.total, action_dim) for _ in range(options.workers)]
-    queue = _PartQueue(parts, bar)
     digest = _file_digest(writer.out_dir / "config.json")
-    demo_paths = sorted({p.demo.path for p in parts})
     in_flight = {actor.ready.remote(digest, demo_paths): (actor, None) for actor in actors}  # ref -> (actor, part)
-    running = 0  # parts in flight (the other refs are actors not started yet)
-    try:
-        while in_flight:
-            (ref,), _ = ray.wait(list(in_flight), num_returns=1)
-            actor, part = in_flight.pop(ref)
-            result = ray.get(ref)
-            if part is None and result is not None:
+    running, starting = 0, len(actors)  # parts in flight; actors not started yet
+    while not errors and (running or (starting and queue.left())):
+        done, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.25)
+        if not done:
+            continue
+        actor, part = in_flight.pop(done[0])
+        result = ray.get(done[0])
+        if part is None:
+            if result is not None:
                 raise FileNotFoundError(result)
-            if part is not None:
-                running -= 1
-                queue.update(result)
-            # A started actor holds RAY_PARTS_AHEAD parts (the next one waits in its queue while it runs one),
-            # so it never idles for the round trip of its last part's result.
-            for _ in range(RAY_PARTS_AHEAD if part is None else 1):
-                part = queue.take()
-                if part is None:
-                    break
-                in_flight[actor.run.remote(part)] = (actor, part)
-                running += 1
-            if running == 0:
-                break  # every part is written; the actors left in flight never started
-    except BaseException:
-        queue.stopped.set()
-        raise
-    finally:
-        for actor in actors:  # a part cut short has no marker: a resume recomputes it
-            ray.kill(actor, no_restart=True)
+            starting -= 1
+            if not starting:
+                actors_started.set()
+        else:
+            running -= 1
+            queue.update(result)
+        # A started actor holds RAY_PARTS_AHEAD parts (the next one waits in its queue while it runs one),
+        # so it never idles for the round trip of its last part's result.
+        for _ in range(RAY_PARTS_AHEAD if part is None else 1):
+            part = queue.take()
+            if part is None:
+                break
+            part = dataclasses.replace(part, demo=dataclasses.replace(part.demo, path=os.path.abspath(part.demo.path)))
+            in_flight[actor.run.remote(part)] = (actor, part)
+            running += 1
+    return actors

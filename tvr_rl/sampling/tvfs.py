@@ -51,7 +51,7 @@ from tvr_rl.sampling.collect import (
     Part,
     SamplingOptions,
     check_backend,
-    connect_ray,
+    check_ray,
     resolve_start_method,
     sample_parts,
 )
@@ -300,7 +300,9 @@ def sample(
     Raises:
         ValueError: for bad options or demos (before any sampling starts).
         MissingExtraError: ``backend="ray"`` without Ray installed (before anything is written).
-        ConnectionError: ``backend="ray"`` and no Ray cluster at ``address`` (before anything is written).
+        ConnectionError: ``backend="ray"`` and nothing listening at ``address`` (before anything is written),
+            or a Ray cluster that refuses this process (an ``--overwrite``'s dataset is given back; parts this
+            process sampled while Ray started stay, and a rerun resumes them).
         FileExistsError: ``out_dir`` holds a complete dataset and ``overwrite`` is false.
     """
     t0 = time.perf_counter()
@@ -308,7 +310,6 @@ def sample(
     # One intra-op thread: the tensors are small, the env steps dominate, and OpenMP threads
     # competing with the env workers for the same cores slow every copy down many times over.
     torch.set_num_threads(1)
-    connected = False  # to Ray, by this call
     try:
         interval = _check_count("interval", interval, "--interval 50")
         branches = _check_count("branches", branches, "--branches 5")
@@ -337,10 +338,11 @@ def sample(
             workers=workers,
             start_method=resolve_start_method(task, start_method),
             backend=backend,
+            address=address,
         )
         config = _run_config(options, variance, image_size, demos)
         if backend == "ray":
-            connected = connect_ray(address)  # the last check: nothing is written if it fails
+            check_ray(address)  # the last checks: nothing is written if they fail
         out_dir = Path(out_dir)
         resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
         try:
@@ -353,10 +355,6 @@ def sample(
                 shutil.rmtree(stale, ignore_errors=True)
         return summary
     finally:
-        if connected:
-            import ray
-
-            ray.shutdown()
         torch.set_num_threads(threads)
 
 
