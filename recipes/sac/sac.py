@@ -28,7 +28,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from tvr_rl.envs import TASKS
 from tvr_rl.logging import MetricLogger, run_directory
-from tvr_rl.rewards.transforms import PRECISIONS, REWARDS
+from tvr_rl.rewards.progress import PRECISIONS
+from tvr_rl.rewards.transforms import REWARDS
 from tvr_rl.rl import (
     EVAL_METRICS,
     LoopProgress,

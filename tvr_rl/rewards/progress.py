@@ -61,6 +61,22 @@ def check_demo_mode(demo_mode: str | None) -> str:
     return demo_mode
 
 
+PRECISIONS = ("float32", "bfloat16")
+"""What the reward model computes in: ``float32`` (the default, the numbers of every committed run), or
+``bfloat16`` (ours, a speed option: the encoder and decoder under ``torch.autocast``; 2-4x faster on a CPU with
+AMX / AVX-512 BF16 or on a GPU, rewards within ~0.03 of float32; slower on CPUs without bfloat16 units)."""
+
+
+def check_precision(precision: str) -> str:
+    """Refuse a ``precision`` not in :data:`PRECISIONS`."""
+    if precision not in PRECISIONS:
+        raise ValueError(
+            f"precision must be one of {list(PRECISIONS)} (bfloat16: the reward model under torch.autocast), "
+            f"got {precision!r}"
+        )
+    return precision
+
+
 def check_novelty_weight(novelty_weight: float) -> float:
     """``novelty_weight`` as a float, or a one-line ``ValueError`` unless it is a finite number >= 0."""
     if not (float(novelty_weight) >= 0 and math.isfinite(float(novelty_weight))):

@@ -28,25 +28,13 @@ from tvr_rl.rewards.progress import (
     check_demo_weight,
     check_novelty,
     check_novelty_weight,
+    check_precision,
     latent_distance,
     progress,
     resolve_novelty_weight,
 )
 
 ENV_REWARD_KEY = "env_reward"
-PRECISIONS = ("float32", "bfloat16")
-"""What the reward model computes in: ``float32`` (the default, the numbers of every committed run), or
-``bfloat16`` (ours, a speed option: the encoder and decoder under ``torch.autocast``; 2-4x faster on a CPU with
-AMX / AVX-512 BF16 or on a GPU, rewards within ~0.03 of float32; slower on CPUs without bfloat16 units)."""
-
-
-def check_precision(precision: str) -> str:
-    if precision not in PRECISIONS:
-        raise ValueError(
-            f"precision must be one of {list(PRECISIONS)} (bfloat16: the reward model under torch.autocast), "
-            f"got {precision!r}"
-        )
-    return precision
 
 
 def _base_task(env) -> str | None:

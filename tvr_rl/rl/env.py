@@ -187,7 +187,7 @@ def make_environment(
             to ``kappa * anchors["demo_ref"]``.
         demo_mode: ``dense`` only: how that discount applies, ``"subtract"`` (``None``) or ``"scale"`` (ours).
         precision: ``dense`` only: ``"float32"`` (``None``) or ``"bfloat16"`` (ours, for speed: the reward model under
-            ``torch.autocast``; :data:`tvr_rl.rewards.transforms.PRECISIONS`).
+            ``torch.autocast``; :data:`tvr_rl.rewards.progress.PRECISIONS`).
         progress_mode: ``dense`` only: ``"progress"`` (``None``: the reward is p of s_{t+1}, Eq. (1)) or ``"delta"``
             (p_{t+1} - p_t, potential-based shaping).
         reward_scale: ``dense`` only: multiplies the learned reward (``None``: 1).
