@@ -48,6 +48,11 @@ def test_known_answers(tmp_path):
     # at 200 over (0.2, 0.4, 0.6, 1.0) = 0.5: the first grid step reaching 50%. Never 80%.
     assert rows["dense"]["steps_to_50"] == 200 and rows["dense"]["steps_to_80"] is None
     assert rows["sparse"]["steps_to_50"] is None
+    # each run's first evaluation at or above 50%: never, never, 100, 100 -> the median seed has not reached it
+    assert rows["dense"]["median_seed_steps_to_50"] is None
+    low = {r["reward"]: r for r in plot_runs(exp, tmp_path / "low", thresholds=(0.3,), seed=0)["rows"]}
+    assert low["dense"]["median_seed_steps_to_30"] == 100  # never (0.2 at best), 100, 100, 100
+    assert low["distance"]["median_seed_steps_to_30"] is None
     improvement = result["improvement"]["lap_joint"]
     assert improvement["distance"] == (1.0, 1.0, 1.0)
     assert improvement["sparse"][0] == 1.0

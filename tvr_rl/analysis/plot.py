@@ -9,6 +9,8 @@ Rules (also written into ``summary.md``):
   (runs of different lengths or still running) the curve is drawn dashed;
 * final performance is each run's mean over its last ``final_window`` evaluations, aggregated over seeds;
 * "steps to X%" is the first grid step where the aggregate curve reaches X (else "not reached");
+* "median seed to X%" is the median over seeds of each run's first evaluation at or above X (a run that never
+  reaches it counts as never: "not reached" when half the seeds or more have not);
 * P(dense > baseline) compares final performances over all seed pairs (ties 1/2), with a
   bootstrap CI resampling the seeds of both sides.
 """
@@ -67,6 +69,17 @@ def steps_to_reach(curve: dict[str, np.ndarray], threshold: float) -> int | None
     """The first grid step where the aggregate reaches ``threshold`` (None: not reached)."""
     hit = np.nonzero(np.nan_to_num(curve["value"], nan=-np.inf) >= threshold)[0]
     return int(curve["steps"][hit[0]]) if hit.size else None
+
+
+def seed_steps_to_reach(curves: list[Curve], threshold: float) -> float | None:
+    """The median over ``curves`` of each run's first evaluation step at or above ``threshold`` (None: the median
+    run has not reached it)."""
+    firsts = []
+    for c in curves:
+        hit = np.nonzero(np.nan_to_num(c.values, nan=-np.inf) >= threshold)[0]
+        firsts.append(float(c.env_steps[hit[0]]) if hit.size else np.inf)
+    median = float(np.median(firsts))
+    return None if not np.isfinite(median) else median
 
 
 def _fmt_steps(value: int | None) -> str:
@@ -219,6 +232,8 @@ def _plot_task(
         }
         for t in thresholds:
             row[f"steps_to_{round(100 * t)}"] = steps_to_reach(agg, t)
+        for t in thresholds:
+            row[f"median_seed_steps_to_{round(100 * t)}"] = seed_steps_to_reach(group, t)
         rows.append(row)
     return rows, finals
 
@@ -256,11 +271,15 @@ def _markdown(
         "",
         "| task | reward | seeds | env steps (min–max) | final | CI | "
         + " | ".join(f"steps to {round(100 * t)}%" for t in thresholds)
+        + " | "
+        + " | ".join(f"median seed to {round(100 * t)}%" for t in thresholds)
         + " |",
-        "|---|---|---|---|---|---|" + "---|" * len(thresholds),
+        "|---|---|---|---|---|---|" + "---|" * (2 * len(thresholds)),
     ]
     for r in rows:
-        steps = " | ".join(_fmt_steps(r[f"steps_to_{round(100 * t)}"]) for t in thresholds)
+        keys = [f"steps_to_{round(100 * t)}" for t in thresholds]
+        keys += [f"median_seed_steps_to_{round(100 * t)}" for t in thresholds]
+        steps = " | ".join(_fmt_steps(r[k]) for k in keys)
         lines.append(
             f"| {r['task']} | {r['reward']} | {r['seeds']} | {r['env_steps_min']:,}–{r['env_steps_max']:,} | "
             f"{r[f'final_{aggregate}']:.3f} | [{r['final_ci_low']:.3f}, {r['final_ci_high']:.3f}] | {steps} |"
@@ -277,6 +296,7 @@ def _markdown(
         "How these numbers are made: each run is interpolated linearly onto the union of all runs' evaluation "
         "steps, up to its own last point (never extrapolated); each step is aggregated over the seeds that reached "
         "it (dashed where not all have); steps to X% is the first step where the aggregate curve reaches X; "
+        "median seed to X% is the median over seeds of each run's first evaluation at or above X; "
         f"P(X > Y) counts seed pairs with ties as 1/2. Bootstrap: {n_boot} resamples of seeds, seed {seed}.",
         "",
     ]
