@@ -46,6 +46,7 @@ def reevaluate(run: Path, frames: int) -> dict:
         precision=cfg.get("reward_precision"),
         progress_mode=cfg.get("progress_mode"),
         reward_scale=cfg.get("reward_scale"),
+        success_bonus=cfg.get("success_bonus"),  # every reward's (ours)
     )
     reward_model = cfg.reward_model
     env = make_environment(

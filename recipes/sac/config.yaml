@@ -19,6 +19,7 @@ demo_weight: null        # reward=dense: v of the near-goal demo discount - v * 
 demo_mode: null          # reward=dense: how that discount applies (ours): null/subtract | scale (Eq. (1) x exp(-v * demo novelty))
 progress_mode: null      # reward=dense: null/progress (the paper's: p of s_t+1, Eq. (1)) | delta (p_t+1 - p_t, potential-based shaping)
 reward_scale: null       # reward=dense: multiplies the learned reward; null: 1
+success_bonus: null      # any reward: + b on every transition into a successful state (ours; the sparse signal added); null/0: off
 reward_precision: null   # reward=dense: null/float32 | bfloat16 (ours, for speed: the model under torch.autocast; 2-4x on CPUs with AMX/AVX-512 BF16, rewards within ~0.03)
 demo_tolerance: null     # reward=dense: kappa of that discount: the demo distance is free up to kappa * demo_ref (ours); null: 1
 logger: csv              # csv (always written) | wandb (CSV + wandb mirror) | tensorboard (CSV + event files)

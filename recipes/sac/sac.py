@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from tvr_rl.envs import TASKS
 from tvr_rl.logging import MetricLogger, run_directory
 from tvr_rl.rewards.progress import PRECISIONS
-from tvr_rl.rewards.transforms import REWARDS
+from tvr_rl.rewards.transforms import REWARDS, check_success_bonus
 from tvr_rl.rl import (
     EVAL_METRICS,
     LoopProgress,
@@ -102,6 +102,7 @@ def check_config(cfg: DictConfig) -> None:
         raise ValueError(f"progress_mode={cfg.progress_mode!r} must be null/progress (Eq. (1)) or delta (p_t+1 - p_t)")
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
         raise ValueError(f"reward_scale={cfg.reward_scale} must be > 0 (null: 1)")
+    check_success_bonus(cfg.success_bonus)
     if cfg.progress_bar not in ("auto", True, False):
         raise ValueError(f"progress_bar={cfg.progress_bar!r} must be auto (on a terminal only), true or false")
     if cfg.reward == "dense":
@@ -174,12 +175,20 @@ def main(cfg: DictConfig) -> None:
     # ---- envs: the training env is built by the collector (in this process or in workers)
     reward_model = to_absolute_path(cfg.reward_model) if cfg.reward_model else None
     dense = learned_reward_options(cfg)
-    env_options = dict(reward_model=reward_model, reward_mode=cfg.reward_mode, **env_settings(cfg), **dense)
+    env_options = dict(
+        reward_model=reward_model,
+        reward_mode=cfg.reward_mode,
+        success_bonus=cfg.success_bonus,
+        **env_settings(cfg),
+        **dense,
+    )
     train_env_fn = environment_factory(cfg.task, cfg.reward, num_envs=cfg.env.num_envs, **env_options)
     eval_env = make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched = cfg.reward == "dense" and cfg.reward_mode == "batched"
-    batched_reward = make_batched_reward(cfg.task, reward_model, **dense) if batched else None
+    batched_reward = (
+        make_batched_reward(cfg.task, reward_model, success_bonus=cfg.success_bonus, **dense) if batched else None
+    )
 
     # ---- agent, loss, target updates, optimizers
     actor, qvalue = make_sac_agent(

@@ -65,6 +65,23 @@ def test_baselines_need_no_arguments(lap_joint_demos):
     torch.testing.assert_close(sparse["next", "env_reward"], demo["next", "reward"])
 
 
+def test_success_bonus_adds_b_on_every_successful_step(lap_joint_demos, smoke_checkpoint):
+    """The option of every reward (ours): + b where s_{t+1} is a success, on the recorded expert demo (it seats)."""
+    demo = load_demos(lap_joint_demos["expert"])[0].clone()
+    success = demo["next", "success"].float()
+    assert success.sum() >= 1
+    for kind in ("distance", "sparse", "dense"):
+        options = {"task": "lap_joint", "reward_model": smoke_checkpoint if kind == "dense" else None}
+        plain = make_reward_transform(kind, **options)(demo.clone())
+        bonus = make_reward_transform(kind, success_bonus=5.0, **options)(demo.clone())
+        torch.testing.assert_close(bonus["next", "reward"] - plain["next", "reward"], 5.0 * success)
+        torch.testing.assert_close(bonus["next", "env_reward"], demo["next", "reward"])  # the env's own, untouched
+    with pytest.raises(ValueError, match=r"success_bonus must be >= 0 .* got -1"):
+        DistanceRewardTransform(success_bonus=-1)
+    with pytest.raises(KeyError, match="success_bonus=5 reads 'success', which is missing"):
+        DistanceRewardTransform(success_bonus=5.0)(demo.exclude(("next", "success")).clone())
+
+
 def test_only_sparse_reads_success_and_none_reads_progress_gt(smoke_checkpoint):
     dense = ProgressRewardTransform.from_checkpoint(smoke_checkpoint)
     for t in (dense, DistanceRewardTransform(), SparseRewardTransform()):

@@ -79,6 +79,8 @@ def test_bad_values_fail(tmp_path):
     assert result.returncode != 0 and "progress_mode='potential' must be null/progress" in result.stderr
     result = run_recipe("preset=smoke", "reward_precision=float16", f"runs_dir={tmp_path}", cwd=tmp_path)
     assert result.returncode != 0 and "reward_precision='float16' must be null (float32) or one of" in result.stderr
+    result = run_recipe("preset=smoke", "success_bonus=-1", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0 and "success_bonus must be >= 0" in result.stderr
 
 
 def test_the_same_seed_gives_the_same_run(tmp_path):

@@ -10,6 +10,7 @@ carry it never overwrites it with an older reward).
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 
@@ -35,6 +36,7 @@ from tvr_rl.rewards.progress import (
 )
 
 ENV_REWARD_KEY = "env_reward"
+SUCCESS_KEY = "success"
 
 
 def _base_task(env) -> str | None:
@@ -48,12 +50,27 @@ def _base_task(env) -> str | None:
     return env.task if isinstance(env, SimEnv) else None
 
 
-class _ObservationReward(Transform):
-    """Base: a reward computed from observations, written at step time (and by ``forward``)."""
+def check_success_bonus(success_bonus: float | None) -> float:
+    """``None`` -> 0 (off); refuse a negative or non-finite bonus."""
+    bonus = 0.0 if success_bonus is None else float(success_bonus)
+    if not (bonus >= 0 and math.isfinite(bonus)):
+        raise ValueError(
+            f"success_bonus must be >= 0 (added on every successful step; 0/None: off), got {success_bonus}"
+        )
+    return bonus
 
-    def __init__(self, in_keys: Sequence[NestedKey], out_key: str = "reward"):
+
+class _ObservationReward(Transform):
+    """Base: a reward computed from observations, written at step time (and by ``forward``).
+
+    ``success_bonus`` b (ours, not the paper's; 0: off) adds ``b * success`` to the reward of every transition whose
+    s_{t+1} is a success (the ``success`` flag every task emits, the sparse reward's signal).
+    """
+
+    def __init__(self, in_keys: Sequence[NestedKey], out_key: str = "reward", success_bonus: float | None = 0.0):
         super().__init__(in_keys=list(in_keys), out_keys=[out_key])
         self.out_key = out_key
+        self.success_bonus = check_success_bonus(success_bonus)
 
     # -- what a subclass defines
     def _reward(self, tensordict: TensorDictBase | None, next_tensordict: TensorDictBase) -> torch.Tensor:
@@ -76,8 +93,16 @@ class _ObservationReward(Transform):
         return self.write_reward(next_tensordict, self._reward(tensordict, next_tensordict))
 
     def write_reward(self, next_tensordict: TensorDictBase, reward: torch.Tensor) -> TensorDictBase:
-        """Write ``reward`` under ``out_key``; the env's own reward moves to ``env_reward`` once."""
+        """Write ``reward`` (plus the success bonus) under ``out_key``; the env's own reward moves to ``env_reward``
+        once."""
         keys = next_tensordict.keys()
+        if self.success_bonus:
+            if SUCCESS_KEY not in keys:
+                raise KeyError(
+                    f"success_bonus={self.success_bonus:g} reads {SUCCESS_KEY!r}, which is missing; keys present: "
+                    f"{sorted(map(str, next_tensordict.keys(True, True)))}"
+                )
+            reward = reward + self.success_bonus * next_tensordict.get(SUCCESS_KEY).to(reward.dtype)
         if self.out_key == "reward" and "reward" in keys and ENV_REWARD_KEY not in keys:
             # The env's own reward, kept once: a relabel of stored transitions finds it already there
             # (and "reward" holding an older training reward).
@@ -150,6 +175,8 @@ class ProgressRewardTransform(_ObservationReward):
             chunks of this size: batched inference at a bounded memory).
         precision: ``"float32"`` or ``"bfloat16"`` (ours, for speed: :data:`PRECISIONS`); Eq. (1) and the
             discounts are computed in float32 from the model's outputs either way.
+        success_bonus: b added on every transition into a successful state, after ``clip`` and ``scale`` (ours;
+            0: off; every reward of this module has it).
 
     ``from_checkpoint(path, novelty="recon" | "demo", novelty_weight=None)`` picks the novelty measure (ours:
     ``demo`` is the image distance to the nearest demo frame, :mod:`tvr_rl.rewards.demo_distance`) and takes
@@ -197,6 +224,7 @@ class ProgressRewardTransform(_ObservationReward):
         demo_mode: str = "subtract",
         chunk_size: int = 64,
         precision: str = "float32",
+        success_bonus: float | None = 0.0,
     ):
         check_precision(precision)
         if distance not in DISTANCES:
@@ -235,7 +263,7 @@ class ProgressRewardTransform(_ObservationReward):
                 "demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
                 "distance everywhere); pass one of them"
             )
-        super().__init__(list(embedding.in_keys), out_key)
+        super().__init__(list(embedding.in_keys), out_key, success_bonus)
         self.embedding_key: NestedKey = embedding.out_keys[0]
         self.embedding = embedding.eval()
         self.embedding.requires_grad_(False)
@@ -379,6 +407,7 @@ class DistanceRewardTransform(_ObservationReward):
         gamma: the scale (per task: :attr:`tvr_rl.envs.TaskInfo.distance_gamma`, 10 for the lap joint, whose
             start is ~0.1 m from the seat, 2 for the door).
         out_key: where the reward goes.
+        success_bonus: b added on every transition into a successful state (ours; 0: off).
     """
 
     def __init__(
@@ -388,10 +417,11 @@ class DistanceRewardTransform(_ObservationReward):
         *,
         gamma: float = 10.0,
         out_key: str = "reward",
+        success_bonus: float | None = 0.0,
     ):
         if not gamma > 0:
             raise ValueError(f"gamma must be > 0, got {gamma}")
-        super().__init__([position_key, goal_key], out_key)
+        super().__init__([position_key, goal_key], out_key, success_bonus)
         self.position_key, self.goal_key = position_key, goal_key
         self.gamma = float(gamma)
 
@@ -402,10 +432,18 @@ class DistanceRewardTransform(_ObservationReward):
 
 
 class SparseRewardTransform(_ObservationReward):
-    """The sparse baseline: ``scale`` on success, else 0 — the only reward that reads ``success``."""
+    """The sparse baseline: ``scale`` on success, else 0 — the only reward that reads ``success`` (besides the
+    ``success_bonus`` option of every reward)."""
 
-    def __init__(self, success_key: str = "success", *, scale: float = 1.0, out_key: str = "reward"):
-        super().__init__([success_key], out_key)
+    def __init__(
+        self,
+        success_key: str = SUCCESS_KEY,
+        *,
+        scale: float = 1.0,
+        out_key: str = "reward",
+        success_bonus: float | None = 0.0,
+    ):
+        super().__init__([success_key], out_key, success_bonus)
         self.success_key, self.scale = success_key, float(scale)
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
@@ -416,8 +454,8 @@ class EnvRewardTransform(_ObservationReward):
     """The task's own reward, kept as the training reward (a reference row: the door's is robosuite's shaped
     reward; the lap joint's is 1 on success, like ``sparse``). Also copied to ``env_reward`` like the others."""
 
-    def __init__(self, out_key: str = "reward"):
-        super().__init__([], out_key)
+    def __init__(self, out_key: str = "reward", success_bonus: float | None = 0.0):
+        super().__init__([], out_key, success_bonus)
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
         return next_tensordict.get("reward")

@@ -105,6 +105,7 @@ def make_batched_reward(
     precision: str | None = None,
     progress_mode: str | None = None,
     reward_scale: float | None = None,
+    success_bonus: float | None = None,
     device: str = "cpu",
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
@@ -122,6 +123,7 @@ def make_batched_reward(
             precision=precision or "float32",
             mode=progress_mode or "progress",
             scale=1.0 if reward_scale is None else reward_scale,
+            success_bonus=success_bonus,
         )
     )
 
@@ -163,6 +165,7 @@ def make_environment(
     precision: str | None = None,
     progress_mode: str | None = None,
     reward_scale: float | None = None,
+    success_bonus: float | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -191,6 +194,7 @@ def make_environment(
         progress_mode: ``dense`` only: ``"progress"`` (``None``: the reward is p of s_{t+1}, Eq. (1)) or ``"delta"``
             (p_{t+1} - p_t, potential-based shaping).
         reward_scale: ``dense`` only: multiplies the learned reward (``None``: 1).
+        success_bonus: any reward: b added on every transition into a successful state (ours; ``None``/0: off).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -252,7 +256,12 @@ def make_environment(
     # batched: the transform only names the keys to keep (BatchedReward runs the model on the learner), so it loads
     # on the CPU: a collector worker without a GPU (collector.backend=ray, device=cuda) can build this env too.
     reward_transform = make_reward_transform(
-        reward, task=task, reward_model=reward_model, device="cpu" if batched else device, **dense_options
+        reward,
+        task=task,
+        reward_model=reward_model,
+        device="cpu" if batched else device,
+        success_bonus=success_bonus,
+        **dense_options,
     )
     keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS
     emitted = list(base.observation_spec.keys())
