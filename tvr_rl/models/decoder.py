@@ -43,11 +43,14 @@ class StaticDecoder(nn.Module):
         self.image_size = check_image_size(image_size)
         self.latent_dim = latent_dim
         n_up = int(math.log2(image_size // 4))
-        self.fc = nn.Sequential(nn.Linear(latent_dim, _UP_CHANNELS[0] * 16), nn.LeakyReLU(0.1))
+        self.fc = nn.Sequential(nn.Linear(latent_dim, _UP_CHANNELS[0] * 16), nn.LeakyReLU(0.1, inplace=True))
         layers: list[nn.Module] = []
         c_in = _UP_CHANNELS[0]
         for c_out in _UP_CHANNELS[:n_up]:
-            layers += [nn.ConvTranspose2d(c_in, c_out, kernel_size=4, stride=2, padding=1), nn.LeakyReLU(0.1)]
+            layers += [
+                nn.ConvTranspose2d(c_in, c_out, kernel_size=4, stride=2, padding=1),
+                nn.LeakyReLU(0.1, inplace=True),
+            ]
             c_in = c_out
         self.deconvs = nn.Sequential(*layers)
         self.split = [CHANNELS[key] for key in self.keys]

@@ -114,7 +114,7 @@ class _ImageConvNet(nn.Module):
         layers: list[nn.Module] = []
         channels = (in_channels, *_CONV_CHANNELS, latent_dim)
         for k, c_in, c_out in zip(_KERNELS, channels[:-1], channels[1:], strict=True):
-            layers += [nn.Conv2d(c_in, c_out, k, stride=2, padding=k // 2), nn.LeakyReLU(0.1)]
+            layers += [nn.Conv2d(c_in, c_out, k, stride=2, padding=k // 2), nn.LeakyReLU(0.1, inplace=True)]
         self.convs = nn.Sequential(*layers)
         self.pool = nn.AdaptiveAvgPool2d(2)
         self.fc = nn.Linear(4 * latent_dim, latent_dim)
