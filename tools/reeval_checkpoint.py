@@ -35,19 +35,13 @@ def reevaluate(run: Path, frames: int) -> dict:
         make_sac_agent,
     )
 
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes" / "sac"))
+    from sac import learned_reward_options
+
     cfg = OmegaConf.load(run / "config.yaml")
     torch.set_num_threads(1)
-    dense = dict(
-        novelty_weight=cfg.get("novelty_weight"),
-        novelty=cfg.get("novelty"),
-        demo_weight=cfg.get("demo_weight"),
-        demo_tolerance=cfg.get("demo_tolerance"),
-        demo_mode=cfg.get("demo_mode"),
-        precision=cfg.get("reward_precision"),
-        progress_mode=cfg.get("progress_mode"),
-        reward_scale=cfg.get("reward_scale"),
-        success_bonus=cfg.get("success_bonus"),  # every reward's (ours)
-    )
+    dense = learned_reward_options(cfg)  # the recipe's own (device included)
+    dense["success_bonus"] = cfg.get("success_bonus")
     reward_model = cfg.reward_model
     env = make_environment(
         cfg.task,

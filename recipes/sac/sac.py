@@ -139,17 +139,19 @@ def env_settings(cfg: DictConfig) -> dict:
 
 def learned_reward_options(cfg: DictConfig) -> dict:
     """The options of the learned reward (``reward=dense``; the other rewards ignore them): the novelty discount and
-    the near-goal demo discount (ours), Eq. (1) or its difference, a scale, the precision, and where the model runs."""
+    the near-goal demo discount (ours), Eq. (1) or its difference, a scale, the precision, and where the model runs.
+    Keys a run's ``config.yaml`` predates are ``None`` (their defaults), so a tool can rebuild an older run's reward.
+    """
     return dict(
-        novelty_weight=cfg.novelty_weight,
-        novelty=cfg.novelty,
-        demo_weight=cfg.demo_weight,
-        demo_tolerance=cfg.demo_tolerance,
-        demo_mode=cfg.demo_mode,
-        precision=cfg.reward_precision,
-        progress_mode=cfg.progress_mode,
-        reward_scale=cfg.reward_scale,
-        device=cfg.device,
+        novelty_weight=cfg.get("novelty_weight"),
+        novelty=cfg.get("novelty"),
+        demo_weight=cfg.get("demo_weight"),
+        demo_tolerance=cfg.get("demo_tolerance"),
+        demo_mode=cfg.get("demo_mode"),
+        precision=cfg.get("reward_precision"),
+        progress_mode=cfg.get("progress_mode"),
+        reward_scale=cfg.get("reward_scale"),
+        device=cfg.get("device", "cpu"),
     )
 
 

@@ -93,9 +93,7 @@ class BatchedReward:
         self._return = None
 
 
-def make_batched_reward(
-    task: str,
-    reward_model: str | os.PathLike,
+def dense_reward_options(
     *,
     novelty_weight: float | None = None,
     novelty: str | None = None,
@@ -105,25 +103,39 @@ def make_batched_reward(
     precision: str | None = None,
     progress_mode: str | None = None,
     reward_scale: float | None = None,
+) -> dict:
+    """The learned reward's options as :func:`make_environment` names them (``None``: the default), in the names of
+    :meth:`ProgressRewardTransform.from_checkpoint <tvr_rl.rewards.ProgressRewardTransform.from_checkpoint>`."""
+    return {
+        "novelty_weight": novelty_weight,
+        "novelty": novelty,
+        "demo_weight": demo_weight,
+        "demo_tolerance": demo_tolerance,
+        "demo_mode": demo_mode,
+        "precision": precision or "float32",
+        "mode": progress_mode or "progress",
+        "scale": 1.0 if reward_scale is None else reward_scale,
+    }
+
+
+def make_batched_reward(
+    task: str,
+    reward_model: str | os.PathLike,
+    *,
     success_bonus: float | None = None,
     device: str = "cpu",
+    **options,
 ) -> BatchedReward:
-    """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``)."""
+    """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``); ``options`` are the
+    learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`)."""
     return BatchedReward(
         make_reward_transform(
             "dense",
             task=task,
             reward_model=reward_model,
             device=device,
-            novelty_weight=novelty_weight,
-            novelty=novelty,
-            demo_weight=demo_weight,
-            demo_tolerance=demo_tolerance,
-            demo_mode=demo_mode,
-            precision=precision or "float32",
-            mode=progress_mode or "progress",
-            scale=1.0 if reward_scale is None else reward_scale,
             success_bonus=success_bonus,
+            **dense_reward_options(**options),
         )
     )
 
@@ -239,16 +251,16 @@ def make_environment(
     else:
         base = ParallelEnv(num_envs, partial(make_env, task, **options))
     dense_options = (
-        {
-            "novelty_weight": novelty_weight,
-            "novelty": novelty,
-            "demo_weight": demo_weight,
-            "demo_tolerance": demo_tolerance,
-            "demo_mode": demo_mode,
-            "precision": precision or "float32",
-            "mode": progress_mode or "progress",
-            "scale": 1.0 if reward_scale is None else reward_scale,
-        }
+        dense_reward_options(
+            novelty_weight=novelty_weight,
+            novelty=novelty,
+            demo_weight=demo_weight,
+            demo_tolerance=demo_tolerance,
+            demo_mode=demo_mode,
+            precision=precision,
+            progress_mode=progress_mode,
+            reward_scale=reward_scale,
+        )
         if reward == "dense"
         else {}
     )
