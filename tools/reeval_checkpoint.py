@@ -24,16 +24,10 @@ from omegaconf import OmegaConf
 EVAL_COLUMNS_TAIL = ("episodes", "time_s")
 
 
-def reevaluate(run: Path, frames: int) -> dict:
-    from tvr_rl.rl import (
-        EVAL_METRICS,
-        evaluate,
-        evaluation_seeds,
-        make_batched_reward,
-        make_environment,
-        make_loss_module,
-        make_sac_agent,
-    )
+def load_run(run: Path, frames: int):
+    """The run's evaluation env, its deterministic actor at checkpoint ``frames``, the learned reward's relabel
+    (``reward_mode=batched`` runs; else None), its config and the checkpoint's state, as the recipe builds them."""
+    from tvr_rl.rl import make_batched_reward, make_environment, make_loss_module, make_sac_agent
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes" / "sac"))
     from sac import learned_reward_options
@@ -67,6 +61,13 @@ def reevaluate(run: Path, frames: int) -> dict:
     state = torch.load(run / "checkpoints" / f"frames_{frames:012d}" / "state.pt", weights_only=False)
     loss.load_state_dict(state["modules"]["loss"])
     actor.eval()
+    return cfg, env, actor, relabel, state
+
+
+def reevaluate(run: Path, frames: int) -> dict:
+    from tvr_rl.rl import EVAL_METRICS, evaluate, evaluation_seeds
+
+    cfg, env, actor, relabel, state = load_run(run, frames)
     metrics = evaluate(
         env,
         actor,
