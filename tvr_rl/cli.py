@@ -419,6 +419,9 @@ def _evaluate(args: argparse.Namespace) -> int:
             allow_resize=args.allow_resize,
             novelty_weight=args.novelty_weight,
             novelty=args.novelty,
+            demo_weight=args.demo_weight,
+            demo_tolerance=args.demo_tolerance,
+            demo_mode=args.demo_mode,
             rollouts=args.rollouts,
             rollout_horizon=args.rollout_horizon,
             progress=not args.quiet,
@@ -479,6 +482,15 @@ def _add_evaluate(sub) -> None:
         help="how novelty e is measured (ours): recon = the autoencoder's reconstruction error, demo = the image "
         "distance to the nearest demo frame",
     )
+    p.add_argument(
+        "--demo-weight",
+        type=float,
+        default=None,
+        help="v of the near-goal demo discount p - v*clip(p,0,1)*max(0, ln(e_demo/e_ref)) (ours; the SAC recipe's "
+        "demo_weight; default 0: off)",
+    )
+    p.add_argument("--demo-tolerance", type=float, default=None, help="kappa of that discount (ours; default 1)")
+    p.add_argument("--demo-mode", default=None, choices=("subtract", "scale"), help="how that discount applies (ours)")
     p.add_argument(
         "--rollouts",
         type=int,

@@ -114,3 +114,32 @@ def test_model_of_other_modalities_is_refused(lap_joint_demos):
         check_demo_matches_model(TemporalVariantModel("rgbd", latent_dim=8, image_size=64), demo, "d0", False)
     torch.manual_seed(0)
     check_demo_matches_model(TemporalVariantModel("rgb", latent_dim=8, image_size=64), demo, "d0", False)
+
+
+def test_the_near_goal_demo_discount_is_the_transforms(smoke_checkpoint, lap_joint_demos, tmp_path):
+    """``demo_weight`` in the evaluator (ours) gives the p of ``ProgressRewardTransform`` on the same observations; on
+    the training demo itself (every frame a demo frame) it changes nothing; metrics.json records it."""
+    from tensordict import TensorDict
+
+    from tvr_rl.rewards import ProgressRewardTransform
+    from tvr_rl.rewards.metrics import demo_observations, progress_along_demo
+    from tvr_rl.training import load_model
+
+    model, anchors = load_model(smoke_checkpoint)
+    options = dict(novelty_weight=2.0, demo_weight=2.0, demo_tolerance=0.5)
+    transform = ProgressRewardTransform.from_checkpoint(smoke_checkpoint, **options)
+    for policy in ("expert", "failing"):
+        demo = load_demos(lap_joint_demos[policy])[0]
+        p = progress_along_demo(model, anchors, demo, **options)
+        obs = demo_observations(demo, model.static_keys)
+        expected = transform.progress_of(TensorDict(obs, batch_size=[p.shape[0]]))[:, 0]
+        torch.testing.assert_close(p, expected, atol=1e-4, rtol=1e-4)
+        plain = progress_along_demo(model, anchors, demo, novelty_weight=2.0)
+        if policy == "expert":  # the training demo: its frames are the demo frames, the discount is 0
+            torch.testing.assert_close(p, plain, atol=1e-5, rtol=0)
+        else:
+            assert (p <= plain + 1e-6).all() and (p < plain - 1e-3).any()
+    metrics = evaluate(
+        smoke_checkpoint, lap_joint_demos["expert"], tmp_path / "r", progress=False, demo_weight=2.0, demo_tolerance=0.5
+    )
+    assert metrics["demo_weight"] == 2.0 and metrics["demo_tolerance"] == 0.5 and metrics["demo_mode"] == "subtract"

@@ -152,3 +152,19 @@ def novelty_embedder(model: torch.nn.Module, anchors: dict[str, torch.Tensor], n
     device = next(model.parameters()).device
     distance = DemoDistance(model.static_encoder, frames).to(device)
     return (lambda **static: (model.embed(**static), distance(**static))), anchors.get("demo_ref")
+
+
+def demo_discount(model: torch.nn.Module, anchors: dict[str, torch.Tensor], demo_weight: float, demo_tolerance: float):
+    """``(distance, demo_ref)`` of the near-goal demo discount (``demo_weight`` v > 0; ours): a :class:`DemoDistance`
+    over the checkpoint's demo frames and ``kappa * anchors["demo_ref"]`` (kappa: ``demo_tolerance``), on the model's
+    device; ``(None, None)`` when ``demo_weight`` is 0. A checkpoint without the demo frames is refused."""
+    if not demo_weight:
+        return None, None
+    frames = frames_from_anchors(anchors)
+    if "demo_ref" not in anchors or not frames:
+        raise ValueError(
+            f"demo_weight={demo_weight} needs the demo frames and anchors['demo_ref'] in the checkpoint; retrain it "
+            "with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)"
+        )
+    device = next(model.parameters()).device
+    return DemoDistance(model.static_encoder, frames).to(device), anchors["demo_ref"].to(device) * demo_tolerance

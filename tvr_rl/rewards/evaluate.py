@@ -31,6 +31,7 @@ from tensordict import TensorDictBase
 
 from tvr_rl.io import atomic_write
 from tvr_rl.logging import progress_bar
+from tvr_rl.rewards.demo_distance import demo_discount
 from tvr_rl.rewards.metrics import (
     auroc,
     correlation_with_ground_truth,
@@ -39,7 +40,14 @@ from tvr_rl.rewards.metrics import (
     progress_along_demo,
     value_order_correlation,
 )
-from tvr_rl.rewards.progress import DISTANCES, latent_distance, resolve_novelty_weight
+from tvr_rl.rewards.progress import (
+    DISTANCES,
+    check_demo_mode,
+    check_demo_tolerance,
+    check_demo_weight,
+    latent_distance,
+    resolve_novelty_weight,
+)
 
 FIGURES = ("progress_success_vs_failure.png", "progress_vs_handcrafted.png")
 CSV_COLUMNS = ("trajectory", "source", "policy", "success", "t", "p", "progress_gt", "env_reward", "distance_reward")
@@ -69,6 +77,20 @@ class _LearnedReward:
     distance: str  # d of Eq. (1)
     novelty_weight: float  # w of the novelty discount (ours; 0: Eq. (1) alone)
     novelty: str  # "recon" or "demo"
+    demo_weight: float = 0.0  # v of the near-goal demo discount (ours; 0: off)
+    demo_tolerance: float = 1.0  # kappa of it
+    demo_mode: str = "subtract"
+
+    def options(self) -> dict[str, Any]:
+        """The keyword options of :func:`progress_along_demo` / ``offdemo.score_rollouts`` for this reward."""
+        return dict(
+            distance=self.distance,
+            novelty_weight=self.novelty_weight,
+            novelty=self.novelty,
+            demo_weight=self.demo_weight,
+            demo_tolerance=self.demo_tolerance,
+            demo_mode=self.demo_mode,
+        )
 
 
 # ---- files ---------------------------------------------------------------------------------------------------------
@@ -134,8 +156,7 @@ def _trajectory(
     reward: _LearnedReward, name: str, demo: TensorDictBase, meta: dict[str, Any], source: str
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    options = dict(distance=reward.distance, novelty_weight=reward.novelty_weight, novelty=reward.novelty)
-    p = progress_along_demo(reward.net, reward.anchors, demo, **options).double().numpy()
+    p = progress_along_demo(reward.net, reward.anchors, demo, **reward.options()).double().numpy()
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
@@ -171,9 +192,10 @@ def _save_png(fig, path: Path) -> None:
     _write_atomic(path, buf.getvalue())
 
 
-def reward_label(novelty_weight: float = 0.0) -> str:
-    """The legend of the learned reward: Eq. (1), or Eq. (1) with the novelty discount (ours)."""
-    return "learned progress p (Eq. 1)" if not novelty_weight else f"learned p (Eq. 1) - {novelty_weight:g} x novelty"
+def reward_label(novelty_weight: float = 0.0, demo_weight: float = 0.0) -> str:
+    """The legend of the learned reward: Eq. (1), or Eq. (1) with the novelty and near-goal discounts (ours)."""
+    label = "learned progress p (Eq. 1)" if not novelty_weight else f"learned p (Eq. 1) - {novelty_weight:g} x novelty"
+    return label if not demo_weight else f"{label} - {demo_weight:g} x near-goal demo discount"
 
 
 def _plot_progress(ax, traj: Trajectory, title: str, label: str = reward_label()) -> None:
@@ -261,6 +283,9 @@ def evaluate(
     allow_resize: bool = False,
     novelty_weight: float | None = None,
     novelty: str = "recon",
+    demo_weight: float | None = None,
+    demo_tolerance: float | None = None,
+    demo_mode: str | None = None,
     rollouts: int | None = None,
     rollout_horizon: int | None = None,
     progress: bool = True,
@@ -285,6 +310,9 @@ def evaluate(
         novelty_weight: w of the novelty-discounted progress (ours; :func:`tvr_rl.rewards.progress.progress`);
             ``None`` takes :data:`~tvr_rl.rewards.progress.DEFAULT_NOVELTY_WEIGHT` for checkpoints that carry
             ``recon_ref`` and 0 (Eq. (1) alone) for older ones; 0 scores the paper's reward.
+        demo_weight, demo_tolerance, demo_mode: the near-goal demo discount (ours; v, kappa, ``"subtract"`` or
+            ``"scale"``; :func:`tvr_rl.rewards.progress.progress`), as ``ProgressRewardTransform.from_checkpoint``
+            and the SAC recipe take them; ``None``: off, kappa 1, ``"subtract"``.
         rollouts: also roll out each off-demo policy this many times from the task's reset distribution
             (:mod:`tvr_rl.rewards.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
             ``reward_landscape.png``; ``None`` skips them.
@@ -312,7 +340,9 @@ def evaluate(
     """
     from tvr_rl.training.checkpoint import checkpoint_task
 
-    ckpt_path, ckpt, reward = _load_reward(model, device, distance, novelty_weight, novelty)
+    ckpt_path, ckpt, reward = _load_reward(
+        model, device, distance, novelty_weight, novelty, demo_weight, demo_tolerance, demo_mode
+    )
 
     # ---- the trajectories, checked against the model before anything is computed or written
     loaded = _load_checked(reward.net, demos, failures, allow_resize)
@@ -329,7 +359,7 @@ def evaluate(
     # ---- the report: figures, progress.csv, the off-demo rollouts, metrics.json
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = _write_figures(trajectories, out_dir, reward_label(reward.novelty_weight))
+    figures = _write_figures(trajectories, out_dir, reward_label(reward.novelty_weight, reward.demo_weight))
     _write_csv(trajectories, out_dir / "progress.csv")
     if rollouts is not None:
         env_options = loaded[0][2].get("env_options", {})
@@ -340,7 +370,16 @@ def evaluate(
     return metrics
 
 
-def _load_reward(model, device, distance: str, novelty_weight: float | None, novelty: str):
+def _load_reward(
+    model,
+    device,
+    distance: str,
+    novelty_weight: float | None,
+    novelty: str,
+    demo_weight: float | None = None,
+    demo_tolerance: float | None = None,
+    demo_mode: str | None = None,
+):
     """The checkpoint at ``model`` and the reward it defines: ``(checkpoint path, checkpoint, _LearnedReward)``;
     ``novelty_weight=None`` resolved for this checkpoint (:func:`~tvr_rl.rewards.progress.resolve_novelty_weight`)."""
     from tvr_rl.training.checkpoint import load_checkpoint, load_model
@@ -351,7 +390,24 @@ def _load_reward(model, device, distance: str, novelty_weight: float | None, nov
     ckpt = load_checkpoint(ckpt_path, map_location="cpu")
     net, anchors = load_model(ckpt_path, device=device)
     novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
-    return ckpt_path, ckpt, _LearnedReward(net, anchors, distance, novelty_weight, novelty)
+    demo_weight = check_demo_weight(demo_weight)
+    if demo_weight and novelty_weight and novelty == "demo":
+        raise ValueError(
+            "demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo distance "
+            "everywhere); pass one of them"
+        )
+    reward = _LearnedReward(
+        net,
+        anchors,
+        distance,
+        novelty_weight,
+        novelty,
+        demo_weight=demo_weight,
+        demo_tolerance=check_demo_tolerance(demo_tolerance),
+        demo_mode=check_demo_mode(demo_mode),
+    )
+    demo_discount(net, anchors, reward.demo_weight, reward.demo_tolerance)  # refuses a checkpoint without demo frames
+    return ckpt_path, ckpt, reward
 
 
 def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[Trajectory]:
@@ -374,6 +430,9 @@ def _what_was_evaluated(reward: _LearnedReward, ckpt_path, ckpt, demos, failures
         "tolerance": tolerance,
         "novelty_weight": reward.novelty_weight,
         "novelty": reward.novelty,
+        "demo_weight": reward.demo_weight,
+        "demo_tolerance": reward.demo_tolerance,
+        "demo_mode": reward.demo_mode,
         "demos": str(demos),
         "failures": None if failures is None else str(failures),
         "figures": figures,
@@ -468,9 +527,7 @@ def _offdemo(
         env_options=options,
         progress=progress,
     )
-    scores = offdemo.score_rollouts(
-        net, anchors, runs, distance=reward.distance, novelty_weight=novelty_weight, novelty=reward.novelty
-    )
+    scores = offdemo.score_rollouts(net, anchors, runs, **reward.options())
     scale = float(latent_distance(anchors["h_0"], anchors["h_g"], reward.distance))
     result = offdemo.offdemo_metrics(scores, scale)
     result.update(

@@ -180,6 +180,9 @@ def progress_along_demo(
     batch_size: int = 64,
     novelty_weight: float = 0.0,
     novelty: str = "recon",
+    demo_weight: float = 0.0,
+    demo_tolerance: float = 1.0,
+    demo_mode: str = "subtract",
 ) -> torch.Tensor:
     """Learned progress p (Eq. (1)) of every observation of a demo: ``[T + 1]`` on the CPU.
 
@@ -193,6 +196,8 @@ def progress_along_demo(
         novelty_weight: w of the novelty-discounted progress (:func:`tvr_rl.rewards.progress.progress`; needs
             ``anchors["recon_ref"]``, or ``["demo_ref"]`` with ``novelty="demo"``); 0 is Eq. (1) alone.
         novelty: the novelty measure, ``"recon"`` or ``"demo"`` (:func:`tvr_rl.rewards.demo_distance.novelty_embedder`).
+        demo_weight, demo_tolerance, demo_mode: the near-goal demo discount (ours; v, kappa and its form,
+            :func:`tvr_rl.rewards.progress.progress`); ``demo_weight=0``: off.
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -201,14 +206,29 @@ def progress_along_demo(
     frames = demo_observations(demo, model.static_keys)
     was_training = model.training
     model.eval()
-    from tvr_rl.rewards.demo_distance import novelty_embedder
+    from tvr_rl.rewards.demo_distance import demo_discount, novelty_embedder
 
     embed, ref = novelty_embedder(model, anchors, novelty) if novelty_weight else (model.embed, None)
+    demo_distance, demo_ref = demo_discount(model, anchors, demo_weight, demo_tolerance)
     try:
-        out = [embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(batch_size)]
+        chunks = [{k: v.to(device) for k, v in chunk.items()} for chunk in frames.split(batch_size)]
+        out = [embed(**chunk) for chunk in chunks]
+        demo_error = torch.cat([demo_distance(**chunk) for chunk in chunks]) if demo_distance is not None else None
     finally:
         model.train(was_training)
-    if not novelty_weight:
-        return progress(torch.cat(out), h_0, h_g, distance).cpu()  # Eq. (1)
-    h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
-    return progress(h, h_0, h_g, distance, recon_error=err, recon_ref=ref, novelty_weight=novelty_weight).cpu()
+    h, err = (
+        (torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])) if novelty_weight else (torch.cat(out), None)
+    )
+    return progress(
+        h,
+        h_0,
+        h_g,
+        distance,
+        recon_error=err,
+        recon_ref=ref,
+        novelty_weight=novelty_weight,
+        demo_error=demo_error,
+        demo_ref=demo_ref,
+        demo_weight=demo_weight,
+        demo_mode=demo_mode,
+    ).cpu()

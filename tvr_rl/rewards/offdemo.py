@@ -211,11 +211,15 @@ def score_rollouts(
     novelty_weight: float = 0.0,
     novelty: str = "recon",
     batch_size: int = 64,
+    demo_weight: float = 0.0,
+    demo_tolerance: float = 1.0,
+    demo_mode: str = "subtract",
 ) -> dict[str, np.ndarray]:
     """Every visited state of ``rollouts`` scored: one flat array per column, ``[sum of T_i + 1]``.
 
     Columns: ``rollout`` (index), ``policy`` (index in :data:`OFFDEMO_POLICIES`), ``t``, ``p`` (the reward as
-    scored: Eq. (1), minus ``novelty_weight`` times the novelty), ``p_eq1`` (Eq. (1) alone), ``progress_gt``,
+    scored: Eq. (1), minus ``novelty_weight`` times the novelty, and the near-goal demo discount with
+    ``demo_weight`` > 0), ``p_eq1`` (Eq. (1) alone), ``progress_gt``,
     ``progress_raw`` (unclipped),
     ``distance_reward`` (``1 - ||x_t - x_g|| / ||x_0 - x_g||`` with ``x_0`` the rollout's start), ``d_goal`` /
     ``d_start`` (latent distance to ``h_g`` / ``h_0``), ``norm`` (``||h||``) and ``recon_error`` (the novelty
@@ -239,20 +243,35 @@ def score_rollouts(
         "recon_error",
     )
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
-    from tvr_rl.rewards.demo_distance import novelty_embedder
+    from tvr_rl.rewards.demo_distance import demo_discount, novelty_embedder
 
     embed, ref = novelty_embedder(model, anchors, novelty if "demo_ref" in anchors else "recon")
+    demo_distance, demo_ref = demo_discount(model, anchors, demo_weight, demo_tolerance)
     was_training = model.training
     model.eval()
     try:
         for index, ro in enumerate(rollouts):
             n = len(ro.obs["progress_gt"])
-            out = [
-                embed(**{k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys})
+            chunks = [
+                {k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
                 for i in range(0, n, batch_size)
             ]
+            out = [embed(**chunk) for chunk in chunks]
             h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
-            p = progress(h, h_0, h_g, distance, recon_error=err, recon_ref=ref, novelty_weight=novelty_weight)
+            demo_error = torch.cat([demo_distance(**c) for c in chunks]) if demo_distance is not None else None
+            p = progress(
+                h,
+                h_0,
+                h_g,
+                distance,
+                recon_error=err,
+                recon_ref=ref,
+                novelty_weight=novelty_weight,
+                demo_error=demo_error,
+                demo_ref=demo_ref,
+                demo_weight=demo_weight,
+                demo_mode=demo_mode,
+            )
             dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)
             column = {
                 "rollout": np.full(n, index),
