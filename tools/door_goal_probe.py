@@ -1,0 +1,121 @@
+"""Why the learned door reward pays a closed door: what its goal looks like, and where a dense policy's frames sit.
+
+    python tools/door_goal_probe.py --out docs/results/door_sac/policies/goal_probe.png \\
+        [--run docs/results/door_sac/runs/door_30k/door/dense/seed_0 --frames 100000]
+
+1. The scripted expert's last frame with the open angles the demos can reach: the committed demos end at their
+   first success (hinge 0.3 rad); the expert asked to pull further (``DoorSchedule.open_angle``) ends where its grip
+   lets go. Printed: each one's length and final / largest hinge angle; drawn: its last camera image.
+2. With ``--run``: one evaluation episode of that checkpoint (``tools/reeval_checkpoint.py``'s ``load_run``), and for
+   six of its steps the learned progress of Eq. (1) (the door model, ``novelty_weight=0``), the nearest demo frame in
+   image space (the distance of the demo novelty, ``tvr_rl.rewards.demo_distance``) and that frame's own progress.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+MODEL = "docs/results/models/door"
+
+
+def expert_goals(angles):
+    from tvr_rl.demos import record_demo
+    from tvr_rl.demos.door_policies import DoorSchedule, ScriptedDoorPolicy
+    from tvr_rl.envs import make_env
+
+    out = []
+    for angle in angles:  # None: the committed demos' setting (ends at the first success)
+        env = make_env(
+            "door", image_size=64, camera=True, camera_quality="fast", horizon=300, terminate_on_success=angle is None
+        )
+        env.set_seed(0)
+        schedule = DoorSchedule() if angle is None else DoorSchedule(open_angle=angle)
+        demo = record_demo(env, ScriptedDoorPolicy(env, schedule, 0))
+        env.close()
+        hinge = demo["next", "observation"][:, -2]  # the door env's observation ends with [hinge, handle]
+        print(
+            f"expert, open_angle={'default, stop at success' if angle is None else angle}: {demo.shape[0]} steps, "
+            f"final hinge {hinge[-1]:.2f} rad ({math.degrees(hinge[-1]):.0f} deg), largest {hinge.max():.2f} rad"
+        )
+        out.append((angle, demo["next", "pixels"][-1], float(hinge[-1])))
+    return out
+
+
+def policy_frames(run: Path, frames: int):
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from reeval_checkpoint import load_run
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from tvr_rl.rewards import ProgressRewardTransform
+    from tvr_rl.rewards.demo_distance import DemoDistance, frames_from_anchors
+    from tvr_rl.training import load_model
+
+    cfg, env, actor, _, _ = load_run(run, frames)
+    env.set_seed(int(cfg.eval.seed_offset))
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        td = env.rollout(cfg.env.horizon, actor, break_when_any_done=True, auto_reset=True)
+    env.close()
+    model, anchors = load_model(MODEL)
+    demo = frames_from_anchors(anchors)
+    eq1 = ProgressRewardTransform.from_checkpoint(MODEL, novelty_weight=0)
+    keys = list(demo)
+    p_demo = eq1.progress_of(TensorDict(demo, batch_size=[demo[keys[0]].shape[0]]))[:, 0]
+    nxt = td["next"]
+    p = eq1.progress_of(nxt.select(*keys))[:, 0]
+    distance = DemoDistance(model.static_encoder, demo)
+    x = distance._flat(**{k: nxt[k] for k in keys})
+    d = torch.cdist(x, distance.frames).pow(2) / distance.frames.shape[1]
+    nearest = d.min(1)
+    rows = []
+    for t in [round(i * (td.shape[0] - 1) / 5) for i in range(6)]:
+        i = int(nearest.indices[t])
+        rows.append((t + 1, float(p[t]), i, float(p_demo[i]), float(nxt["progress_gt"][t, 0])))
+        print(
+            f"step {t + 1:3d}: Eq. (1) p = {p[t]:.3f}, hinge progress_gt = {nxt['progress_gt'][t, 0]:.2f}; nearest demo "
+            f"frame {i} of {p_demo.shape[0]} (its p = {p_demo[i]:.3f}), image distance {nearest.values[t]:.4f}"
+        )
+    return nxt["pixels"][-1], rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--run", type=Path, default=None, help="a dense door SAC run with checkpoints")
+    parser.add_argument("--frames", type=int, default=100000)
+    args = parser.parse_args()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    goals = expert_goals([None, 0.45, 0.8])
+    shown = list(goals)
+    if args.run is not None:
+        last, _ = policy_frames(args.run, args.frames)
+        shown.append(("policy", last, None))
+    fig, axes = plt.subplots(1, len(shown), figsize=(2.7 * len(shown), 3))
+    for ax, (angle, image, hinge) in zip(axes, shown, strict=True):
+        ax.imshow(image.numpy())
+        ax.axis("off")
+        if angle == "policy":
+            title = f"dense SAC policy,\n{args.frames:,} steps: closed"
+        elif angle is None:
+            title = f"demo goal (first success)\nhinge {math.degrees(hinge):.0f} deg"
+        else:
+            title = f"expert pulling to {angle} rad\nends at {math.degrees(hinge):.0f} deg"
+        ax.set_title(title, fontsize=8)
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
