@@ -1,12 +1,15 @@
 """Why the learned door reward pays a closed door: what its goal looks like, and where a dense policy's frames sit.
 
-    python tools/door_goal_probe.py --out docs/results/door_sac/policies/goal_probe.png \\
+    python tools/door_goal_probe.py --out docs/results/door_sac/policies/goal_probe.png --cameras docs/results/door_sac/policies/cameras.png \\
         [--run docs/results/door_sac/runs/door_30k/door/dense/seed_0 --frames 100000]
 
 1. The scripted expert's last frame with the open angles the demos can reach: the committed demos end at their
    first success (hinge 0.3 rad); the expert asked to pull further (``DoorSchedule.open_angle``) ends where its grip
    lets go. Printed: each one's length and final / largest hinge angle; drawn: its last camera image.
-2. With ``--run``: one evaluation episode of that checkpoint (``tools/reeval_checkpoint.py``'s ``load_run``), and for
+2. ``--cameras OUT``: the first committed demo's grasp (the last step with the door still closed) and its end (the
+   door 18 degrees open) from four of robosuite's cameras at 64 px, restored from the demo's simulator states, with
+   the mean squared image change of each (the door opening against the reach before it).
+3. With ``--run``: one evaluation episode of that checkpoint (``tools/reeval_checkpoint.py``'s ``load_run``), and for
    six of its steps the learned progress of Eq. (1) (the door model, ``novelty_weight=0``), the nearest demo frame in
    image space (the distance of the demo novelty, ``tvr_rl.rewards.demo_distance``) and that frame's own progress.
 """
@@ -44,6 +47,46 @@ def expert_goals(angles):
         )
         out.append((angle, demo["next", "pixels"][-1], float(hinge[-1])))
     return out
+
+
+def camera_views(out: Path, cameras=("sideview", "frontview", "birdview", "agentview"), size: int = 64) -> None:
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from tvr_rl.demos import load_demos
+    from tvr_rl.envs import make_env
+
+    demo = load_demos("demos/door")[0]
+    env = make_env("door", image_size=size, camera=True, camera_quality="fast", horizon=300)
+    hinge = demo["next", "observation"][:, -2]
+    grasp = int((hinge < 0.02).nonzero().max())  # the last step before the door moves
+    fig, axes = plt.subplots(2, len(cameras), figsize=(2.6 * len(cameras), 5.4))
+    for j, camera in enumerate(cameras):
+        images = []
+        for t in (0, grasp, demo.shape[0] - 1):
+            env.reset(TensorDict({"sim_state": demo["next", "sim_state"][t]}, []), set_state=True)
+            rgb = env.sim.env.sim.render(width=size, height=size, camera_name=camera)[
+                ::-1
+            ]  # MuJoCo renders upside down
+            images.append(rgb.astype(np.float32) / 255)
+        start, closed, opened = images
+        door, reach = float(((opened - closed) ** 2).mean()), float(((closed - start) ** 2).mean())
+        print(
+            f"camera {camera:10s}: mean squared change, grasp -> end (the door opens {math.degrees(hinge[-1]):.0f} deg) "
+            f"{door:.4f}, start -> grasp (the reach) {reach:.4f}; ratio {door / reach:.2f}"
+        )
+        axes[0, j].imshow(closed)
+        axes[0, j].set_title(f"{camera}: step {grasp + 1}, door closed", fontsize=8)
+        axes[1, j].imshow(opened)
+        axes[1, j].set_title(
+            f"last step, {math.degrees(hinge[-1]):.0f} deg open (change {door / reach:.2f}x reach)", fontsize=8
+        )
+        for ax in axes[:, j]:
+            ax.axis("off")
+    env.close()
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
 
 
 def policy_frames(run: Path, frames: int):
@@ -89,6 +132,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--run", type=Path, default=None, help="a dense door SAC run with checkpoints")
     parser.add_argument("--frames", type=int, default=100000)
+    parser.add_argument("--cameras", type=Path, default=None, help="also write the four cameras' figure here")
     args = parser.parse_args()
     import matplotlib
 
@@ -100,7 +144,7 @@ def main() -> None:
     if args.run is not None:
         last, _ = policy_frames(args.run, args.frames)
         shown.append(("policy", last, None))
-    fig, axes = plt.subplots(1, len(shown), figsize=(2.7 * len(shown), 3))
+    fig, axes = plt.subplots(1, len(shown), figsize=(2.7 * len(shown), 3.4))
     for ax, (angle, image, hinge) in zip(axes, shown, strict=True):
         ax.imshow(image.numpy())
         ax.axis("off")
@@ -115,6 +159,8 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}")
+    if args.cameras is not None:
+        camera_views(args.cameras)
 
 
 if __name__ == "__main__":
