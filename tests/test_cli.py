@@ -87,6 +87,16 @@ def test_bad_input_exits_2_with_a_message(tmp_path, capsys):
     assert "tvr-rl sample: error:" in capsys.readouterr().err
     assert main(["sample", "--demos", str(tmp_path), "--out", str(tmp_path / "d"), "--interval", "0"]) == 2
     assert "interval" in capsys.readouterr().err
+    demo = ["demo", "--task", "lap_joint", "--out", str(tmp_path / "demos"), "--quiet"]
+    for option, message in (
+        ("horizon", "must be KEY=VALUE"),
+        ("colour=red", "'colour' is not an option of the lap_joint env; its options: ["),
+        ("horizon=1.5", "--env-option horizon='1.5': horizon takes an int (default"),
+        ("camera=maybe", "camera takes a bool"),
+    ):
+        assert main([*demo, "--env-option", option]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "demos").exists()  # refused before anything is written
 
 
 # ---- the command's surface: --version, help on every option, choices from the registries, one-line errors

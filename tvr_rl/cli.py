@@ -101,6 +101,7 @@ def _demo(args: argparse.Namespace) -> int:
     options["camera"] = not args.no_camera
     if not args.no_camera:
         options["image_size"] = args.image_size
+    options.update(_env_options(args.task, args.env_option or []))
     summary = record_demos(
         args.task,
         args.policy,
@@ -114,6 +115,38 @@ def _demo(args: argparse.Namespace) -> int:
     )
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _env_options(task: str, pairs: list[str]) -> dict:
+    """``["camera_name=birdview", "reflections=false"]`` -> ``{"camera_name": "birdview", "reflections": False}``,
+    each key checked against the task's env options and each value read as the type of that option's default
+    (``--env-option``)."""
+    from tvr_rl.envs import task_option_defaults
+
+    defaults = {k: v for k, v in task_option_defaults(task).items() if k not in ("seed", "device")}
+    out = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--env-option {pair!r} must be KEY=VALUE, e.g. --env-option camera_name=birdview")
+        if key not in defaults:
+            raise ValueError(
+                f"--env-option {key!r} is not an option of the {task} env; its options: {sorted(defaults)}"
+            )
+        kind = type(defaults[key]) if defaults[key] is not None else str
+        try:
+            if kind is bool:
+                if text.lower() not in ("true", "false"):
+                    raise ValueError
+                value = text.lower() == "true"
+            else:
+                value = kind(text)
+        except ValueError:
+            raise ValueError(
+                f"--env-option {key}={text!r}: {key} takes {'an' if kind is int else 'a'} {kind.__name__} (default {defaults[key]!r})"
+            ) from None
+        out[key] = value
+    return out
 
 
 def _task_names() -> list[str]:
@@ -198,6 +231,13 @@ def _add_demo(sub) -> None:
     p.add_argument("--image-size", type=int, default=128, help="side of the square camera images in pixels")
     p.add_argument("--no-camera", action="store_true", help="record without pixels/depth (faster)")
     p.add_argument("--horizon", type=int, default=None, help="episode length limit (default: the task's)")
+    p.add_argument(
+        "--env-option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="another option of the task's env, recorded with the demos (repeatable; e.g. the door's "
+        "camera_name=birdview, camera_quality=full, reflections=false)",
+    )
     p.add_argument(
         "--settle-steps",
         type=int,

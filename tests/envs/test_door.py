@@ -371,3 +371,24 @@ def test_camera_quality_settings(env64, env64_full):
     sim = DoorEnv(camera=False, camera_quality="full").sim
     assert sim.options["camera_quality"] == "full" and "pixels" not in sim.key_specs()
     sim.close()
+
+
+def test_camera_name_picks_robosuites_camera(env64):
+    """``camera_name`` (ours; default ``sideview``) renders another of robosuite's Door cameras, recorded in the
+    env's options and read back as a rendering option of recordings; an unknown camera is refused."""
+    from tvr_rl.envs import recorded_render_options
+    from tvr_rl.envs.door import DoorEnv
+
+    bird = DoorEnv(image_size=64, seed=0, camera_name="birdview")
+    try:
+        env64.set_seed(0)
+        a, b = env64.reset(), bird.reset()
+        assert a["pixels"].shape == b["pixels"].shape == (64, 64, 3)
+        assert (a["pixels"].float() - b["pixels"].float()).abs().mean() > 10  # another view, not a shifted one
+        assert torch.isfinite(b["depth"]).all() and torch.equal(a["observation"], b["observation"])
+        assert bird.options["camera_name"] == "birdview" and "camera_name" not in env64.options
+        assert recorded_render_options("door", bird.options)["camera_name"] == "birdview"
+    finally:
+        bird.close()
+    with pytest.raises(ValueError, match="camera_name must be one of .*'birdview'.* got 'top'"):
+        DoorEnv(camera=False, camera_name="top")

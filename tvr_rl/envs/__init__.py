@@ -246,10 +246,23 @@ def task_options(task: str) -> list[str]:
     return names
 
 
+def task_option_defaults(task: str) -> dict[str, Any]:
+    """``{name: default}`` of the options ``make_env(task, ...)`` accepts that have a default (see :func:`task_options`)."""
+    cls = _task_class(task_info(task))
+    params = inspect.signature(cls.__init__).parameters
+    return {
+        name: param.default
+        for name, param in params.items()
+        if name in task_options(task) and param.default is not inspect.Parameter.empty
+    }
+
+
 def recorded_render_options(task: str, env_options: dict[str, Any]) -> dict[str, Any]:
-    """The rendering options a recording was made with (``camera_quality``, ``reflections``), from its
-    ``env_options``; door recordings from before ``camera_quality`` existed were rendered ``"full"``."""
-    out = {key: env_options[key] for key in ("camera_quality", "reflections") if key in env_options}
+    """The rendering options a recording was made with (``camera_quality``, ``reflections``, the door's
+    ``camera_name``), from its ``env_options``; door recordings from before ``camera_quality`` existed were rendered
+    ``"full"``."""
+    keys = ("camera_quality", "reflections", "camera_name")
+    out = {key: env_options[key] for key in keys if key in env_options}
     if task == "door" and env_options.get("camera", True):
         out.setdefault("camera_quality", "full")
     return out

@@ -48,6 +48,10 @@ from tvr_rl.envs.door_state import (  # noqa: E402
 INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 CAMERA = "sideview"
+CAMERAS = ("sideview", "frontview", "birdview", "agentview")
+"""robosuite's Door cameras an env may render (``camera_name``): ``sideview`` (the default: door, handle and gripper
+from the side), ``birdview`` (from above: the door's swing is the panel's rotation in the image; ours for the
+learned reward, docs/results/door_sac.md), ``frontview``, ``agentview``."""
 # ``camera_quality``: "full" is robosuite's own rendering; "fast" draws most of the arm and its pedestal with
 # their low-poly collision geoms (the visual meshes are ~160k of the scene's ~182k triangles, and Mesa's
 # software rasteriser is geometry-bound), without multisampling, into an offscreen buffer of the image's size
@@ -110,6 +114,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         camera_quality: ``"fast"`` (most of the arm drawn with its low-poly collision geoms, no multisampling,
             no reflection pass, an offscreen buffer of the image's size: ~7x cheaper renders on a CPU) or
             ``"full"`` (robosuite's own rendering: the images of the task before ``camera_quality`` existed).
+        camera_name: which camera renders ``pixels``/``depth`` (:data:`CAMERAS`; default ``"sideview"``).
     """
 
     task = "door"
@@ -124,9 +129,12 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         terminate_on_success: bool = False,
         reflections: bool = True,
         camera_quality: str = "fast",
+        camera_name: str = CAMERA,
     ):
         if camera_quality not in CAMERA_QUALITIES:
             raise ValueError(f"camera_quality must be one of {CAMERA_QUALITIES}, got {camera_quality!r}")
+        if camera_name not in CAMERAS:
+            raise ValueError(f"camera_name must be one of {CAMERAS} (robosuite's Door cameras), got {camera_name!r}")
         if int(image_size) < 8:
             raise ValueError(f"image_size must be >= 8 pixels, got {image_size}")
         if int(horizon) < 1:
@@ -137,6 +145,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self.terminate_on_success = bool(terminate_on_success)
         self.reflections = bool(reflections)
         self.camera_quality = str(camera_quality)
+        self.camera_name = str(camera_name)
         self.options: dict[str, Any] = {
             "image_size": self.image_size,
             "camera": self.camera,
@@ -145,6 +154,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
             "reflections": self.reflections,
             "camera_quality": self.camera_quality,
         }
+        if self.camera_name != CAMERA:  # recorded only when not the default: older recordings' options stay valid
+            self.options["camera_name"] = self.camera_name
         # The first model is only there to be saved and reloaded (below), so it gets no render context
         # (~0.5 s of EGL set-up saved); the reloaded one does.
         self.env = make_robosuite_door(camera=False, horizon=self.horizon)
@@ -496,7 +507,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         return obs
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """The ``sideview`` camera as (``[H, W, 3]`` uint8 upright RGB, ``[H, W, 1]`` float32 metric depth)."""
+        """The ``camera_name`` camera as (``[H, W, 3]`` uint8 upright RGB, ``[H, W, 1]`` float32 metric depth)."""
         if not self.camera:
             raise RuntimeError("this DoorSim was built with camera=False; build it with camera=True to render")
         s = self.image_size
@@ -507,7 +518,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         context = self.env.sim._render_context_offscreen
         if context is not None:
             context.gl_ctx.make_current()
-        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=CAMERA, depth=True)
+        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=self.camera_name, depth=True)
         depth = get_real_depth_map(self.env.sim, depth)
         # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
         return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth[::-1, :, None], dtype=np.float32)
@@ -538,6 +549,7 @@ class DoorEnv(SimEnv):
         seed: int | None = None,
         reflections: bool = True,
         camera_quality: str = "fast",
+        camera_name: str = CAMERA,
         device=None,
     ):
         sim = DoorSim(
@@ -547,5 +559,6 @@ class DoorEnv(SimEnv):
             terminate_on_success=terminate_on_success,
             reflections=reflections,
             camera_quality=camera_quality,
+            camera_name=camera_name,
         )
         super().__init__(sim, seed=seed, device=device)

@@ -517,7 +517,9 @@ def _offdemo(
     from tvr_rl.rewards import offdemo
 
     # The task's settings that change what the camera sees or the physics, as the demos were recorded.
-    options = {k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections")}
+    options = {
+        k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections", "camera_name")
+    }
     net, anchors, novelty_weight = reward.net, reward.anchors, reward.novelty_weight
     runs = offdemo.offdemo_rollouts(
         task,
