@@ -9,6 +9,9 @@
 2. ``--cameras OUT``: the first committed demo's grasp (the last step with the door still closed) and its end (the
    door 18 degrees open) from four of robosuite's cameras at 64 px, restored from the demo's simulator states, with
    the mean squared image change of each (the door opening against the reach before it).
+4. With ``--run`` and ``--other-model M``: the same episode of the same actor (it acts on the state vector, not the
+   images) in an env that renders what model M's demos saw (e.g. a ``birdview`` door model), and M's learned
+   reward along it: would a reward from that camera have paid the state the policy found?
 3. With ``--run``: one evaluation episode of that checkpoint (``tools/reeval_checkpoint.py``'s ``load_run``), and for
    six of its steps the learned progress of Eq. (1) (the door model, ``novelty_weight=0``), the nearest demo frame in
    image space (the distance of the demo novelty, ``tvr_rl.rewards.demo_distance``) and that frame's own progress.
@@ -127,12 +130,47 @@ def policy_frames(run: Path, frames: int):
     return nxt["pixels"][-1], rows
 
 
+def other_model_along(run: Path, frames: int, model: str) -> None:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from reeval_checkpoint import load_run
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from tvr_rl.rl import make_batched_reward, make_environment
+
+    cfg, env, actor, relabel, _ = load_run(run, frames)
+    other = make_environment(
+        cfg.task,
+        "dense",
+        reward_model=model,
+        reward_mode="batched",
+        image_size=cfg.env.image_size,
+        horizon=cfg.env.horizon,
+    )
+    label = make_batched_reward(cfg.task, model, novelty_weight=0).transform  # Eq. (1) of the other model
+    label_default = make_batched_reward(cfg.task, model).transform  # with its default novelty discount
+    episodes = []
+    for e in (env, other):
+        e.set_seed(int(cfg.eval.seed_offset))
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            episodes.append(e.rollout(cfg.env.horizon, actor, break_when_any_done=True, auto_reset=True))
+        e.close()
+    same = torch.equal(episodes[0]["next", "observation"], episodes[1]["next", "observation"])
+    p = label(episodes[1].clone())["next", "progress"][:, 0]
+    q = label_default(episodes[1].clone())["next", "progress"][:, 0]
+    print(f"the same episode in {model}'s camera (identical states: {same}):")
+    for t in [round(i * (p.shape[0] - 1) / 5) for i in range(6)]:
+        print(f"step {t + 1:3d}: its Eq. (1) p = {p[t]:.3f}, with its default novelty discount {q[t]:.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--run", type=Path, default=None, help="a dense door SAC run with checkpoints")
     parser.add_argument("--frames", type=int, default=100000)
     parser.add_argument("--cameras", type=Path, default=None, help="also write the four cameras' figure here")
+    parser.add_argument("--other-model", default=None, help="with --run: another door model's reward along the episode")
     args = parser.parse_args()
     import matplotlib
 
@@ -161,6 +199,8 @@ def main() -> None:
     print(f"wrote {args.out}")
     if args.cameras is not None:
         camera_views(args.cameras)
+    if args.other_model is not None and args.run is not None:
+        other_model_along(args.run, args.frames, args.other_model)
 
 
 if __name__ == "__main__":
