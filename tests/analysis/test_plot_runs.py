@@ -61,6 +61,9 @@ def test_known_answers(tmp_path):
         assert Path(result[key]).stat().st_size > 0
     md = Path(result["summary_md"]).read_text()
     assert "| lap_joint | dense | 4 | 200–300 | 0.500 |" in md and "not reached" in md
+    # every run: last evaluation, final, best and where it was first reached
+    assert "| lap_joint | dense | 3 | 200 | 1.000 | 1.000 | 200 |" in md
+    assert "| lap_joint | sparse | 0 | 300 | 0.000 | 0.000 | 0 |" in md
     assert plot_runs(exp, tmp_path / "again", seed=0)["rows"] == result["rows"]  # seeded bootstrap
 
     mean = plot_runs(exp, tmp_path / "mean", aggregate="mean", metric="progress_gt_final")

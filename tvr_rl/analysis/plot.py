@@ -178,6 +178,7 @@ def plot_runs(
             seed=seed,
             n_boot=n_boot,
         )
+        + _per_run_markdown(curves, metric)
     )
     return {"curves_png": png, "summary_md": md, "summary_csv": csv_path, "rows": rows, "improvement": improvement}
 
@@ -236,6 +237,27 @@ def _plot_task(
             row[f"median_seed_steps_to_{round(100 * t)}"] = seed_steps_to_reach(group, t)
         rows.append(row)
     return rows, finals
+
+
+def _per_run_markdown(curves: list[Curve], metric: str) -> str:
+    """Every run: its last evaluation step, its final value and its best (the first step that reached it)."""
+    lines = [
+        f"Every run ({metric}):",
+        "",
+        "| task | reward | seed | last evaluation | final | best | first reached at |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in sorted(
+        curves,
+        key=lambda c: (c.task, REWARD_ORDER.index(c.reward) if c.reward in REWARD_ORDER else 9, c.reward, c.seed),
+    ):
+        values = np.nan_to_num(c.values, nan=-np.inf)
+        best = int(np.argmax(values))
+        lines.append(
+            f"| {c.task} | {c.reward} | {c.seed} | {int(c.env_steps[-1]):,} | {c.values[-1]:.3f} | {c.values[best]:.3f} | "
+            f"{int(c.env_steps[best]):,} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _write_summary_csv(rows: list[dict], path: Path) -> Path:
