@@ -242,6 +242,7 @@ def _plot_task(
 def _per_run_markdown(curves: list[Curve], metric: str) -> str:
     """Every run: its last evaluation step, its final value and its best (the first step that reached it)."""
     lines = [
+        "",
         f"Every run ({metric}):",
         "",
         "| task | reward | seed | last evaluation | final | best | first reached at |",
