@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import random
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 import hydra
@@ -114,6 +115,18 @@ def check_config(cfg: DictConfig) -> None:
             raise FileNotFoundError(
                 f"reward_model={cfg.reward_model} does not exist; train one with `tvr-rl train` or fix the path"
             )
+    for view in cfg.reward_views or ():
+        if cfg.reward != "dense":
+            raise ValueError(f"reward_views go with reward=dense (more cameras' learned rewards), not {cfg.reward}")
+        if not isinstance(view, Mapping) or not view.get("model"):
+            raise ValueError(
+                f"reward_views entries are {{model: <checkpoint>, novelty_weight: ...}}, got {view}; e.g. "
+                "reward_views=[{model:docs/results/models/door_birdview,novelty_weight:0}]"
+            )
+        if not Path(to_absolute_path(view["model"])).exists():
+            raise FileNotFoundError(
+                f"reward_views model {view['model']} does not exist; train one with `tvr-rl train` or fix the path"
+            )
     fpb = cfg.collector.frames_per_batch
     for key, value in (
         ("collector.total_frames", cfg.collector.total_frames),
@@ -151,6 +164,7 @@ def learned_reward_options(cfg: DictConfig) -> dict:
         precision=cfg.get("reward_precision"),
         progress_mode=cfg.get("progress_mode"),
         reward_scale=cfg.get("reward_scale"),
+        reward_views=[dict(view) for view in cfg.get("reward_views") or ()],
         device=cfg.get("device", "cpu"),
     )
 
@@ -177,6 +191,7 @@ def main(cfg: DictConfig) -> None:
     # ---- envs: the training env is built by the collector (in this process or in workers)
     reward_model = to_absolute_path(cfg.reward_model) if cfg.reward_model else None
     dense = learned_reward_options(cfg)
+    dense["reward_views"] = [{**view, "model": to_absolute_path(view["model"])} for view in dense["reward_views"]]
     env_options = dict(
         reward_model=reward_model,
         reward_mode=cfg.reward_mode,

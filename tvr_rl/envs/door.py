@@ -20,6 +20,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from collections.abc import Sequence  # noqa: E402
 from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -115,6 +116,9 @@ class DoorSim(DoorPrivilegedState, TaskSim):
             no reflection pass, an offscreen buffer of the image's size: ~7x cheaper renders on a CPU) or
             ``"full"`` (robosuite's own rendering: the images of the task before ``camera_quality`` existed).
         camera_name: which camera renders ``pixels``/``depth`` (:data:`CAMERAS`; default ``"sideview"``).
+        extra_cameras: more of :data:`CAMERAS` to render besides ``camera_name`` (ours; default none), each as
+            ``pixels_<name>``/``depth_<name>`` (e.g. ``pixels_birdview``): the views of a learned reward that
+            needs several cameras to agree (:class:`~tvr_rl.rewards.MinProgressRewardTransform`).
     """
 
     task = "door"
@@ -130,11 +134,21 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         reflections: bool = True,
         camera_quality: str = "fast",
         camera_name: str = CAMERA,
+        extra_cameras: Sequence[str] = (),
     ):
         if camera_quality not in CAMERA_QUALITIES:
             raise ValueError(f"camera_quality must be one of {CAMERA_QUALITIES}, got {camera_quality!r}")
         if camera_name not in CAMERAS:
             raise ValueError(f"camera_name must be one of {CAMERAS} (robosuite's Door cameras), got {camera_name!r}")
+        extra_cameras = tuple(extra_cameras)
+        for name in extra_cameras:
+            if name not in CAMERAS or name == camera_name or extra_cameras.count(name) > 1:
+                raise ValueError(
+                    f"extra_cameras must name each of {CAMERAS} at most once and not camera_name={camera_name!r} "
+                    f"(robosuite's Door cameras; that one already renders pixels/depth), got {list(extra_cameras)}"
+                )
+        if extra_cameras and not camera:
+            raise ValueError(f"extra_cameras={list(extra_cameras)} needs camera=True (they are rendered like pixels)")
         if int(image_size) < 8:
             raise ValueError(f"image_size must be >= 8 pixels, got {image_size}")
         if int(horizon) < 1:
@@ -146,6 +160,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self.reflections = bool(reflections)
         self.camera_quality = str(camera_quality)
         self.camera_name = str(camera_name)
+        self.extra_cameras = extra_cameras
         self.options: dict[str, Any] = {
             "image_size": self.image_size,
             "camera": self.camera,
@@ -156,6 +171,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         }
         if self.camera_name != CAMERA:  # recorded only when not the default: older recordings' options stay valid
             self.options["camera_name"] = self.camera_name
+        if self.extra_cameras:
+            self.options["extra_cameras"] = list(self.extra_cameras)
         # The first model is only there to be saved and reloaded (below), so it gets no render context
         # (~0.5 s of EGL set-up saved); the reloaded one does.
         self.env = make_robosuite_door(camera=False, horizon=self.horizon)
@@ -275,6 +292,9 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         if self.camera:
             specs["pixels"] = KeySpec((s, s, 3), np.dtype(np.uint8), 0, 255)
             specs["depth"] = KeySpec((s, s, 1), f32)
+        for name in self.extra_cameras:
+            specs[f"pixels_{name}"] = KeySpec((s, s, 3), np.dtype(np.uint8), 0, 255)
+            specs[f"depth_{name}"] = KeySpec((s, s, 1), f32)
         return specs
 
     def reset(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -504,10 +524,13 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         }
         if self.camera:
             obs["pixels"], obs["depth"] = self.render()
+        for name in self.extra_cameras:
+            obs[f"pixels_{name}"], obs[f"depth_{name}"] = self.render(name)
         return obs
 
-    def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """The ``camera_name`` camera as (``[H, W, 3]`` uint8 upright RGB, ``[H, W, 1]`` float32 metric depth)."""
+    def render(self, camera_name: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The ``camera_name`` camera (default: the env's) as (``[H, W, 3]`` uint8 upright RGB, ``[H, W, 1]`` float32
+        metric depth)."""
         if not self.camera:
             raise RuntimeError("this DoorSim was built with camera=False; build it with camera=True to render")
         s = self.image_size
@@ -518,7 +541,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         context = self.env.sim._render_context_offscreen
         if context is not None:
             context.gl_ctx.make_current()
-        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=self.camera_name, depth=True)
+        camera_name = self.camera_name if camera_name is None else camera_name
+        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=camera_name, depth=True)
         depth = get_real_depth_map(self.env.sim, depth)
         # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
         return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth[::-1, :, None], dtype=np.float32)
@@ -550,6 +574,7 @@ class DoorEnv(SimEnv):
         reflections: bool = True,
         camera_quality: str = "fast",
         camera_name: str = CAMERA,
+        extra_cameras: Sequence[str] = (),
         device=None,
     ):
         sim = DoorSim(
@@ -560,5 +585,6 @@ class DoorEnv(SimEnv):
             reflections=reflections,
             camera_quality=camera_quality,
             camera_name=camera_name,
+            extra_cameras=extra_cameras,
         )
         super().__init__(sim, seed=seed, device=device)

@@ -145,7 +145,70 @@ class _ObservationReward(Transform):
         return reward_spec
 
 
-class ProgressRewardTransform(_ObservationReward):
+class _ProgressReward(_ObservationReward):
+    """Base of the learned rewards: p of s_{t+1} (``mode="progress"``) or p_{t+1} - p_t (``"delta"``), then ``clip``
+    and ``scale``; every observation also carries p under ``progress_key``. A subclass defines ``progress_of``."""
+
+    def __init__(
+        self,
+        in_keys: Sequence[NestedKey],
+        out_key: str = "reward",
+        *,
+        mode: str = "progress",
+        clip: tuple[float, float] | None = None,
+        scale: float = 1.0,
+        progress_key: str = "progress",
+        chunk_size: int = 64,
+        success_bonus: float | None = 0.0,
+    ):
+        if mode not in ("progress", "delta"):
+            raise ValueError(f"mode must be 'progress' or 'delta', got {mode!r}")
+        if clip is not None and not clip[0] < clip[1]:
+            raise ValueError(f"clip must be (low, high) with low < high, got {clip}")
+        if not int(chunk_size) >= 1:
+            raise ValueError(f"chunk_size must be >= 1 images per forward pass, got {chunk_size}")
+        super().__init__(in_keys, out_key, success_bonus)
+        self.mode, self.clip, self.scale = mode, clip, float(scale)
+        self.progress_key = progress_key
+        self.chunk_size = int(chunk_size)
+
+    def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``."""
+        raise NotImplementedError
+
+    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
+        p_next = self.progress_of(next_tensordict)
+        next_tensordict.set(self.progress_key, p_next)
+        p_now = None
+        if self.mode == "delta":
+            p_now = tensordict.get(self.progress_key, None) if tensordict is not None else None
+            if p_now is None:
+                p_now = self.progress_of(tensordict)
+        return self.reward_from(p_now, p_next)
+
+    def reward_from(self, p_now: torch.Tensor | None, p_next: torch.Tensor) -> torch.Tensor:
+        """The reward of a transition from p of s_t (used by ``mode="delta"`` only) and p of s_{t+1}."""
+        reward = p_next if self.mode == "progress" else p_next - p_now
+        if self.clip is not None:
+            reward = reward.clamp(*self.clip)
+        return reward * self.scale
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.mode == "delta":
+            tensordict.set(self.progress_key, self.progress_of(tensordict))
+        return super().forward(tensordict)
+
+    def _extra_reset(self, tensordict_reset: TensorDictBase) -> None:
+        tensordict_reset.set(self.progress_key, self.progress_of(tensordict_reset))
+
+    def _extra_specs(self, observation_spec: Composite) -> None:
+        batch = observation_spec.shape
+        observation_spec[self.progress_key] = Unbounded(
+            shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device
+        )
+
+
+class ProgressRewardTransform(_ProgressReward):
     """The learned dense reward: p = 1 - d(h(s), h(s_g)) / d(h(s_0), h(s_g))  (Eq. (1)).
 
     Args:
@@ -177,6 +240,9 @@ class ProgressRewardTransform(_ObservationReward):
             discounts are computed in float32 from the model's outputs either way.
         success_bonus: b added on every transition into a successful state, after ``clip`` and ``scale`` (ours;
             0: off; every reward of this module has it).
+        camera: read the images of the env's extra camera of that name (``pixels_<camera>``, ``depth_<camera>``: the
+            door's ``extra_cameras``) instead of ``pixels``/``depth`` (ours; ``None``: the env's own camera), for a
+            model whose demos saw that camera (:class:`MinProgressRewardTransform`).
 
     ``from_checkpoint(path, novelty="recon" | "demo", novelty_weight=None)`` picks the novelty measure (ours:
     ``demo`` is the image distance to the nearest demo frame, :mod:`tvr_rl.rewards.demo_distance`) and takes
@@ -225,16 +291,13 @@ class ProgressRewardTransform(_ObservationReward):
         chunk_size: int = 64,
         precision: str = "float32",
         success_bonus: float | None = 0.0,
+        camera: str | None = None,
     ):
         check_precision(precision)
         if distance not in DISTANCES:
             raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
-        if mode not in ("progress", "delta"):
-            raise ValueError(f"mode must be 'progress' or 'delta', got {mode!r}")
-        if clip is not None and not clip[0] < clip[1]:
-            raise ValueError(f"clip must be (low, high) with low < high, got {clip}")
-        if not int(chunk_size) >= 1:
-            raise ValueError(f"chunk_size must be >= 1 images per forward pass, got {chunk_size}")
+        if camera is not None and not (isinstance(camera, str) and camera.isidentifier()):
+            raise ValueError(f"camera must be the name of an extra camera of the env (e.g. 'birdview'), got {camera!r}")
         h_0, h_g = torch.as_tensor(h_0, dtype=torch.float32), torch.as_tensor(h_g, dtype=torch.float32)
         span = float(latent_distance(h_0, h_g, distance))
         if not span > 1e-6:
@@ -263,18 +326,29 @@ class ProgressRewardTransform(_ObservationReward):
                 "demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo "
                 "distance everywhere); pass one of them"
             )
-        super().__init__(list(embedding.in_keys), out_key, success_bonus)
+        # The model's image keys, and the env's keys they are read from (``pixels_<camera>`` for an extra camera).
+        self.model_keys = list(embedding.in_keys)
+        env_keys = self.model_keys if camera is None else [f"{key}_{camera}" for key in self.model_keys]
+        super().__init__(
+            env_keys,
+            out_key,
+            mode=mode,
+            clip=clip,
+            scale=scale,
+            progress_key=progress_key,
+            chunk_size=chunk_size,
+            success_bonus=success_bonus,
+        )
+        self.camera = camera
         self.embedding_key: NestedKey = embedding.out_keys[0]
         self.embedding = embedding.eval()
         self.embedding.requires_grad_(False)
         self.register_buffer("h_0", h_0)
         self.register_buffer("h_g", h_g)
-        self.distance, self.mode, self.clip, self.scale = distance, mode, clip, float(scale)
+        self.distance = distance
         self.task = task
-        self.progress_key = progress_key
         self.novelty_weight = float(novelty_weight)
         self.novelty = "demo" if self.error_key == "demo_error" else "recon"
-        self.chunk_size = int(chunk_size)
         self.precision = precision
         self.demo_weight = demo_weight
         self.demo_mode = check_demo_mode(demo_mode)
@@ -341,6 +415,9 @@ class ProgressRewardTransform(_ObservationReward):
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
         """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``, ``chunk_size`` images at a time."""
         inputs = tensordict.select(*self.in_keys)
+        if self.camera is not None:  # the extra camera's images under the names the model reads
+            for env_key, model_key in zip(self.in_keys, self.model_keys, strict=True):
+                inputs.rename_key_(env_key, model_key)
         shape = inputs.batch_size
         flat = inputs.reshape(-1)
         chunks = [self._progress_flat(flat[i : i + self.chunk_size]) for i in range(0, flat.shape[0], self.chunk_size)]
@@ -367,36 +444,118 @@ class ProgressRewardTransform(_ObservationReward):
             demo_mode=self.demo_mode,
         )
 
-    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
-        p_next = self.progress_of(next_tensordict)
-        next_tensordict.set(self.progress_key, p_next)
-        p_now = None
-        if self.mode == "delta":
-            p_now = tensordict.get(self.progress_key, None) if tensordict is not None else None
-            if p_now is None:
-                p_now = self.progress_of(tensordict)
-        return self.reward_from(p_now, p_next)
 
-    def reward_from(self, p_now: torch.Tensor | None, p_next: torch.Tensor) -> torch.Tensor:
-        """The reward of a transition from p of s_t (used by ``mode="delta"`` only) and p of s_{t+1}."""
-        reward = p_next if self.mode == "progress" else p_next - p_now
-        if self.clip is not None:
-            reward = reward.clamp(*self.clip)
-        return reward * self.scale
+class MinProgressRewardTransform(_ProgressReward):
+    """A learned reward several views must agree on (ours, not the paper's): p = min_k p_k over learned rewards that
+    each see the scene from their own camera, then ``mode``, ``clip`` and ``scale`` as in
+    :class:`ProgressRewardTransform`.
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self.mode == "delta":
-            tensordict.set(self.progress_key, self.progress_of(tensordict))
-        return super().forward(tensordict)
+    One camera's progress can be fooled by a state the other ranks low (on the door, measured: the side camera
+    pays a closed door with the gripper at the handle 0.99, the camera above pays the arm stretched away from the
+    door 0.6-0.9; each such state gets far less from the other camera, docs/results/door_sac.md): the minimum is
+    high only where every view sees progress.
 
-    def _extra_reset(self, tensordict_reset: TensorDictBase) -> None:
-        tensordict_reset.set(self.progress_key, self.progress_of(tensordict_reset))
+    Args:
+        members: the learned rewards (each a :class:`ProgressRewardTransform` reading its own camera's keys, e.g.
+            ``camera="birdview"`` for a model trained on that camera's demos); their own ``mode``, ``clip``,
+            ``scale`` and ``success_bonus`` are not used, only their ``progress_of``.
+        mode, clip, scale, out_key, progress_key, success_bonus: as in :class:`ProgressRewardTransform`.
 
-    def _extra_specs(self, observation_spec: Composite) -> None:
-        batch = observation_spec.shape
-        observation_spec[self.progress_key] = Unbounded(
-            shape=(*batch, 1), dtype=torch.float32, device=observation_spec.device
+    Every observation carries ``"progress"``, the minimum (:meth:`members_progress` gives each member's).
+    :meth:`from_checkpoints` builds it from ``tvr-rl train`` checkpoints of the same task.
+    """
+
+    def __init__(
+        self,
+        members: Sequence[ProgressRewardTransform],
+        *,
+        out_key: str = "reward",
+        mode: str = "progress",
+        clip: tuple[float, float] | None = None,
+        scale: float = 1.0,
+        progress_key: str = "progress",
+        success_bonus: float | None = 0.0,
+    ):
+        members = list(members)
+        if len(members) < 2 or not all(isinstance(m, ProgressRewardTransform) for m in members):
+            raise ValueError(
+                f"MinProgressRewardTransform needs >= 2 ProgressRewardTransforms (one per camera), got {members!r}"
+            )
+        tasks = {m.task for m in members if m.task is not None}
+        if len(tasks) > 1:
+            raise ValueError(f"the members' models were trained on different tasks {sorted(tasks)}; use one task's")
+        keys = [list(m.in_keys) for m in members]
+        if any(a == b for i, a in enumerate(keys) for b in keys[i + 1 :]):
+            raise ValueError(
+                f"two members read the same images {keys}: give each its own camera (camera=<extra camera>)"
+            )
+        in_keys = [key for member_keys in keys for key in member_keys]
+        super().__init__(
+            in_keys,
+            out_key,
+            mode=mode,
+            clip=clip,
+            scale=scale,
+            progress_key=progress_key,
+            chunk_size=min(m.chunk_size for m in members),
+            success_bonus=success_bonus,
         )
+        self.members = torch.nn.ModuleList(members)
+        self.task = next(iter(tasks), None)
+
+    @classmethod
+    def from_checkpoints(
+        cls,
+        paths: Sequence[str | os.PathLike],
+        cameras: Sequence[str | None],
+        device=None,
+        member_options: Sequence[dict] | None = None,
+        **options,
+    ) -> MinProgressRewardTransform:
+        """One member per checkpoint, ``cameras[k]`` the extra camera member k reads (``None``: the env's own
+        camera). ``options`` are :meth:`ProgressRewardTransform.from_checkpoint`'s for every member (``mode``,
+        ``clip``, ``scale``, ``success_bonus``, ``progress_key``: this transform's), ``member_options[k]`` member
+        k's own (e.g. ``{"novelty_weight": 0}``: Eq. (1) alone for that camera)."""
+        member_options = list(member_options) if member_options is not None else [{} for _ in paths]
+        if not len(paths) == len(cameras) == len(member_options):
+            raise ValueError(
+                f"one camera and one options dict per checkpoint: got {len(paths)} checkpoints, "
+                f"cameras={list(cameras)}, {len(member_options)} member_options"
+            )
+        own = {
+            key: options.pop(key)
+            for key in ("mode", "clip", "scale", "success_bonus", "progress_key", "out_key")
+            if key in options
+        }
+        members = [
+            ProgressRewardTransform.from_checkpoint(path, device=device, camera=camera, **{**options, **mine})
+            for path, camera, mine in zip(paths, cameras, member_options, strict=True)
+        ]
+        return cls(members, **own)
+
+    def set_container(self, container) -> None:
+        super().set_container(container)
+        env_task = _base_task(self.parent) if self.parent is not None else None
+        if self.task is not None and env_task is not None and env_task != self.task:
+            raise ValueError(
+                f"these reward models were trained on task {self.task!r}, the env is {env_task!r}; train them on "
+                f"{env_task!r}"
+            )
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.members.eval()
+        return self
+
+    @torch.no_grad()
+    def members_progress(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Each member's p of the observations in ``tensordict``, ``[..., 1, K]``."""
+        return torch.stack([m.progress_of(tensordict) for m in self.members], dim=-1)
+
+    @torch.no_grad()
+    def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The smallest of the members' p, ``[..., 1]``."""
+        return self.members_progress(tensordict).amin(dim=-1)
 
 
 class DistanceRewardTransform(_ObservationReward):
@@ -466,10 +625,20 @@ REWARDS = ("dense", "distance", "sparse", "env")
 
 
 def make_reward_transform(
-    kind: str, *, task: str | None = None, reward_model: str | os.PathLike | None = None, device=None, **options
+    kind: str,
+    *,
+    task: str | None = None,
+    reward_model: str | os.PathLike | None = None,
+    device=None,
+    views: Sequence[tuple[str | os.PathLike, str, dict]] = (),
+    **options,
 ) -> Transform:
     """The reward transform of the comparison by name: ``dense`` (needs ``reward_model``), ``distance``, ``sparse``,
     or ``env`` (the task's own reward, a reference).
+
+    ``views`` (``dense`` only; ours): more learned rewards as ``(checkpoint, camera, options)``, each reading the
+    env's extra camera ``camera``; the reward is then a :class:`MinProgressRewardTransform` of ``reward_model`` (the
+    env's own camera, ``options``) and the views (``options`` updated by their own).
 
     ``task`` picks the distance baseline's ``gamma`` (its :attr:`~tvr_rl.envs.TaskInfo.distance_gamma`; the
     transform's default for no or an unregistered task) and is checked against the reward model's task for ``dense``.
@@ -479,10 +648,24 @@ def make_reward_transform(
             raise ValueError("reward 'dense' needs reward_model=<checkpoint of tvr-rl train>")
         if not os.path.exists(reward_model):
             raise FileNotFoundError(f"reward model {reward_model} does not exist; train one with `tvr-rl train`")
-        transform = ProgressRewardTransform.from_checkpoint(reward_model, device=device, **options)
+        for path, _, _ in views:
+            if not os.path.exists(path):
+                raise FileNotFoundError(f"reward view model {path} does not exist; train one with `tvr-rl train`")
+        if views:
+            transform = MinProgressRewardTransform.from_checkpoints(
+                [reward_model, *(path for path, _, _ in views)],
+                [None, *(camera for _, camera, _ in views)],
+                device=device,
+                member_options=[{}, *(mine for _, _, mine in views)],
+                **options,
+            )
+        else:
+            transform = ProgressRewardTransform.from_checkpoint(reward_model, device=device, **options)
         if task is not None and transform.task is not None and transform.task != task:
             raise ValueError(f"reward model {reward_model} was trained on task {transform.task!r}, not {task!r}")
         return transform
+    if views:
+        raise ValueError(f"views (more cameras' learned rewards) go with reward 'dense', not {kind!r}")
     if kind == "distance":
         if task in TASKS:
             options.setdefault("gamma", TASKS[task].distance_gamma)

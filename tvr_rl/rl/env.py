@@ -19,7 +19,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Compose, EnvBase, ExcludeTransform, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 
-from tvr_rl.envs import make_env, task_options
+from tvr_rl.envs import make_env, task_option_defaults, task_options
 from tvr_rl.rewards.transforms import ENV_REWARD_KEY, REWARDS, ProgressRewardTransform, make_reward_transform
 
 # What survives into the collector's output (and so the replay buffer) besides the step flags:
@@ -118,16 +118,80 @@ def dense_reward_options(
     }
 
 
+VIEW_KEYS = ("model", "novelty_weight", "novelty", "demo_weight", "demo_tolerance", "demo_mode")
+"""What a ``reward_views`` entry may say: its checkpoint and its own options (as :func:`make_environment` names
+them; the precision, mode and scale are the reward's, shared)."""
+
+
+def reward_view_members(task: str, reward_model: str | os.PathLike | None, reward_views) -> list[tuple[str, str, dict]]:
+    """``reward_views`` (``[{"model": <checkpoint>, "novelty_weight": 0, ...}]``) as ``(checkpoint, camera, options)``
+    of :func:`~tvr_rl.rewards.make_reward_transform`: each view's camera is the one its model's demos were rendered
+    with, which must differ from ``reward_model``'s and every other view's (same camera quality otherwise)."""
+    from tvr_rl.training.checkpoint import checkpoint_render_options, load_checkpoint
+
+    views = list(reward_views or ())
+    if not views:
+        return []
+    if "extra_cameras" not in task_options(task):
+        raise ValueError(f"reward_views need a task that renders extra cameras (the door); {task!r} has none")
+
+    def render_of(path) -> dict:
+        if not os.path.exists(path):
+            raise FileNotFoundError(
+                f"reward model {path} does not exist; train one with `tvr-rl train` or fix the path"
+            )
+        render = dict(checkpoint_render_options(load_checkpoint(path)["config"]))
+        render.setdefault("camera_name", task_option_defaults(task)["camera_name"])
+        return render
+
+    main = render_of(reward_model)
+    cameras = [main["camera_name"]]
+    out = []
+    for view in views:
+        view = dict(view)
+        unknown = sorted(set(view) - set(VIEW_KEYS))
+        if "model" not in view or unknown:
+            raise ValueError(
+                f"a reward_views entry is {{model: <checkpoint>, ...}} with keys from {list(VIEW_KEYS)}; got {view}"
+            )
+        path = str(view.pop("model"))
+        render = render_of(path)
+        camera = render.pop("camera_name")
+        if camera in cameras:
+            raise ValueError(
+                f"reward view {path} sees camera {camera!r}, as another of the reward's models does: each view needs "
+                f"its own camera (train one on demos recorded with --env-option camera_name=<another camera>)"
+            )
+        others = {k: v for k, v in main.items() if k != "camera_name"}
+        if render != others:
+            raise ValueError(
+                f"reward view {path} was rendered with {render}, reward_model {reward_model} with {others}: "
+                "the env renders every camera alike; use models whose demos share those settings"
+            )
+        cameras.append(camera)
+        options = dense_reward_options(**view)
+        out.append(
+            (
+                path,
+                camera,
+                {k: options[k] for k in ("novelty_weight", "novelty", "demo_weight", "demo_tolerance", "demo_mode")},
+            )
+        )
+    return out
+
+
 def make_batched_reward(
     task: str,
     reward_model: str | os.PathLike,
     *,
     success_bonus: float | None = None,
     device: str = "cpu",
+    reward_views=(),
     **options,
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``); ``options`` are the
-    learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`)."""
+    learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`), and ``reward_views``
+    its more cameras' models (:func:`make_environment`)."""
     return BatchedReward(
         make_reward_transform(
             "dense",
@@ -135,6 +199,7 @@ def make_batched_reward(
             reward_model=reward_model,
             device=device,
             success_bonus=success_bonus,
+            views=reward_view_members(task, reward_model, reward_views),
             **dense_reward_options(**options),
         )
     )
@@ -178,6 +243,7 @@ def make_environment(
     progress_mode: str | None = None,
     reward_scale: float | None = None,
     success_bonus: float | None = None,
+    reward_views=(),
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -207,6 +273,9 @@ def make_environment(
             (p_{t+1} - p_t, potential-based shaping).
         reward_scale: ``dense`` only: multiplies the learned reward (``None``: 1).
         success_bonus: any reward: b added on every transition into a successful state (ours; ``None``/0: off).
+        reward_views: ``dense`` only (ours): more models, ``[{"model": <checkpoint>, "novelty_weight": ..., ...}]``
+            (:data:`VIEW_KEYS`), each trained on demos from another camera; the env renders those cameras too and the
+            reward is the smallest of all the models' p (:class:`~tvr_rl.rewards.MinProgressRewardTransform`).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -239,6 +308,11 @@ def make_environment(
         horizon=horizon,
         terminate_on_success=terminate_on_success,
     )
+    if reward_views and reward != "dense":
+        raise ValueError(f"reward_views (more cameras' learned rewards) go with reward=dense, not {reward!r}")
+    views = reward_view_members(task, reward_model, reward_views) if reward == "dense" else []
+    if views:
+        options["extra_cameras"] = [camera for _, camera, _ in views]
     if reward == "dense" and reward_model is not None and os.path.exists(reward_model):
         # The camera as the reward model's demos saw it (e.g. the door's camera_quality), not the env's default.
         from tvr_rl.training.checkpoint import checkpoint_render_options, load_checkpoint
@@ -273,6 +347,7 @@ def make_environment(
         reward_model=reward_model,
         device="cpu" if batched else device,
         success_bonus=success_bonus,
+        views=views,
         **dense_options,
     )
     keep = KEEP_KEYS + tuple(reward_transform.in_keys) if batched else KEEP_KEYS
