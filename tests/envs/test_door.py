@@ -392,3 +392,31 @@ def test_camera_name_picks_robosuites_camera(env64):
         bird.close()
     with pytest.raises(ValueError, match="camera_name must be one of .*'birdview'.* got 'top'"):
         DoorEnv(camera=False, camera_name="top")
+
+
+def test_extra_cameras_render_what_their_own_camera_renders(env64):
+    """``extra_cameras`` (ours) adds ``pixels_<name>``/``depth_<name>``: the images an env with that ``camera_name``
+    renders, bitwise, step after step; the env's own ``pixels`` stay its own camera's; bad lists are refused."""
+    from tvr_rl.envs.door import DoorEnv
+
+    both = DoorEnv(image_size=64, seed=0, extra_cameras=["birdview"])
+    bird = DoorEnv(image_size=64, seed=0, camera_name="birdview")
+    try:
+        assert both.options["extra_cameras"] == ["birdview"] and "extra_cameras" not in env64.options
+        env64.set_seed(0)
+        a, b, c = both.reset(), bird.reset(), env64.reset()
+        action = torch.zeros(7)
+        action[0] = 0.4
+        for _ in range(4):
+            a, b, c = (e.step(td.set("action", action))["next"] for e, td in ((both, a), (bird, b), (env64, c)))
+            assert torch.equal(a["pixels_birdview"], b["pixels"]) and torch.equal(a["depth_birdview"], b["depth"])
+            assert torch.equal(a["pixels"], c["pixels"]) and torch.equal(a["observation"], b["observation"])
+        assert not torch.equal(a["pixels"], a["pixels_birdview"])
+    finally:
+        both.close()
+        bird.close()
+    for bad in (["top"], ["sideview"], ["birdview", "birdview"]):
+        with pytest.raises(ValueError, match=r"extra_cameras must name each of .* got \["):
+            DoorEnv(camera=False, extra_cameras=bad)
+    with pytest.raises(ValueError, match="extra_cameras=\\['birdview'\\] needs camera=True"):
+        DoorEnv(camera=False, extra_cameras=["birdview"])

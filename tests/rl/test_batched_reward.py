@@ -123,3 +123,58 @@ def test_progress_mode_and_reward_scale_reach_the_batched_reward(smoke_checkpoin
     delta = make_batched_reward("lap_joint", smoke_checkpoint, progress_mode="delta", reward_scale=2.0)(data.clone())
     torch.testing.assert_close(plain["next", "reward"], plain["next", "progress"])  # Eq. (1): p of s_{t+1}
     torch.testing.assert_close(delta["next", "reward"], 2.0 * (plain["next", "progress"] - plain["progress"]))
+
+
+DOOR_MODELS = Path(__file__).parents[2] / "docs" / "results" / "models"
+
+
+def _door_rollout(env, actions):
+    """``actions`` in order, from the reset of seed 3."""
+    replay = iter(actions)
+    env.set_seed(3)
+    return env.rollout(len(actions), lambda td: td.set("action", next(replay)))
+
+
+def _door_progress(env, actions):
+    return _door_rollout(env, actions)["next", "progress"]
+
+
+def test_reward_views_are_the_minimum_of_each_cameras_reward():
+    """``reward_views`` (ours): the door env renders the view model's camera too, and the reward is the smaller of
+    the two models' p, each the number its model gives in an env of its own camera; batched labels agree."""
+    pytest.importorskip("robosuite")
+    side, bird = str(DOOR_MODELS / "door"), str(DOOR_MODELS / "door_birdview")
+    views = [{"model": bird, "novelty_weight": 0}]
+    torch.manual_seed(0)
+    actions = torch.rand(5, 7) * 2 - 1
+    both = make_environment("door", "dense", reward_model=side, reward_views=views, horizon=20, seed=3)
+    assert {"pixels_birdview", "depth_birdview"} <= set(both.base_env.observation_spec.keys())
+    p = _door_progress(both, actions)
+    p_side = _door_progress(make_environment("door", "dense", reward_model=side, horizon=20, seed=3), actions)
+    p_bird = _door_progress(
+        make_environment("door", "dense", reward_model=bird, novelty_weight=0, horizon=20, seed=3), actions
+    )
+    torch.testing.assert_close(p, torch.minimum(p_side, p_bird))
+    assert (p < p_side).any() and (p < p_bird).any()  # each camera's reward is the smaller one somewhere
+
+    env = make_environment(
+        "door", "dense", reward_model=side, reward_views=views, horizon=20, seed=3, reward_mode="batched"
+    )
+    labelled = make_batched_reward("door", side, reward_views=views)(_door_rollout(env, actions))
+    torch.testing.assert_close(labelled["next", "reward"], p, atol=1e-5, rtol=1e-5)
+    assert "pixels_birdview" not in labelled["next"].keys()
+
+
+def test_reward_views_refuse_what_cannot_work(smoke_checkpoint):
+    pytest.importorskip("robosuite")
+    side = str(DOOR_MODELS / "door")
+    with pytest.raises(ValueError, match="sees camera 'sideview', as another of the reward's models does"):
+        make_environment("door", "dense", reward_model=side, reward_views=[{"model": side}])
+    with pytest.raises(ValueError, match=r"a reward_views entry is \{model: <checkpoint>, ...\}.* got \{'path'"):
+        make_environment("door", "dense", reward_model=side, reward_views=[{"path": side}])
+    with pytest.raises(ValueError, match="reward_views need a task that renders extra cameras"):
+        make_environment("lap_joint", "dense", reward_model=smoke_checkpoint, reward_views=[{"model": side}])
+    with pytest.raises(ValueError, match="reward_views .* go with reward=dense, not 'distance'"):
+        make_environment("door", "distance", reward_views=[{"model": side}])
+    with pytest.raises(FileNotFoundError, match="reward model /nonexistent does not exist"):
+        make_environment("door", "dense", reward_model=side, reward_views=[{"model": "/nonexistent"}])

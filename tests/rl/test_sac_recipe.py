@@ -65,6 +65,14 @@ def test_dense_without_reward_model_fails(tmp_path):
         "preset=smoke", "reward=dense", "reward_model=missing/model", f"runs_dir={tmp_path}", cwd=tmp_path
     )
     assert result.returncode != 0 and "reward_model=missing/model does not exist" in result.stderr
+    result = run_recipe(
+        "preset=smoke", "reward=distance", "reward_views=[{model:missing/model}]", f"runs_dir={tmp_path}", cwd=tmp_path
+    )
+    assert result.returncode != 0 and "reward_views go with reward=dense" in result.stderr
+    result = run_recipe("preset=smoke", "reward=dense", f"reward_model={tmp_path}", "reward_views=[x]", cwd=tmp_path)
+    assert result.returncode != 0 and "reward_views entries are {model: <checkpoint>, novelty_weight: ...}, got x" in (
+        result.stderr
+    )
 
 
 def test_bad_values_fail(tmp_path):
