@@ -197,5 +197,6 @@ def test_docs_example_runs(smoke_checkpoint, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("models").mkdir()
     Path("models/lap_joint").symlink_to(Path(smoke_checkpoint).parent)
+    Path("docs").symlink_to(Path(__file__).parents[2] / "docs")  # the committed door models
     for block in blocks:
         exec(compile(block, "docs/rewards.md", "exec"), {})

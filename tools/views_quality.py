@@ -1,0 +1,90 @@
+"""The held-out scores of a learned reward two cameras must agree on (``reward_views``, ours): VOC and AUROC of each
+camera's reward and of their minimum, on the same episodes recorded once per camera.
+
+    python tools/views_quality.py --model models/door --demos demos/door_eval --failures demos/door_failing \\
+        --view-model models/door_birdview --view-demos demos/door_birdview_eval \\
+        --view-failures demos/door_birdview_failing --view-novelty-weight 0 --out docs/results/door_reward_metrics_views.json
+
+The scripted policies act on the simulator's state, not on the images, so the same seeds give the same episodes
+from every camera: the tool checks that the paired episodes' observations are identical, then scores p along each
+(:func:`tvr_rl.rewards.metrics.progress_along_demo`, each model with its options) and the elementwise minimum, with
+the metrics of ``tvr-rl evaluate``: VOC over the successful held-out demos, AUROC of the final p (successful vs
+failed episodes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def _scores(model: str, novelty_weight: float | None, paired: list) -> list[np.ndarray]:
+    from tvr_rl.rewards.metrics import progress_along_demo
+    from tvr_rl.rewards.progress import resolve_novelty_weight
+    from tvr_rl.training import load_model
+
+    net, anchors = load_model(model)
+    weight = resolve_novelty_weight(novelty_weight, anchors, model, "recon")
+    return [progress_along_demo(net, anchors, demo, novelty_weight=weight).double().numpy() for demo in paired]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for prefix in ("", "view-"):
+        parser.add_argument(f"--{prefix}model", required=True)
+        parser.add_argument(f"--{prefix}demos", type=Path, required=True, help="held-out expert demos of this camera")
+        parser.add_argument(f"--{prefix}failures", type=Path, required=True, help="failing demos of this camera")
+        parser.add_argument(f"--{prefix}novelty-weight", type=float, default=None, help="w; default: the model's")
+    parser.add_argument("--out", type=Path, default=None, help="write the metrics here (JSON)")
+    args = parser.parse_args()
+
+    from tvr_rl.demos import load_demos_with_meta
+    from tvr_rl.rewards.metrics import auroc, value_order_correlation
+
+    sets = {}
+    for prefix, (demos, failures) in {
+        "main": (args.demos, args.failures),
+        "view": (args.view_demos, args.view_failures),
+    }.items():
+        sets[prefix] = [(d, m, "demos") for d, m in load_demos_with_meta(demos)]
+        sets[prefix] += [(d, m, "failures") for d, m in load_demos_with_meta(failures)]
+    if len(sets["main"]) != len(sets["view"]):
+        raise SystemExit(f"{len(sets['main'])} episodes from the model's camera, {len(sets['view'])} from the view's")
+    for (a, _, _), (b, _, _) in zip(sets["main"], sets["view"], strict=True):
+        if not torch.equal(a["observation"], b["observation"]):
+            raise SystemExit("the paired episodes differ (record both cameras with the same policy, seeds, horizon)")
+    success = [bool(meta.get("success", False)) for _, meta, _ in sets["main"]]
+    source = [src for _, _, src in sets["main"]]
+    p = {
+        "main": _scores(args.model, args.novelty_weight, [d for d, _, _ in sets["main"]]),
+        "view": _scores(args.view_model, args.view_novelty_weight, [d for d, _, _ in sets["view"]]),
+    }
+    p["min"] = [np.minimum(a, b) for a, b in zip(p["main"], p["view"], strict=True)]
+    out = {"n_success": sum(success), "n_failed": len(success) - sum(success)}
+    for name, trajs in p.items():
+        good = [t for t, ok, src in zip(trajs, success, source, strict=True) if ok and src == "demos"]
+        finals_s = [float(t[-1]) for t, ok in zip(trajs, success, strict=True) if ok]
+        finals_f = [float(t[-1]) for t, ok in zip(trajs, success, strict=True) if not ok]
+        out[name] = {
+            "voc": value_order_correlation(good),
+            "auroc": auroc(finals_s, finals_f),
+            "final_p_success_min": min(finals_s),
+            "final_p_failure_max": max(finals_f),
+        }
+        print(
+            f"{name:4s}: VOC {out[name]['voc']:.3f}, AUROC {out[name]['auroc']:.3f} (final p: successes >= "
+            f"{min(finals_s):.3f}, failures <= {max(finals_f):.3f})"
+        )
+    out["config"] = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
