@@ -202,24 +202,55 @@ def progress_along_demo(
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     device = next(model.parameters()).device
-    h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
     frames = demo_observations(demo, model.static_keys)
-    was_training = model.training
-    model.eval()
+    chunks = [{k: v.to(device) for k, v in chunk.items()} for chunk in frames.split(batch_size)]
+    p, _, _ = score_frames(
+        model,
+        anchors,
+        chunks,
+        distance=distance,
+        novelty_weight=novelty_weight,
+        novelty=novelty,
+        demo_weight=demo_weight,
+        demo_tolerance=demo_tolerance,
+        demo_mode=demo_mode,
+    )
+    return p.cpu()
+
+
+@torch.no_grad()
+def score_frames(
+    model: torch.nn.Module,
+    anchors: dict[str, torch.Tensor],
+    chunks: Sequence[dict[str, torch.Tensor]],
+    *,
+    distance: str = "l2",
+    novelty_weight: float = 0.0,
+    novelty: str = "recon",
+    demo_weight: float = 0.0,
+    demo_tolerance: float = 1.0,
+    demo_mode: str = "subtract",
+    with_error: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """``(p, h, e)`` of static observations given in ``chunks`` (the model's inputs, on its device), the model in
+    eval mode: p with the reward's options (:func:`progress_along_demo`), the embeddings, and the novelty measure's
+    error (``None`` unless ``novelty_weight`` > 0 or ``with_error``)."""
     from tvr_rl.rewards.demo_distance import demo_discount, novelty_embedder
 
-    embed, ref = novelty_embedder(model, anchors, novelty) if novelty_weight else (model.embed, None)
+    device = next(model.parameters()).device
+    h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
+    need_error = bool(novelty_weight) or with_error
+    embed, ref = novelty_embedder(model, anchors, novelty) if need_error else (model.embed, None)
     demo_distance, demo_ref = demo_discount(model, anchors, demo_weight, demo_tolerance)
+    was_training = model.training
+    model.eval()
     try:
-        chunks = [{k: v.to(device) for k, v in chunk.items()} for chunk in frames.split(batch_size)]
         out = [embed(**chunk) for chunk in chunks]
         demo_error = torch.cat([demo_distance(**chunk) for chunk in chunks]) if demo_distance is not None else None
     finally:
         model.train(was_training)
-    h, err = (
-        (torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])) if novelty_weight else (torch.cat(out), None)
-    )
-    return progress(
+    h, err = (torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])) if need_error else (torch.cat(out), None)
+    p = progress(
         h,
         h_0,
         h_g,
@@ -231,4 +262,5 @@ def progress_along_demo(
         demo_ref=demo_ref,
         demo_weight=demo_weight,
         demo_mode=demo_mode,
-    ).cpu()
+    )
+    return p, h, err

@@ -41,7 +41,7 @@ import torch
 from tensordict import TensorDict
 
 from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.metrics import spearman
+from tvr_rl.rewards.metrics import score_frames, spearman
 from tvr_rl.rewards.progress import latent_distance, progress
 
 OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back", "drift")
@@ -243,55 +243,42 @@ def score_rollouts(
         "recon_error",
     )
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
-    from tvr_rl.rewards.demo_distance import demo_discount, novelty_embedder
-
-    embed, ref = novelty_embedder(model, anchors, novelty if "demo_ref" in anchors else "recon")
-    demo_distance, demo_ref = demo_discount(model, anchors, demo_weight, demo_tolerance)
-    was_training = model.training
-    model.eval()
-    try:
-        for index, ro in enumerate(rollouts):
-            n = len(ro.obs["progress_gt"])
-            chunks = [
-                {k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
-                for i in range(0, n, batch_size)
-            ]
-            out = [embed(**chunk) for chunk in chunks]
-            h, err = torch.cat([o[0] for o in out]), torch.cat([o[1] for o in out])
-            demo_error = torch.cat([demo_distance(**c) for c in chunks]) if demo_distance is not None else None
-            p = progress(
-                h,
-                h_0,
-                h_g,
-                distance,
-                recon_error=err,
-                recon_ref=ref,
-                novelty_weight=novelty_weight,
-                demo_error=demo_error,
-                demo_ref=demo_ref,
-                demo_weight=demo_weight,
-                demo_mode=demo_mode,
-            )
-            dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)
-            column = {
-                "rollout": np.full(n, index),
-                "policy": np.full(n, OFFDEMO_POLICIES.index(ro.policy)),
-                "t": np.arange(n),
-                "p": p,
-                "p_eq1": progress(h, h_0, h_g, distance),
-                "progress_gt": ro.obs["progress_gt"].reshape(-1),
-                "progress_raw": ro.obs["progress_raw"].reshape(-1),
-                "distance_reward": 1.0 - dist / max(float(dist[0]), 1e-8),
-                "d_goal": latent_distance(h, h_g, distance),
-                "d_start": latent_distance(h, h_0, distance),
-                "norm": h.norm(dim=-1),
-                "recon_error": err,
-            }
-            for key, value in column.items():
-                value = value.double().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
-                cols[key].append(value.astype(np.float64) if key not in ("rollout", "policy", "t") else value)
-    finally:
-        model.train(was_training)
+    for index, ro in enumerate(rollouts):
+        n = len(ro.obs["progress_gt"])
+        chunks = [
+            {k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
+            for i in range(0, n, batch_size)
+        ]
+        p, h, err = score_frames(
+            model,
+            anchors,
+            chunks,
+            distance=distance,
+            novelty_weight=novelty_weight,
+            novelty=novelty if "demo_ref" in anchors else "recon",
+            demo_weight=demo_weight,
+            demo_tolerance=demo_tolerance,
+            demo_mode=demo_mode,
+            with_error=True,
+        )
+        dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)
+        column = {
+            "rollout": np.full(n, index),
+            "policy": np.full(n, OFFDEMO_POLICIES.index(ro.policy)),
+            "t": np.arange(n),
+            "p": p,
+            "p_eq1": progress(h, h_0, h_g, distance),
+            "progress_gt": ro.obs["progress_gt"].reshape(-1),
+            "progress_raw": ro.obs["progress_raw"].reshape(-1),
+            "distance_reward": 1.0 - dist / max(float(dist[0]), 1e-8),
+            "d_goal": latent_distance(h, h_g, distance),
+            "d_start": latent_distance(h, h_0, distance),
+            "norm": h.norm(dim=-1),
+            "recon_error": err,
+        }
+        for key, value in column.items():
+            value = value.double().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
+            cols[key].append(value.astype(np.float64) if key not in ("rollout", "policy", "t") else value)
     return {key: np.concatenate(value) for key, value in cols.items()}
 
 
