@@ -42,6 +42,10 @@ def main() -> None:
     pixels = nxt["pixels"] if "pixels" in nxt.keys() else None
     labelled = relabel(td.clone()) if relabel is not None else td
     p = labelled["next", "progress"][:, 0] if "progress" in labelled["next"].keys() else None
+    views = {}  # a reward the cameras must agree on (reward_views): each camera's own p beside the minimum
+    if relabel is not None and hasattr(relabel, "members_progress"):
+        each = relabel.members_progress(nxt)[:, 0]
+        views = {m.camera or "main-camera": each[:, k] for k, m in enumerate(relabel.members)}
     gt = nxt["progress_gt"][:, 0]
     env.close()
 
@@ -59,9 +63,12 @@ def main() -> None:
     x = torch.arange(1, steps + 1)
     if p is not None:
         ax.plot(x, p, label="learned progress p (the dense reward's)")
+    for name, q in views.items():
+        ax.plot(x, q, linestyle=":", label=f"p of the {name} model")
     ax.plot(x, gt, label="ground-truth progress_gt")
     ax.set_xlabel("step of the episode")
-    ax.set_ylim(min(-0.1, float(p.min()) - 0.05) if p is not None else -0.05, 1.1)
+    low = min([float(p.min())] + [float(q.min()) for q in views.values()]) if p is not None else 0.0
+    ax.set_ylim(min(-0.1, low - 0.05), 1.1)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
         f"{cfg.task}, reward={cfg.reward}, seed {cfg.seed}, checkpoint {args.frames:,} env steps, "
