@@ -12,6 +12,7 @@ demo_weight: null
 demo_mode: null
 progress_mode: null
 reward_scale: null
+success_bonus: null
 reward_precision: null
 demo_tolerance: null
 logger: csv

@@ -8,7 +8,15 @@ reward_model: docs/results/models/door
 reward_mode: batched
 novelty: null
 novelty_weight: null
+demo_weight: null
+demo_mode: null
+progress_mode: null
+reward_scale: null
+success_bonus: null
+reward_precision: null
+demo_tolerance: null
 logger: csv
+progress_bar: auto
 resume: true
 device: cpu
 num_threads: 1
@@ -26,7 +34,7 @@ collector:
   backend: single
   num_workers: 2
   frames_per_batch: 1000
-  total_frames: 30000
+  total_frames: 100000
   init_random_frames: 5000
 replay_buffer:
   size: 30000
