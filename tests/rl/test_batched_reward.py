@@ -13,7 +13,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacem
 from torchrl.envs import Compose, ExcludeTransform, RewardSum, StepCounter, TransformedEnv
 
 from tvr_rl.envs import make_env
-from tvr_rl.rewards import DistanceRewardTransform, ProgressRewardTransform
+from tvr_rl.rewards import DistanceRewardTransform, MinProgressRewardTransform, ProgressRewardTransform
 from tvr_rl.rl import KEEP_KEYS, BatchedReward, evaluate, make_batched_reward, make_environment, make_sac_agent
 
 HORIZON = 5  # episodes of 5 steps: a batch of 12 crosses two episode ends and holds two resets
@@ -178,3 +178,11 @@ def test_reward_views_refuse_what_cannot_work(smoke_checkpoint):
         make_environment("door", "distance", reward_views=[{"model": side}])
     with pytest.raises(FileNotFoundError, match="reward model /nonexistent does not exist"):
         make_environment("door", "dense", reward_model=side, reward_views=[{"model": "/nonexistent"}])
+    bird = str(DOOR_MODELS / "door_birdview")
+    reward = MinProgressRewardTransform.from_checkpoints([side, bird], [None, "birdview"])
+    with pytest.raises(ValueError, match="trained on task 'door', the env is 'lap_joint'"):
+        TransformedEnv(make_env("lap_joint", image_size=64, seed=0), reward)
+    with pytest.raises(ValueError, match="two members read the same images"):
+        MinProgressRewardTransform.from_checkpoints([side, bird], [None, None])
+    with pytest.raises(ValueError, match="needs >= 2 ProgressRewardTransforms"):
+        MinProgressRewardTransform(list(reward.members)[:1])

@@ -176,6 +176,16 @@ class _ProgressReward(_ObservationReward):
         """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``."""
         raise NotImplementedError
 
+    task: str | None = None  # the task the model(s) were trained on (a subclass sets it); checked against the env's
+
+    def set_container(self, container) -> None:
+        super().set_container(container)
+        env_task = _base_task(self.parent) if self.parent is not None else None
+        if self.task is not None and env_task is not None and env_task != self.task:
+            raise ValueError(
+                f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}"
+            )
+
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
         p_next = self.progress_of(next_tensordict)
         next_tensordict.set(self.progress_key, p_next)
@@ -403,14 +413,6 @@ class ProgressRewardTransform(_ProgressReward):
         self.embedding.eval()  # a reward model never trains inside an env
         return self
 
-    def set_container(self, container) -> None:
-        super().set_container(container)
-        env_task = _base_task(self.parent) if self.parent is not None else None
-        if self.task is not None and env_task is not None and env_task != self.task:
-            raise ValueError(
-                f"this reward model was trained on task {self.task!r}, the env is {env_task!r}; train one on {env_task!r}"
-            )
-
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
         """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``, ``chunk_size`` images at a time."""
@@ -532,15 +534,6 @@ class MinProgressRewardTransform(_ProgressReward):
             for path, camera, mine in zip(paths, cameras, member_options, strict=True)
         ]
         return cls(members, **own)
-
-    def set_container(self, container) -> None:
-        super().set_container(container)
-        env_task = _base_task(self.parent) if self.parent is not None else None
-        if self.task is not None and env_task is not None and env_task != self.task:
-            raise ValueError(
-                f"these reward models were trained on task {self.task!r}, the env is {env_task!r}; train them on "
-                f"{env_task!r}"
-            )
 
     def train(self, mode: bool = True):
         super().train(mode)
