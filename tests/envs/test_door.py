@@ -222,6 +222,24 @@ def test_progress_success_and_horizon():
     env.close()
 
 
+def test_the_door_opens_at_most_its_hinge_limit(env_nocam):
+    """robosuite's Door hinge is limited to [0, 0.4] rad (23 degrees): an expert asked for 1.2 rad stops there, so no
+    demo can show the door wider open than that (docs/tasks/door.md, docs/results/door_sac.md)."""
+    from tvr_rl.demos.door_policies import DoorSchedule, ScriptedDoorPolicy
+
+    model, rs = env_nocam.sim.env.sim.model, env_nocam.sim.env
+    hinge = model.joint_name2id(rs.door.joints[0])
+    assert model.jnt_limited[hinge] and np.allclose(model.jnt_range[hinge], [0.0, 0.4])
+    env_nocam.set_seed(0)
+    td = env_nocam.reset()
+    policy = ScriptedDoorPolicy(env_nocam, DoorSchedule(open_angle=1.2), seed=0)
+    angles = []
+    for _ in range(100):
+        td = env_nocam.step(policy(td))["next"]
+        angles.append(float(td["observation"][-2]))
+    assert 0.39 < max(angles) < 0.41  # MuJoCo's soft joint limit lets it overshoot by ~6 mrad
+
+
 def test_bad_sim_state_and_action(env_nocam):
     with pytest.raises(ValueError, match="bytes"):
         env_nocam.reset(TensorDict({"sim_state": torch.zeros(10, dtype=torch.uint8)}, []), set_state=True)
@@ -392,6 +410,36 @@ def test_camera_name_picks_robosuites_camera(env64):
         bird.close()
     with pytest.raises(ValueError, match="camera_name must be one of .*'birdview'.* got 'top'"):
         DoorEnv(camera=False, camera_name="top")
+
+
+def test_handle_camera_is_added_only_where_asked_and_sees_the_lever_turn(env64, expert_rollout):
+    """``handleview`` (ours) is a fixed camera added to the model only by the envs that render it: the physics are the
+    sideview env's bitwise, and the lever's turn changes its image more, relative to the reach, than the sideview's."""
+    from tvr_rl.envs.door import HANDLE_CAMERA, DoorEnv, with_handle_camera
+
+    assert HANDLE_CAMERA not in env64.sim.model.names.decode()
+    handle = DoorEnv(image_size=64, seed=0, camera_name=HANDLE_CAMERA)
+    try:
+        assert handle.options["camera_name"] == HANDLE_CAMERA
+        handle.set_seed(4)
+        td = handle.reset()
+        frames = [td["pixels"]]
+        for action in expert_rollout["action"]:
+            td = handle.step(td.set("action", action))["next"]
+            frames.append(td["pixels"])
+        assert torch.equal(td["observation"], expert_rollout["next", "observation"][-1])
+        # the grasp (step 40) to the lever turned (step 70): the change relative to the approach (0 to 40)
+        side = [expert_rollout["pixels"][0], expert_rollout["pixels"][40], expert_rollout["next", "pixels"][-1]]
+
+        def turn_over_reach(images):
+            reach = (images[1].float() - images[0].float()).pow(2).mean()
+            return float((images[2].float() - images[1].float()).pow(2).mean() / reach)
+
+        assert turn_over_reach([frames[0], frames[40], frames[-1]]) > 1.2 * turn_over_reach(side)  # measured 1.41x
+    finally:
+        handle.close()
+    with pytest.raises(ValueError, match="already has one"):
+        with_handle_camera(with_handle_camera("<mujoco><worldbody></worldbody></mujoco>"))
 
 
 def test_extra_cameras_render_what_their_own_camera_renders(env64):

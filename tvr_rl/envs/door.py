@@ -49,10 +49,16 @@ from tvr_rl.envs.door_state import (  # noqa: E402
 INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 CAMERA = "sideview"
-CAMERAS = ("sideview", "frontview", "birdview", "agentview")
-"""robosuite's Door cameras an env may render (``camera_name``): ``sideview`` (the default: door, handle and gripper
-from the side), ``birdview`` (from above: the door's swing is the panel's rotation in the image; ours for the
-learned reward, docs/results/door_sac.md), ``frontview``, ``agentview``."""
+HANDLE_CAMERA = "handleview"
+CAMERAS = ("sideview", "frontview", "birdview", "agentview", HANDLE_CAMERA)
+"""The Door cameras an env may render (``camera_name``): robosuite's ``sideview`` (the default: door, handle and
+gripper from the side), ``birdview`` (from above: the door's swing is the panel's rotation in the image; ours for
+the learned reward, docs/results/door_sac.md), ``frontview``, ``agentview``; and ``handleview`` (ours, not
+robosuite's: a close view of the lever handle, where the handle's turn is the largest change in the image; added
+to the model only by the envs that render it, :data:`HANDLE_CAMERA_POSE`)."""
+HANDLE_CAMERA_POSE = {"lookat": (-0.14, -0.249, 1.075), "azimuth": 225.0, "elevation": -25.0, "distance": 0.55}
+"""Where ``handleview`` looks from, in MuJoCo's free-camera terms (degrees, metres): at the mean handle position
+of the door placements (x, y within +-2 cm of it), from the robot's side of the door, above the lever."""
 # ``camera_quality``: "full" is robosuite's own rendering; "fast" draws most of the arm and its pedestal with
 # their low-poly collision geoms (the visual meshes are ~160k of the scene's ~182k triangles, and Mesa's
 # software rasteriser is geometry-bound), without multisampling, into an offscreen buffer of the image's size
@@ -103,6 +109,22 @@ def make_robosuite_door(*, camera: bool, horizon: int, seed: int = 0):
     )
 
 
+def with_handle_camera(xml: str) -> str:
+    """``xml`` (a Door model's) with the fixed ``handleview`` camera of :data:`HANDLE_CAMERA_POSE` in its worldbody."""
+    pose = HANDLE_CAMERA_POSE
+    az, el = np.radians(pose["azimuth"]), np.radians(pose["elevation"])
+    forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    pos = np.asarray(pose["lookat"]) - pose["distance"] * forward
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    axes = " ".join(f"{v:.6f}" for v in (*right, *up))
+    camera = f'<camera name="{HANDLE_CAMERA}" mode="fixed" pos="{" ".join(f"{v:.6f}" for v in pos)}" xyaxes="{axes}"/>'
+    if "<worldbody>" not in xml or f'name="{HANDLE_CAMERA}"' in xml:
+        raise ValueError(f"cannot add the {HANDLE_CAMERA} camera: the model has no <worldbody> or already has one")
+    return xml.replace("<worldbody>", f"<worldbody>\n    {camera}", 1)
+
+
 class DoorSim(DoorPrivilegedState, TaskSim):
     """The Door simulation core (numpy in, numpy out).
 
@@ -139,13 +161,13 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         if camera_quality not in CAMERA_QUALITIES:
             raise ValueError(f"camera_quality must be one of {CAMERA_QUALITIES}, got {camera_quality!r}")
         if camera_name not in CAMERAS:
-            raise ValueError(f"camera_name must be one of {CAMERAS} (robosuite's Door cameras), got {camera_name!r}")
+            raise ValueError(f"camera_name must be one of {CAMERAS} (the Door's cameras), got {camera_name!r}")
         extra_cameras = tuple(extra_cameras)
         for name in extra_cameras:
             if name not in CAMERAS or name == camera_name or extra_cameras.count(name) > 1:
                 raise ValueError(
                     f"extra_cameras must name each of {CAMERAS} at most once and not camera_name={camera_name!r} "
-                    f"(robosuite's Door cameras; that one already renders pixels/depth), got {list(extra_cameras)}"
+                    f"(the Door's cameras; that one already renders pixels/depth), got {list(extra_cameras)}"
                 )
         if extra_cameras and not camera:
             raise ValueError(f"extra_cameras={list(extra_cameras)} needs camera=True (they are rendered like pixels)")
@@ -180,7 +202,10 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         # Reload the model from its own saved XML, as robosuite's DataCollectionWrapper does for every demo:
         # saving rounds a few parameters (armatures, one body quaternion) to 6 digits, so only the reloaded
         # model replays robosuite's demo files bitwise, and our exports load back to the same physics.
-        self.env.reset_from_xml_string(self.env.sim.model.get_xml())
+        xml = self.env.sim.model.get_xml()
+        if HANDLE_CAMERA in (self.camera_name, *self.extra_cameras):
+            xml = with_handle_camera(xml)
+        self.env.reset_from_xml_string(xml)
         # Observations come from MuJoCo directly; the per-substep hook records the F/T window instead.
         self.env._update_observables = self._on_substep
         self.env._get_observations = lambda force_update=False: {}
