@@ -4,8 +4,8 @@
         [--run docs/results/door_sac/runs/door_30k/door/dense/seed_0 --frames 100000]
 
 1. The scripted expert's last frame with the open angles the demos can reach: the committed demos end at their
-   first success (hinge 0.3 rad); the expert asked to pull further (``DoorSchedule.open_angle``) ends where its grip
-   lets go. Printed: each one's length and final / largest hinge angle; drawn: its last camera image.
+   first success (hinge 0.3 rad); the expert asked to pull further (``DoorSchedule.open_angle``) stops at the hinge's
+   limit (robosuite's ``Door``: 0.4 rad) and keeps pulling until its grip lets go. Printed: each one's length and final / largest hinge angle; drawn: its last camera image.
 2. ``--cameras OUT``: the first committed demo's grasp (the last step with the door still closed) and its end (the
    door 18 degrees open) from four of robosuite's cameras at 64 px, restored from the demo's simulator states, with
    the mean squared image change of each (the door opening against the reach before it).
@@ -13,7 +13,8 @@
    images) in an env that renders what model M's demos saw (e.g. a ``birdview`` door model), and M's learned
    reward along it: would a reward from that camera have paid the state the policy found?
 3. With ``--run``: one evaluation episode of that checkpoint (``tools/reeval_checkpoint.py``'s ``load_run``), and for
-   six of its steps the learned progress of Eq. (1) (the door model, ``novelty_weight=0``), the nearest demo frame in
+   six of its steps the learned progress of Eq. (1) (the run's own reward model, ``novelty_weight=0``; the
+   ``sideview`` door model for a run without one), the nearest demo frame in
    image space (the distance of the demo novelty, ``tvr_rl.rewards.demo_distance``) and that frame's own progress.
 """
 
@@ -104,13 +105,14 @@ def policy_frames(run: Path, frames: int):
     from tvr_rl.training import load_model
 
     cfg, env, actor, _, _ = load_run(run, frames)
+    reward_model = cfg.get("reward_model") or MODEL  # the camera the run's images come from is its model's
     env.set_seed(int(cfg.eval.seed_offset))
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         td = env.rollout(cfg.env.horizon, actor, break_when_any_done=True, auto_reset=True)
     env.close()
-    model, anchors = load_model(MODEL)
+    model, anchors = load_model(reward_model)
     demo = frames_from_anchors(anchors)
-    eq1 = ProgressRewardTransform.from_checkpoint(MODEL, novelty_weight=0)
+    eq1 = ProgressRewardTransform.from_checkpoint(reward_model, novelty_weight=0)
     keys = list(demo)
     p_demo = eq1.progress_of(TensorDict(demo, batch_size=[demo[keys[0]].shape[0]]))[:, 0]
     nxt = td["next"]

@@ -127,6 +127,10 @@ def check_config(cfg: DictConfig) -> None:
             raise FileNotFoundError(
                 f"reward_views model {view['model']} does not exist; train one with `tvr-rl train` or fix the path"
             )
+    if cfg.reward_views_reduce not in (None, "min", "mean"):
+        raise ValueError(f"reward_views_reduce={cfg.reward_views_reduce!r} must be null/min or mean")
+    if cfg.reward_views_reduce not in (None, "min") and not cfg.reward_views:
+        raise ValueError(f"reward_views_reduce={cfg.reward_views_reduce} combines reward_views; give reward_views too")
     fpb = cfg.collector.frames_per_batch
     for key, value in (
         ("collector.total_frames", cfg.collector.total_frames),
@@ -165,6 +169,7 @@ def learned_reward_options(cfg: DictConfig) -> dict:
         progress_mode=cfg.get("progress_mode"),
         reward_scale=cfg.get("reward_scale"),
         reward_views=[dict(view) for view in cfg.get("reward_views") or ()],
+        views_reduce=cfg.get("reward_views_reduce"),
         device=cfg.get("device", "cpu"),
     )
 

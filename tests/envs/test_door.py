@@ -442,6 +442,31 @@ def test_handle_camera_is_added_only_where_asked_and_sees_the_lever_turn(env64, 
         with_handle_camera(with_handle_camera("<mujoco><worldbody></worldbody></mujoco>"))
 
 
+def test_masked_handle_camera_does_not_see_the_robot():
+    """``handleview_masked`` (ours) is ``handleview`` without the robot's geoms: moving the arm (the door's state kept)
+    leaves its image bitwise the same while ``handleview`` beside it in the same env sees the arm move; turning the
+    lever changes it."""
+    import mujoco
+
+    from tvr_rl.envs.door import HANDLE_CAMERA, MASKED_CAMERA, DoorEnv
+
+    env = DoorEnv(image_size=64, seed=0, camera_name=MASKED_CAMERA, extra_cameras=[HANDLE_CAMERA])
+    try:
+        env.reset()
+        sim = env.sim
+        before = sim.render(), sim.render(HANDLE_CAMERA)
+        sim.data.qpos[sim._arm_qpos[:4]] += 0.3  # the arm swings towards the handle, the door stays
+        mujoco.mj_forward(sim.model, sim.data)
+        after = sim.render(), sim.render(HANDLE_CAMERA)
+        assert np.array_equal(before[0][0], after[0][0]) and np.array_equal(before[0][1], after[0][1])
+        assert np.abs(before[1][0].astype(float) - after[1][0]).mean() > 5  # the unmasked camera sees the arm
+        sim.data.qpos[sim.model.joint(sim.env.door.joints[1]).qposadr[0]] = 1.0  # the lever
+        mujoco.mj_forward(sim.model, sim.data)
+        assert np.abs(sim.render()[0].astype(float) - before[0][0]).mean() > 1
+    finally:
+        env.close()
+
+
 def test_extra_cameras_render_what_their_own_camera_renders(env64):
     """``extra_cameras`` (ours) adds ``pixels_<name>``/``depth_<name>``: the images an env with that ``camera_name``
     renders, bitwise, step after step; the env's own ``pixels`` stay its own camera's; bad lists are refused."""

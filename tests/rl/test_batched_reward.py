@@ -163,6 +163,8 @@ def test_reward_views_are_the_minimum_of_each_cameras_reward():
     labelled = make_batched_reward("door", side, reward_views=views)(_door_rollout(env, actions))
     torch.testing.assert_close(labelled["next", "reward"], p, atol=1e-5, rtol=1e-5)
     assert "pixels_birdview" not in labelled["next"].keys()
+    mean = make_batched_reward("door", side, reward_views=views, views_reduce="mean")(_door_rollout(env, actions))
+    torch.testing.assert_close(mean["next", "reward"], (p_side + p_bird) / 2, atol=1e-5, rtol=1e-5)
 
 
 def test_reward_views_refuse_what_cannot_work(smoke_checkpoint):
@@ -186,3 +188,7 @@ def test_reward_views_refuse_what_cannot_work(smoke_checkpoint):
         MinProgressRewardTransform.from_checkpoints([side, bird], [None, None])
     with pytest.raises(ValueError, match="needs >= 2 ProgressRewardTransforms"):
         MinProgressRewardTransform(list(reward.members)[:1])
+    with pytest.raises(ValueError, match="reduce must be one of \\['min', 'mean'\\].* got 'max'"):
+        MinProgressRewardTransform(list(reward.members), reduce="max")
+    with pytest.raises(ValueError, match="views_reduce='mean' combines several views' rewards; pass views"):
+        make_environment("door", "dense", reward_model=side, views_reduce="mean")

@@ -73,6 +73,8 @@ def test_dense_without_reward_model_fails(tmp_path):
     assert result.returncode != 0 and "reward_views entries are {model: <checkpoint>, novelty_weight: ...}, got x" in (
         result.stderr
     )
+    result = run_recipe("preset=smoke", "reward_views_reduce=max", f"runs_dir={tmp_path}", cwd=tmp_path)
+    assert result.returncode != 0 and "reward_views_reduce='max' must be null/min or mean" in result.stderr
 
 
 def test_bad_values_fail(tmp_path):

@@ -50,12 +50,14 @@ INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 CAMERA = "sideview"
 HANDLE_CAMERA = "handleview"
-CAMERAS = ("sideview", "frontview", "birdview", "agentview", HANDLE_CAMERA)
+MASKED_CAMERA = "handleview_masked"
+CAMERAS = ("sideview", "frontview", "birdview", "agentview", HANDLE_CAMERA, MASKED_CAMERA)
 """The Door cameras an env may render (``camera_name``): robosuite's ``sideview`` (the default: door, handle and
 gripper from the side), ``birdview`` (from above: the door's swing is the panel's rotation in the image; ours for
 the learned reward, docs/results/door_sac.md), ``frontview``, ``agentview``; and ``handleview`` (ours, not
 robosuite's: a close view of the lever handle, where the handle's turn is the largest change in the image; added
-to the model only by the envs that render it, :data:`HANDLE_CAMERA_POSE`)."""
+to the model only by the envs that render it, :data:`HANDLE_CAMERA_POSE`); ``handleview_masked`` (ours: the same
+camera with the robot not drawn, so that only the door, its handle and the scene change its image)."""
 HANDLE_CAMERA_POSE = {"lookat": (-0.14, -0.249, 1.075), "azimuth": 225.0, "elevation": -25.0, "distance": 0.55}
 """Where ``handleview`` looks from, in MuJoCo's free-camera terms (degrees, metres): at the mean handle position
 of the door placements (x, y within +-2 cm of it), from the robot's side of the door, above the lever."""
@@ -66,6 +68,7 @@ of the door placements (x, y within +-2 cm of it), from the robot's side of the 
 CAMERA_QUALITIES = ("fast", "full")
 _HIDDEN_GROUP = 3  # geom group of the arm's visual meshes in "fast" (not drawn: vopt.geomgroup[3] is off)
 _PROXY_GROUP = 4  # geom group of the arm's collision geoms in "fast" (drawn)
+_ROBOT_GROUP = 5  # geom group of the robot's other drawn geoms when an env renders handleview_masked (drawn elsewhere)
 # Links that keep their visual meshes in "fast": the wrist (link6, link7) holding the gripper, whose
 # convex collision hulls would hide the hand and fingers (the gripper's own geoms are never swapped).
 _KEEP_VISUAL = ("link6", "link7")
@@ -203,7 +206,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         # saving rounds a few parameters (armatures, one body quaternion) to 6 digits, so only the reloaded
         # model replays robosuite's demo files bitwise, and our exports load back to the same physics.
         xml = self.env.sim.model.get_xml()
-        if HANDLE_CAMERA in (self.camera_name, *self.extra_cameras):
+        if {HANDLE_CAMERA, MASKED_CAMERA} & {self.camera_name, *self.extra_cameras}:
             xml = with_handle_camera(xml)
         self.env.reset_from_xml_string(xml)
         # Observations come from MuJoCo directly; the per-substep hook records the F/T window instead.
@@ -254,6 +257,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self._vel = np.zeros(6)
         if self.camera and self.camera_quality == "fast":
             self._setup_fast_camera()
+        if self.camera and MASKED_CAMERA in (self.camera_name, *self.extra_cameras):
+            self._setup_masked_camera()
 
     def _setup_fast_camera(self) -> None:
         """Cheaper rendering (``camera_quality="fast"``); only visual fields of the model change, not physics.
@@ -293,6 +298,19 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         context.con.free()  # rebuild the MuJoCo render context with the new framebuffer (as robosuite resizes it)
         context.con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, context.con)
+
+    def _setup_masked_camera(self) -> None:
+        """Put every drawn geom of the robot (arm, pedestal, gripper: the subtree of its root body) in a group of its
+        own, drawn by every camera but ``handleview_masked``; only visual fields change, not physics."""
+        m = self.model
+        root = m.body(self.robot.robot_model.root_body).id
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            while b not in (0, root):
+                b = int(m.body_parentid[b])
+            if b == root and m.geom_group[g] == 1:
+                m.geom_group[g] = _ROBOT_GROUP
+        self.env.sim._render_context_offscreen.vopt.geomgroup[_ROBOT_GROUP] = 1
 
     @property
     def arm_controller(self):
@@ -567,7 +585,16 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         if context is not None:
             context.gl_ctx.make_current()
         camera_name = self.camera_name if camera_name is None else camera_name
-        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=camera_name, depth=True)
+        if camera_name == MASKED_CAMERA:  # the handle camera without the robot's geoms
+            groups = context.vopt.geomgroup
+            shown = groups[_PROXY_GROUP], groups[_ROBOT_GROUP]
+            groups[_PROXY_GROUP] = groups[_ROBOT_GROUP] = 0
+            try:
+                rgb, depth = self.env.sim.render(width=s, height=s, camera_name=HANDLE_CAMERA, depth=True)
+            finally:
+                groups[_PROXY_GROUP], groups[_ROBOT_GROUP] = shown
+        else:
+            rgb, depth = self.env.sim.render(width=s, height=s, camera_name=camera_name, depth=True)
         depth = get_real_depth_map(self.env.sim, depth)
         # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
         return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth[::-1, :, None], dtype=np.float32)

@@ -447,6 +447,12 @@ class ProgressRewardTransform(_ProgressReward):
         )
 
 
+VIEWS_REDUCE = ("min", "mean")
+"""How :class:`MinProgressRewardTransform` combines its views' p: ``min`` (the default: every view must see progress)
+or ``mean`` (ours, for views of different things, e.g. one that sees the arm's approach and one that sees only the
+door, ``handleview_masked``: the approach pays through the first, the door's state through the second)."""
+
+
 class MinProgressRewardTransform(_ProgressReward):
     """A learned reward several views must agree on (ours, not the paper's): p = min_k p_k over learned rewards that
     each see the scene from their own camera, then ``mode``, ``clip`` and ``scale`` as in
@@ -462,6 +468,7 @@ class MinProgressRewardTransform(_ProgressReward):
             ``camera="birdview"`` for a model trained on that camera's demos); their own ``mode``, ``clip``,
             ``scale`` and ``success_bonus`` are not used, only their ``progress_of``.
         mode, clip, scale, out_key, progress_key, success_bonus: as in :class:`ProgressRewardTransform`.
+        reduce: ``"min"`` (the default) or ``"mean"`` of the members' p (:data:`VIEWS_REDUCE`).
 
     Every observation carries ``"progress"``, the minimum (:meth:`members_progress` gives each member's).
     :meth:`from_checkpoints` builds it from ``tvr-rl train`` checkpoints of the same task.
@@ -477,8 +484,11 @@ class MinProgressRewardTransform(_ProgressReward):
         scale: float = 1.0,
         progress_key: str = "progress",
         success_bonus: float | None = 0.0,
+        reduce: str = "min",
     ):
         members = list(members)
+        if reduce not in VIEWS_REDUCE:
+            raise ValueError(f"reduce must be one of {list(VIEWS_REDUCE)} (how the views' p combine), got {reduce!r}")
         if len(members) < 2 or not all(isinstance(m, ProgressRewardTransform) for m in members):
             raise ValueError(
                 f"MinProgressRewardTransform needs >= 2 ProgressRewardTransforms (one per camera), got {members!r}"
@@ -504,6 +514,7 @@ class MinProgressRewardTransform(_ProgressReward):
         )
         self.members = torch.nn.ModuleList(members)
         self.task = next(iter(tasks), None)
+        self.reduce = reduce
 
     @classmethod
     def from_checkpoints(
@@ -526,7 +537,7 @@ class MinProgressRewardTransform(_ProgressReward):
             )
         own = {
             key: options.pop(key)
-            for key in ("mode", "clip", "scale", "success_bonus", "progress_key", "out_key")
+            for key in ("mode", "clip", "scale", "success_bonus", "progress_key", "out_key", "reduce")
             if key in options
         }
         members = [
@@ -547,8 +558,9 @@ class MinProgressRewardTransform(_ProgressReward):
 
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """The smallest of the members' p, ``[..., 1]``."""
-        return self.members_progress(tensordict).amin(dim=-1)
+        """The smallest of the members' p (``reduce="mean"``: their mean), ``[..., 1]``."""
+        p = self.members_progress(tensordict)
+        return p.amin(dim=-1) if self.reduce == "min" else p.mean(dim=-1)
 
 
 class DistanceRewardTransform(_ObservationReward):
@@ -641,6 +653,9 @@ def make_reward_transform(
             raise ValueError("reward 'dense' needs reward_model=<checkpoint of tvr-rl train>")
         if not os.path.exists(reward_model):
             raise FileNotFoundError(f"reward model {reward_model} does not exist; train one with `tvr-rl train`")
+        reduce = options.pop("views_reduce", None) or "min"
+        if reduce != "min" and not views:
+            raise ValueError(f"views_reduce={reduce!r} combines several views' rewards; pass views (reward_views) too")
         for path, _, _ in views:
             if not os.path.exists(path):
                 raise FileNotFoundError(f"reward view model {path} does not exist; train one with `tvr-rl train`")
@@ -650,6 +665,7 @@ def make_reward_transform(
                 [None, *(camera for _, camera, _ in views)],
                 device=device,
                 member_options=[{}, *(mine for _, _, mine in views)],
+                reduce=reduce,
                 **options,
             )
         else:

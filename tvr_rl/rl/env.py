@@ -103,6 +103,7 @@ def dense_reward_options(
     precision: str | None = None,
     progress_mode: str | None = None,
     reward_scale: float | None = None,
+    views_reduce: str | None = None,
 ) -> dict:
     """The learned reward's options as :func:`make_environment` names them (``None``: the default), in the names of
     :meth:`ProgressRewardTransform.from_checkpoint <tvr_rl.rewards.ProgressRewardTransform.from_checkpoint>`."""
@@ -115,6 +116,7 @@ def dense_reward_options(
         "precision": precision or "float32",
         "mode": progress_mode or "progress",
         "scale": 1.0 if reward_scale is None else reward_scale,
+        "views_reduce": views_reduce or "min",
     }
 
 
@@ -244,6 +246,7 @@ def make_environment(
     reward_scale: float | None = None,
     success_bonus: float | None = None,
     reward_views=(),
+    views_reduce: str | None = None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -276,6 +279,7 @@ def make_environment(
         reward_views: ``dense`` only (ours): more models, ``[{"model": <checkpoint>, "novelty_weight": ..., ...}]``
             (:data:`VIEW_KEYS`), each trained on demos from another camera; the env renders those cameras too and the
             reward is the smallest of all the models' p (:class:`~tvr_rl.rewards.MinProgressRewardTransform`).
+        views_reduce: with ``reward_views`` (ours): ``"min"`` (``None``: the default) or ``"mean"`` of the models' p.
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -334,6 +338,7 @@ def make_environment(
             precision=precision,
             progress_mode=progress_mode,
             reward_scale=reward_scale,
+            views_reduce=views_reduce,
         )
         if reward == "dense"
         else {}
