@@ -1,5 +1,5 @@
 """The held-out scores of a learned reward two cameras must agree on (``reward_views``, ours): VOC and AUROC of each
-camera's reward and of their minimum, on the same episodes recorded once per camera.
+camera's reward and of their minimum (and mean), on the same episodes recorded once per camera.
 
     python tools/views_quality.py --model models/door --demos demos/door_eval --failures demos/door_failing \\
         --view-model models/door_birdview --view-demos demos/door_birdview_eval \\
@@ -64,6 +64,7 @@ def main() -> None:
         "view": _scores(args.view_model, args.view_novelty_weight, [d for d, _, _ in sets["view"]]),
     }
     p["min"] = [np.minimum(a, b) for a, b in zip(p["main"], p["view"], strict=True)]
+    p["mean"] = [(a + b) / 2 for a, b in zip(p["main"], p["view"], strict=True)]  # reward_views_reduce=mean
     out = {"n_success": sum(success), "n_failed": len(success) - sum(success)}
     for name, trajs in p.items():
         good = [t for t, ok, src in zip(trajs, success, source, strict=True) if ok and src == "demos"]
