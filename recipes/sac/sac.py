@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from tvr_rl.envs import TASKS
 from tvr_rl.logging import MetricLogger, run_directory
 from tvr_rl.rewards.progress import PRECISIONS
-from tvr_rl.rewards.transforms import REWARDS, check_success_bonus
+from tvr_rl.rewards.transforms import REWARDS, VIEWS_REDUCE, check_success_bonus
 from tvr_rl.rl import (
     EVAL_METRICS,
     LoopProgress,
@@ -127,7 +127,7 @@ def check_config(cfg: DictConfig) -> None:
             raise FileNotFoundError(
                 f"reward_views model {view['model']} does not exist; train one with `tvr-rl train` or fix the path"
             )
-    if cfg.reward_views_reduce not in (None, "min", "mean"):
+    if cfg.reward_views_reduce not in (None, *VIEWS_REDUCE):
         raise ValueError(f"reward_views_reduce={cfg.reward_views_reduce!r} must be null/min or mean")
     if cfg.reward_views_reduce not in (None, "min") and not cfg.reward_views:
         raise ValueError(f"reward_views_reduce={cfg.reward_views_reduce} combines reward_views; give reward_views too")
