@@ -3,7 +3,7 @@
 A run directory is ``<runs_dir>/<experiment>/<task>/<reward>/seed_<k>/``::
 
     config.yaml          # the resolved config of the run
-    meta.json            # git commit, package versions, command line, host, start times (one per launch)
+    meta.json            # git commit, package versions, command line, host, CPU model, start times (one per launch)
     metrics/train.csv    # one row per log interval; append-only, flushed after every row
     metrics/eval.csv     # one row per evaluation; columns include env_steps and success_rate
     checkpoints/         # tvr_rl.rl.checkpoint
@@ -123,6 +123,18 @@ def package_versions(packages: Iterable[str] = PACKAGES) -> dict[str, str | None
     return versions
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere): float results, and so a seed's
+    curve, are only the same on the same kind of CPU, so every run records it."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def write_meta(run_dir: str | os.PathLike, *, command: Sequence[str] | None = None, extra: dict | None = None) -> dict:
     """Write (or extend, on resume) ``meta.json``: git commit, versions, command line; one entry per launch."""
     path = Path(run_dir) / "meta.json"
@@ -136,6 +148,8 @@ def write_meta(run_dir: str | os.PathLike, *, command: Sequence[str] | None = No
         "python": sys.version.split()[0],
         "host": platform.node(),
         "platform": platform.platform(),
+        "cpu": cpu_model(),
+        "cpu_count": os.cpu_count(),
         **(extra or {}),
     }
     meta["launches"].append(launch)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -73,6 +74,8 @@ def test_metric_logger_and_meta(tmp_path):
     meta = write_meta(run_dir, command=["sac.py", "seed=2"])
     assert json.loads((run_dir / "meta.json").read_text())["command"] == ["sac.py", "seed=2"]
     assert "torchrl" in meta["packages"]
+    launch = meta["launches"][-1]
+    assert launch["cpu"] and launch["cpu_count"] == os.cpu_count()  # a seed's curve is per kind of CPU
 
 
 def test_wandb_mirror_offline_without_a_key(tmp_path, monkeypatch):
