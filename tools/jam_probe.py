@@ -3,7 +3,8 @@
     python tools/jam_probe.py buffers <run dir> [<run dir> ...]
     python tools/jam_probe.py grid --model docs/results/models/lap_joint_seated [--demo-weight 2]
     python tools/jam_probe.py ends <run dir> --frames 50000 [--model docs/results/models/lap_joint_seated]
-    python tools/jam_probe.py tilt --model docs/results/models/lap_joint_seated [--demo-weight 2]
+    python tools/jam_probe.py tilt --model docs/results/models/lap_joint_seated [--demo-weight 2] \
+        [--demo-modality pose --demo-tolerance 1]   # pose: a model with anchors['demo_pose'] (ours)
 
 ``buffers`` reads a SAC run's replay buffer (its latest checkpoint) and counts, over the episodes of env steps
 15k-35k, those whose lowest point is 20-30 mm above the seat (B resting on A's shoulders), with B's x/y offset
@@ -160,7 +161,7 @@ def ends(run: str, frames: int, model_path: str) -> None:
             )
 
 
-def tilt(model_path: str, demo_weight: float) -> None:
+def tilt(model_path: str, demo_weight: float, demo_modality: str = "images", demo_tolerance: float = 1.0) -> None:
     import pybullet as p
     from tensordict import TensorDict
 
@@ -169,7 +170,9 @@ def tilt(model_path: str, demo_weight: float) -> None:
     from tvr_rl.rewards import ProgressRewardTransform
 
     torch.set_num_threads(1)
-    reward = ProgressRewardTransform.from_checkpoint(model_path, demo_weight=demo_weight)
+    reward = ProgressRewardTransform.from_checkpoint(
+        model_path, demo_weight=demo_weight, demo_modality=demo_modality, demo_tolerance=demo_tolerance
+    )
     env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
     sim = env.sim
     sim.reset(np.random.default_rng(0))
@@ -177,7 +180,9 @@ def tilt(model_path: str, demo_weight: float) -> None:
     for dz in (0.05, 0.025, 0.01, 0.0025, 0.0):
         for dx, roll, pitch in [(0, 0, 0), (0.003, 0, 0), (-0.003, 0, 0), (0.006, 0, 0), (-0.006, 0, 0)] + [
             (-0.001, 0, 3),
+            (-0.001, 0, 4),
             (-0.001, 0, 6),
+            (-0.001, 0, 8),
             (-0.001, 0, -6),
             (0, 3, 0),
             (0, -3, 0),
@@ -216,6 +221,8 @@ def main() -> None:
     t = sub.add_parser("tilt", help="the SAC reward on B placed above the seat: offsets, twist, roll")
     t.add_argument("--model", required=True, help="a `tvr-rl train` checkpoint")
     t.add_argument("--demo-weight", type=float, default=2.0, help="v of the near-goal demo discount")
+    t.add_argument("--demo-modality", default="images", help="what that discount compares: images | pose (ours)")
+    t.add_argument("--demo-tolerance", type=float, default=1.0, help="kappa of that discount")
     args = parser.parse_args()
     if args.command == "buffers":
         buffers(args.runs)
@@ -224,7 +231,7 @@ def main() -> None:
     elif args.command == "ends":
         ends(args.run, args.frames, args.model)
     else:
-        tilt(args.model, args.demo_weight)
+        tilt(args.model, args.demo_weight, args.demo_modality, args.demo_tolerance)
 
 
 if __name__ == "__main__":

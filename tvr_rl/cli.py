@@ -462,6 +462,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             demo_weight=args.demo_weight,
             demo_tolerance=args.demo_tolerance,
             demo_mode=args.demo_mode,
+            demo_modality=args.demo_modality,
             rollouts=args.rollouts,
             rollout_horizon=args.rollout_horizon,
             progress=not args.quiet,
@@ -531,6 +532,12 @@ def _add_evaluate(sub) -> None:
     )
     p.add_argument("--demo-tolerance", type=float, default=None, help="kappa of that discount (ours; default 1)")
     p.add_argument("--demo-mode", default=None, choices=("subtract", "scale"), help="how that discount applies (ours)")
+    p.add_argument(
+        "--demo-modality",
+        default=None,
+        choices=("images", "pose"),
+        help="what that discount compares with the demos' frames (ours; pose: the lap joint's B pose)",
+    )
     p.add_argument(
         "--rollouts",
         type=int,

@@ -19,6 +19,7 @@ novelty: null            # reward=dense: the novelty measure (ours): null/recon 
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)
 demo_weight: null        # reward=dense: v of the near-goal demo discount - v * clip(p,0,1) * demo novelty (ours); null/0: off
 demo_mode: null          # reward=dense: how that discount applies (ours): null/subtract | scale (Eq. (1) x exp(-v * demo novelty))
+demo_modality: null      # reward=dense: what that discount compares with the demos' frames (ours): null/images | pose (the lap joint's B pose)
 progress_mode: null      # reward=dense: null/progress (the paper's: p of s_t+1, Eq. (1)) | delta (p_t+1 - p_t, potential-based shaping)
 reward_scale: null       # reward=dense: multiplies the learned reward; null: 1
 success_bonus: null      # any reward: + b on every transition into a successful state (ours; the sparse signal added); null/0: off

@@ -165,6 +165,7 @@ def learned_reward_options(cfg: DictConfig) -> dict:
         demo_weight=cfg.get("demo_weight"),
         demo_tolerance=cfg.get("demo_tolerance"),
         demo_mode=cfg.get("demo_mode"),
+        demo_modality=cfg.get("demo_modality"),
         precision=cfg.get("reward_precision"),
         progress_mode=cfg.get("progress_mode"),
         reward_scale=cfg.get("reward_scale"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -10,10 +12,14 @@ from torchrl.envs import TransformedEnv
 from tvr_rl.demos import load_demos
 from tvr_rl.envs import make_env
 from tvr_rl.rewards import ProgressRewardTransform, progress
-from tvr_rl.rewards.demo_distance import DemoDistance, demo_anchors, demo_frames, frames_from_anchors
+from tvr_rl.rewards.demo_distance import DemoDistance, PoseDistance, demo_anchors, demo_frames, frames_from_anchors
 from tvr_rl.sampling import load_pairs
 from tvr_rl.training import load_checkpoint, load_model
 from tvr_rl.training.checkpoint import save_checkpoint
+
+ROUND_OFF = 1e-3
+"""The demo distance is cdist's matrix-product form: its round-off depends on the CPU's kernels and the batch size
+(one image per env step against four at once here), up to ~5e-4 in the reward on an AMD EPYC (AVX2)."""
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +37,7 @@ def demo_checkpoint(smoke_checkpoint, lap_joint_demos, lap_joint_pairs):
 def checkpoint_without_demo_anchors(smoke_checkpoint, tmp_path_factory):
     """A checkpoint from before the demo-distance novelty (its anchors lack the frames and demo_ref)."""
     ckpt = load_checkpoint(smoke_checkpoint)
-    for key in ("demo_pixels", "demo_depth", "demo_ref"):
+    for key in ("demo_pixels", "demo_depth", "demo_ref", "demo_pose", "demo_pose_ref"):
         ckpt["anchors"].pop(key)
     path = tmp_path_factory.mktemp("old_model") / "checkpoint.pt"
     save_checkpoint(path, ckpt)
@@ -45,7 +51,7 @@ def test_the_distance_is_zero_on_demo_frames_and_grows_off_them(smoke_checkpoint
     assert frames["pixels"].shape[0] == demo.shape[0] + 1  # s_0 and every s_{t+1}
     distance = DemoDistance(model.static_encoder, frames)
     on = distance(pixels=demo["next", "pixels"], depth=demo["next", "depth"])
-    assert on.shape == demo.shape and torch.equal(on, torch.zeros_like(on))
+    assert on.shape == demo.shape and on.abs().max() < 1e-6  # 0 up to round-off (cdist's kernel is the CPU's)
     shifted = torch.roll(demo["next", "pixels"][-1], shifts=3, dims=1)  # the seated image moved by 3 pixels
     off = distance(pixels=shifted, depth=demo["next", "depth"][-1])
     assert off.shape == () and off > 1e-4
@@ -67,7 +73,7 @@ def test_anchors_and_the_reward_they_give(demo_checkpoint, lap_joint_pairs):
         h = model.embed(pixels=nxt["pixels"], depth=nxt["depth"])
     e = DemoDistance(model.static_encoder, frames_from_anchors(anchors))(pixels=nxt["pixels"], depth=nxt["depth"])
     expected = progress(h, anchors["h_0"], anchors["h_g"]) - torch.log(e / anchors["demo_ref"]).clamp_min(0)
-    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=ROUND_OFF, rtol=ROUND_OFF)
 
 
 def test_a_checkpoint_without_demo_anchors_is_explained(checkpoint_without_demo_anchors):
@@ -98,7 +104,7 @@ def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
         - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
         - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_ref"]).clamp_min(0)
     )
-    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=ROUND_OFF, rtol=ROUND_OFF)
     # at p <= 0 the discount is silent, at p = 1 it is the full demo novelty
     err, ref = torch.tensor([4.0, 4.0]), torch.tensor(1.0)
     h_0, h_g = torch.zeros(2), torch.tensor([1.0, 0.0])
@@ -149,3 +155,45 @@ def test_the_scaled_demo_discount_multiplies_eq1(demo_checkpoint):
     assert reward.demo_mode == "scale"
     with pytest.raises(ValueError, match="demo_mode must be one of.*got 'times'"):
         ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="times")
+
+
+def test_the_pose_demo_discount_sees_a_twist_the_images_do_not(demo_checkpoint, checkpoint_without_demo_anchors):
+    """demo_modality="pose" (ours): the near-goal demo discount on B's pose, on a rollout and on a twisted goal pose."""
+    anchors = load_checkpoint(demo_checkpoint)["anchors"]
+    poses = anchors["demo_pose"]
+    assert poses.shape == (anchors["demo_pixels"].shape[0], 6) and anchors["demo_pose_ref"] > 0
+    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_modality="pose")
+    assert "pose" in reward.in_keys and isinstance(reward.embedding.module.distance, PoseDistance)
+    env = TransformedEnv(make_env("lap_joint", image_size=64), reward)
+    env.set_seed(2)
+    nxt = env.rollout(4)["next"]
+    model, _ = load_model(demo_checkpoint)
+    with torch.no_grad():
+        h, recon = model.embed_with_recon_error(pixels=nxt["pixels"], depth=nxt["depth"])
+    units = torch.tensor([1e3] * 3 + [180 / math.pi] * 3)  # 1 mm and 1 degree are one unit
+    e = (nxt["pose"][:, None] * units - poses[None] * units).pow(2).sum(-1).min(1).values / 6
+    eq1 = progress(h, anchors["h_0"], anchors["h_g"])
+    expected = (
+        eq1
+        - 2.0 * torch.log(recon / anchors["recon_ref"]).clamp_min(0)
+        - 2.0 * eq1.clamp(0, 1) * torch.log(e / anchors["demo_pose_ref"]).clamp_min(0)
+    )
+    torch.testing.assert_close(nxt["reward"].squeeze(-1), expected, atol=ROUND_OFF, rtol=ROUND_OFF)
+    # the goal frame, its pose as in the demos and twisted by 10 degrees: the same images, the twist costs
+    goal = TensorDict(
+        {
+            "pixels": anchors["demo_pixels"][-1:].expand(2, -1, -1, -1),
+            "depth": anchors["demo_depth"][-1:].expand(2, -1, -1, -1),
+            "pose": torch.stack([poses[-1], poses[-1] + torch.tensor([0, 0, 0, 0, math.radians(10), 0])]),
+        },
+        [2],
+    )
+    by_images = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0).progress_of(goal)
+    by_pose = reward.progress_of(goal)
+    torch.testing.assert_close(by_images[0], by_images[1])  # the images' discount cannot see it
+    torch.testing.assert_close(by_pose[0], by_images[0])  # on the demos' own pose: no discount
+    assert by_pose[1] < by_pose[0] - 0.1
+    with pytest.raises(ValueError, match=r"no anchors\['demo_pose'\].*retrain"):
+        ProgressRewardTransform.from_checkpoint(checkpoint_without_demo_anchors, demo_weight=2, demo_modality="pose")
+    with pytest.raises(ValueError, match="demo_modality must be one of.*got 'force'"):
+        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_modality="force")

@@ -126,20 +126,28 @@ def test_the_near_goal_demo_discount_is_the_transforms(smoke_checkpoint, lap_joi
     from tvr_rl.training import load_model
 
     model, anchors = load_model(smoke_checkpoint)
-    options = dict(novelty_weight=2.0, demo_weight=2.0, demo_tolerance=0.5)
-    transform = ProgressRewardTransform.from_checkpoint(smoke_checkpoint, **options)
-    for policy in ("expert", "failing"):
-        demo = load_demos(lap_joint_demos[policy])[0]
-        p = progress_along_demo(model, anchors, demo, **options)
-        obs = demo_observations(demo, model.static_keys)
-        expected = transform.progress_of(TensorDict(obs, batch_size=[p.shape[0]]))[:, 0]
-        torch.testing.assert_close(p, expected, atol=1e-4, rtol=1e-4)
-        plain = progress_along_demo(model, anchors, demo, novelty_weight=2.0)
-        if policy == "expert":  # the training demo: its frames are the demo frames, the discount is 0
-            torch.testing.assert_close(p, plain, atol=1e-5, rtol=0)
-        else:
-            assert (p <= plain + 1e-6).all() and (p < plain - 1e-3).any()
+    for modality in ("images", "pose"):  # pose: the demo distance on B's pose (ours)
+        options = dict(novelty_weight=2.0, demo_weight=2.0, demo_tolerance=0.5, demo_modality=modality)
+        transform = ProgressRewardTransform.from_checkpoint(smoke_checkpoint, **options)
+        for policy in ("expert", "failing"):
+            demo = load_demos(lap_joint_demos[policy])[0]
+            p = progress_along_demo(model, anchors, demo, **options)
+            obs = demo_observations(demo, [*model.static_keys, "pose"])
+            expected = transform.progress_of(TensorDict(obs, batch_size=[p.shape[0]]))[:, 0]
+            torch.testing.assert_close(p, expected, atol=1e-3, rtol=1e-3)  # cdist's round-off is the CPU's
+            plain = progress_along_demo(model, anchors, demo, novelty_weight=2.0)
+            if policy == "expert":  # the training demo: its frames are the demo frames, the discount is 0
+                torch.testing.assert_close(p, plain, atol=1e-5, rtol=0)
+            else:
+                assert (p <= plain + 1e-6).all() and (p < plain - 1e-3).any()
     metrics = evaluate(
-        smoke_checkpoint, lap_joint_demos["expert"], tmp_path / "r", progress=False, demo_weight=2.0, demo_tolerance=0.5
+        smoke_checkpoint,
+        lap_joint_demos["expert"],
+        tmp_path / "r",
+        progress=False,
+        demo_weight=2.0,
+        demo_tolerance=0.5,
+        demo_modality="pose",
     )
     assert metrics["demo_weight"] == 2.0 and metrics["demo_tolerance"] == 0.5 and metrics["demo_mode"] == "subtract"
+    assert metrics["demo_modality"] == "pose"

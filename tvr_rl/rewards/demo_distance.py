@@ -12,10 +12,17 @@ path and grows with every millimetre and degree off it. :func:`tvr_rl.rewards.pr
 
 The frames live in the checkpoint (``anchors["demo_pixels"]`` / ``["demo_depth"]``, every observation of every
 training demo, in the env's layout) with ``anchors["demo_ref"]``: :func:`demo_anchors` computes them.
+
+``demo_modality="pose"`` (ours) measures the same nearest-frame distance on the pose instead of the images
+(:class:`PoseDistance`; the lap joint's ``pose``, B's position and rotation vector, what the robot holding B knows):
+a twist of B about its long axis raises its edge 2-3 mm, under half a pixel at 64 px, so no image distance sees it,
+while its pose is 3-6 degrees off every demo frame. Checkpoints of demos that carry ``pose`` hold
+``anchors["demo_pose"]`` (every demo frame's pose) and ``["demo_pose_ref"]``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -23,6 +30,14 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 
 from tvr_rl.models.encoders import CHANNELS, preprocess_static
+
+DEMO_MODALITIES = ("images", "pose")
+"""What the near-goal demo discount compares with the demos' frames (ours): ``images`` (the default), the normalised
+images (:class:`DemoDistance`); ``pose``, the pose (:class:`PoseDistance`; lap joint)."""
+POSE_UNITS = (1e-3, math.radians(1.0))
+"""The pose distance's units: 1 mm of position counts as much as 1 degree of rotation (fixed before any SAC run,
+from the probe of ``docs/results/reward_quality.md``: the twists that stall runs are 3-8 degrees, the TVFS
+branches' poses are within 1.5 degrees and 6 mm of a demo frame at their 95th percentile)."""
 
 DEMO_REF_QUANTILE = 0.9
 """Quantile of the TVFS pairs' demo distance that ``e_ref`` is (chosen on the tune block of the off-demo rollouts
@@ -77,6 +92,34 @@ class DemoDistance(torch.nn.Module):
         return (torch.cat(out) if out else x.new_zeros(0)).reshape(batch_shape)
 
 
+class PoseDistance(torch.nn.Module):
+    """``e(s)``: the squared distance of ``s``'s pose (``[..., 6]``: position, rotation vector) to the nearest demo
+    frame's pose, in :data:`POSE_UNITS` (1 mm and 1 degree are one unit each), over its 6 coordinates.
+
+    Args:
+        poses: ``[N, 6]`` every demo frame's pose (``anchors["demo_pose"]``).
+
+    Called like :class:`DemoDistance` (``distance(**static)``); it reads ``pose`` only.
+    """
+
+    keys = ("pose",)
+
+    def __init__(self, poses: torch.Tensor):
+        super().__init__()
+        poses = torch.as_tensor(poses, dtype=torch.float32)
+        if poses.ndim != 2 or poses.shape[-1] != 6 or poses.shape[0] < 1:
+            raise ValueError(f"demo poses must be [N, 6] (position, rotation vector), got {tuple(poses.shape)}")
+        self.register_buffer("scale", torch.tensor([1 / POSE_UNITS[0]] * 3 + [1 / POSE_UNITS[1]] * 3))
+        self.register_buffer("frames", poses * self.scale)
+
+    @torch.no_grad()
+    def forward(self, pose: torch.Tensor | None = None, **_: torch.Tensor) -> torch.Tensor:
+        if pose is None:
+            raise ValueError("the pose demo distance needs the env's 'pose' observation (the lap joint's)")
+        x = pose.reshape(-1, 6).float() * self.scale
+        return (torch.cdist(x, self.frames).pow(2).min(1).values / 6).reshape(pose.shape[:-1])
+
+
 class _EmbedAndDemoError(torch.nn.Module):
     def __init__(self, model: torch.nn.Module, distance: DemoDistance, with_recon: bool = False):
         super().__init__()
@@ -86,9 +129,10 @@ class _EmbedAndDemoError(torch.nn.Module):
         self, pixels: torch.Tensor | None = None, depth: torch.Tensor | None = None, pose: torch.Tensor | None = None
     ):
         static = {k: v for k, v in (("pixels", pixels), ("depth", depth), ("pose", pose)) if v is not None}
+        model_in = {k: v for k, v in static.items() if k in self.model.static_keys}  # pose may be the distance's only
         if self.with_recon:
-            return (*self.model.embed_with_recon_error(**static), self.distance(**static))
-        return self.model.embed(**static), self.distance(**static)
+            return (*self.model.embed_with_recon_error(**model_in), self.distance(**static))
+        return self.model.embed(**model_in), self.distance(**static)
 
 
 def make_demo_novelty_module(
@@ -97,16 +141,20 @@ def make_demo_novelty_module(
     out_keys: tuple[str, ...] | None = None,
     *,
     with_recon: bool = False,
+    poses: torch.Tensor | None = None,
 ) -> TensorDictModule:
     """:math:`h_\\phi` and the demo distance as a ``TensorDictModule``: reads the model's static keys, writes
     ``out_keys`` (``("embedding", "demo_error")``: ``[..., Z]`` and ``[...]``; no decoder, cheaper than the
     reconstruction-error novelty). ``with_recon=True`` also writes the reconstruction error
     (``("embedding", "recon_error", "demo_error")``), for the reconstruction novelty with the near-goal demo
-    discount."""
+    discount. With ``poses`` (``[N, 6]``, ``anchors["demo_pose"]``) the demo distance is :class:`PoseDistance`
+    (``demo_modality="pose"``, ours) and the module also reads ``pose``."""
     if out_keys is None:
         out_keys = ("embedding", "recon_error", "demo_error") if with_recon else ("embedding", "demo_error")
-    module = _EmbedAndDemoError(model, DemoDistance(model.static_encoder, frames), with_recon)
-    return TensorDictModule(module, in_keys={key: key for key in model.static_keys}, out_keys=list(out_keys))
+    distance = DemoDistance(model.static_encoder, frames) if poses is None else PoseDistance(poses)
+    module = _EmbedAndDemoError(model, distance, with_recon)
+    keys = list(model.static_keys) + (["pose"] if poses is not None and "pose" not in model.static_keys else [])
+    return TensorDictModule(module, in_keys={key: key for key in keys}, out_keys=list(out_keys))
 
 
 @torch.no_grad()
@@ -130,6 +178,10 @@ def demo_anchors(
     errors = distance(**{key: nxt.get(key) for key in model.image_keys})
     out = {f"demo_{key}": value for key, value in frames.items()}
     out["demo_ref"] = torch.quantile(errors.double(), quantile).float()
+    if all("pose" in demo.keys() for demo in demos) and "pose" in nxt.keys():  # the pose demo distance (ours)
+        poses = demo_frames(demos, ["pose"])["pose"].float()
+        out["demo_pose"] = poses
+        out["demo_pose_ref"] = torch.quantile(PoseDistance(poses)(pose=nxt.get("pose")).double(), quantile).float()
     return out
 
 
@@ -154,17 +206,48 @@ def novelty_embedder(model: torch.nn.Module, anchors: dict[str, torch.Tensor], n
     return (lambda **static: (model.embed(**static), distance(**static))), anchors.get("demo_ref")
 
 
-def demo_discount(model: torch.nn.Module, anchors: dict[str, torch.Tensor], demo_weight: float, demo_tolerance: float):
+def check_demo_modality(demo_modality: str | None) -> str:
+    """``demo_modality`` of the near-goal demo discount; ``None`` is ``"images"``. One-line error otherwise."""
+    demo_modality = "images" if demo_modality is None else demo_modality
+    if demo_modality not in DEMO_MODALITIES:
+        raise ValueError(
+            f"demo_modality must be one of {list(DEMO_MODALITIES)} (what the near-goal demo discount compares with "
+            f"the demos' frames), got {demo_modality!r}"
+        )
+    return demo_modality
+
+
+def pose_anchors(anchors: dict[str, torch.Tensor], where) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(anchors["demo_pose"], anchors["demo_pose_ref"])``, or a one-line error naming the checkpoint."""
+    if "demo_pose" not in anchors or "demo_pose_ref" not in anchors:
+        raise ValueError(
+            f"{where} has no anchors['demo_pose'] / ['demo_pose_ref'], so demo_modality='pose' cannot be applied; "
+            "retrain it with `tvr-rl train` on demos that carry 'pose' (the lap joint's), or add them with "
+            "tvr_rl.rewards.demo_distance.demo_anchors"
+        )
+    return anchors["demo_pose"], anchors["demo_pose_ref"]
+
+
+def demo_discount(
+    model: torch.nn.Module,
+    anchors: dict[str, torch.Tensor],
+    demo_weight: float,
+    demo_tolerance: float,
+    demo_modality: str = "images",
+):
     """``(distance, demo_ref)`` of the near-goal demo discount (``demo_weight`` v > 0; ours): a :class:`DemoDistance`
     over the checkpoint's demo frames and ``kappa * anchors["demo_ref"]`` (kappa: ``demo_tolerance``), on the model's
     device; ``(None, None)`` when ``demo_weight`` is 0. A checkpoint without the demo frames is refused."""
     if not demo_weight:
         return None, None
+    device = next(model.parameters()).device
+    if check_demo_modality(demo_modality) == "pose":
+        poses, ref = pose_anchors(anchors, "the checkpoint")
+        return PoseDistance(poses).to(device), ref.to(device) * demo_tolerance
     frames = frames_from_anchors(anchors)
     if "demo_ref" not in anchors or not frames:
         raise ValueError(
             f"demo_weight={demo_weight} needs the demo frames and anchors['demo_ref'] in the checkpoint; retrain it "
             "with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)"
         )
-    device = next(model.parameters()).device
     return DemoDistance(model.static_encoder, frames).to(device), anchors["demo_ref"].to(device) * demo_tolerance

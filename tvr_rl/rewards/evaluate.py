@@ -31,7 +31,7 @@ from tensordict import TensorDictBase
 
 from tvr_rl.io import atomic_write
 from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.demo_distance import demo_discount
+from tvr_rl.rewards.demo_distance import check_demo_modality, demo_discount
 from tvr_rl.rewards.metrics import (
     auroc,
     correlation_with_ground_truth,
@@ -80,6 +80,7 @@ class _LearnedReward:
     demo_weight: float = 0.0  # v of the near-goal demo discount (ours; 0: off)
     demo_tolerance: float = 1.0  # kappa of it
     demo_mode: str = "subtract"
+    demo_modality: str = "images"  # what it compares with the demos' frames (ours)
 
     def options(self) -> dict[str, Any]:
         """The keyword options of :func:`progress_along_demo` / ``offdemo.score_rollouts`` for this reward."""
@@ -90,6 +91,7 @@ class _LearnedReward:
             demo_weight=self.demo_weight,
             demo_tolerance=self.demo_tolerance,
             demo_mode=self.demo_mode,
+            demo_modality=self.demo_modality,
         )
 
 
@@ -286,6 +288,7 @@ def evaluate(
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
+    demo_modality: str | None = None,
     rollouts: int | None = None,
     rollout_horizon: int | None = None,
     progress: bool = True,
@@ -313,6 +316,8 @@ def evaluate(
         demo_weight, demo_tolerance, demo_mode: the near-goal demo discount (ours; v, kappa, ``"subtract"`` or
             ``"scale"``; :func:`tvr_rl.rewards.progress.progress`), as ``ProgressRewardTransform.from_checkpoint``
             and the SAC recipe take them; ``None``: off, kappa 1, ``"subtract"``.
+        demo_modality: what that discount compares with the demos' frames: ``"images"`` (``None``) or ``"pose"``
+            (ours; the checkpoint's ``anchors["demo_pose"]`` and the trajectories' ``pose``).
         rollouts: also roll out each off-demo policy this many times from the task's reset distribution
             (:mod:`tvr_rl.rewards.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
             ``reward_landscape.png``; ``None`` skips them.
@@ -341,7 +346,7 @@ def evaluate(
     from tvr_rl.training.checkpoint import checkpoint_task
 
     ckpt_path, ckpt, reward = _load_reward(
-        model, device, distance, novelty_weight, novelty, demo_weight, demo_tolerance, demo_mode
+        model, device, distance, novelty_weight, novelty, demo_weight, demo_tolerance, demo_mode, demo_modality
     )
 
     # ---- the trajectories, checked against the model before anything is computed or written
@@ -379,6 +384,7 @@ def _load_reward(
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
+    demo_modality: str | None = None,
 ):
     """The checkpoint at ``model`` and the reward it defines: ``(checkpoint path, checkpoint, _LearnedReward)``;
     ``novelty_weight=None`` resolved for this checkpoint (:func:`~tvr_rl.rewards.progress.resolve_novelty_weight`)."""
@@ -405,8 +411,10 @@ def _load_reward(
         demo_weight=demo_weight,
         demo_tolerance=check_demo_tolerance(demo_tolerance),
         demo_mode=check_demo_mode(demo_mode),
+        demo_modality=check_demo_modality(demo_modality),
     )
-    demo_discount(net, anchors, reward.demo_weight, reward.demo_tolerance)  # refuses a checkpoint without demo frames
+    # refuses a checkpoint without the demo frames (or poses) the discount compares with
+    demo_discount(net, anchors, reward.demo_weight, reward.demo_tolerance, reward.demo_modality)
     return ckpt_path, ckpt, reward
 
 
@@ -433,6 +441,7 @@ def _what_was_evaluated(reward: _LearnedReward, ckpt_path, ckpt, demos, failures
         "demo_weight": reward.demo_weight,
         "demo_tolerance": reward.demo_tolerance,
         "demo_mode": reward.demo_mode,
+        "demo_modality": reward.demo_modality,
         "demos": str(demos),
         "failures": None if failures is None else str(failures),
         "figures": figures,

@@ -183,6 +183,7 @@ def progress_along_demo(
     demo_weight: float = 0.0,
     demo_tolerance: float = 1.0,
     demo_mode: str = "subtract",
+    demo_modality: str = "images",
 ) -> torch.Tensor:
     """Learned progress p (Eq. (1)) of every observation of a demo: ``[T + 1]`` on the CPU.
 
@@ -198,11 +199,13 @@ def progress_along_demo(
         novelty: the novelty measure, ``"recon"`` or ``"demo"`` (:func:`tvr_rl.rewards.demo_distance.novelty_embedder`).
         demo_weight, demo_tolerance, demo_mode: the near-goal demo discount (ours; v, kappa and its form,
             :func:`tvr_rl.rewards.progress.progress`); ``demo_weight=0``: off.
+        demo_modality: what that discount compares with the demos' frames: ``"images"`` or ``"pose"`` (ours; the
+            demo's ``pose`` is read then).
     """
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     device = next(model.parameters()).device
-    frames = demo_observations(demo, model.static_keys)
+    frames = demo_observations(demo, demo_input_keys(model, demo_weight, demo_modality))
     chunks = [{k: v.to(device) for k, v in chunk.items()} for chunk in frames.split(batch_size)]
     p, _, _ = score_frames(
         model,
@@ -214,8 +217,17 @@ def progress_along_demo(
         demo_weight=demo_weight,
         demo_tolerance=demo_tolerance,
         demo_mode=demo_mode,
+        demo_modality=demo_modality,
     )
     return p.cpu()
+
+
+def demo_input_keys(model: torch.nn.Module, demo_weight: float, demo_modality: str) -> list[str]:
+    """The observation keys a reward reads: the model's static keys, and ``pose`` for the pose demo distance."""
+    keys = list(model.static_keys)
+    if demo_weight and demo_modality == "pose" and "pose" not in keys:
+        keys.append("pose")
+    return keys
 
 
 @torch.no_grad()
@@ -230,6 +242,7 @@ def score_frames(
     demo_weight: float = 0.0,
     demo_tolerance: float = 1.0,
     demo_mode: str = "subtract",
+    demo_modality: str = "images",
     with_error: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """``(p, h, e)`` of static observations given in ``chunks`` (the model's inputs, on its device), the model in
@@ -241,11 +254,11 @@ def score_frames(
     h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
     need_error = bool(novelty_weight) or with_error
     embed, ref = novelty_embedder(model, anchors, novelty) if need_error else (model.embed, None)
-    demo_distance, demo_ref = demo_discount(model, anchors, demo_weight, demo_tolerance)
+    demo_distance, demo_ref = demo_discount(model, anchors, demo_weight, demo_tolerance, demo_modality)
     was_training = model.training
     model.eval()
     try:
-        out = [embed(**chunk) for chunk in chunks]
+        out = [embed(**{k: v for k, v in chunk.items() if k in model.static_keys}) for chunk in chunks]
         demo_error = torch.cat([demo_distance(**chunk) for chunk in chunks]) if demo_distance is not None else None
     finally:
         model.train(was_training)

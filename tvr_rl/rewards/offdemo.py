@@ -41,7 +41,7 @@ import torch
 from tensordict import TensorDict
 
 from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.metrics import score_frames, spearman
+from tvr_rl.rewards.metrics import demo_input_keys, score_frames, spearman
 from tvr_rl.rewards.progress import latent_distance, progress
 
 OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back", "drift")
@@ -214,6 +214,7 @@ def score_rollouts(
     demo_weight: float = 0.0,
     demo_tolerance: float = 1.0,
     demo_mode: str = "subtract",
+    demo_modality: str = "images",
 ) -> dict[str, np.ndarray]:
     """Every visited state of ``rollouts`` scored: one flat array per column, ``[sum of T_i + 1]``.
 
@@ -243,10 +244,11 @@ def score_rollouts(
         "recon_error",
     )
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
+    keys = demo_input_keys(model, demo_weight, demo_modality)
     for index, ro in enumerate(rollouts):
         n = len(ro.obs["progress_gt"])
         chunks = [
-            {k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in model.static_keys}
+            {k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in keys}
             for i in range(0, n, batch_size)
         ]
         p, h, err = score_frames(
@@ -259,6 +261,7 @@ def score_rollouts(
             demo_weight=demo_weight,
             demo_tolerance=demo_tolerance,
             demo_mode=demo_mode,
+            demo_modality=demo_modality,
             with_error=True,
         )
         dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)

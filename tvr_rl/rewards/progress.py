@@ -34,7 +34,7 @@ DEMO_MODES = ("subtract", "scale")
 approaching; it gains less than the aligned one)."""
 DEFAULT_DEMO_TOLERANCE = 1.0
 """kappa of the near-goal demo discount for ``demo_tolerance=None``: the demo distance is free up to
-``kappa * anchors["demo_ref"]`` (the 95th percentile of the training pairs' distance to the nearest demo frame)."""
+``kappa * anchors["demo_ref"]`` (the 90th percentile, DEMO_REF_QUANTILE, of the training pairs' distance to the nearest demo frame)."""
 
 
 def check_demo_tolerance(demo_tolerance: float | None) -> float:

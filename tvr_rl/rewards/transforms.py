@@ -258,6 +258,9 @@ class ProgressRewardTransform(_ProgressReward):
     ``demo`` is the image distance to the nearest demo frame, :mod:`tvr_rl.rewards.demo_distance`) and takes
     ``novelty_weight=DEFAULT_NOVELTY_WEIGHT`` (2) for checkpoints that carry
     ``recon_ref``: off the demos' path Eq. (1) alone ranks states the wrong way (docs/results/reward_quality.md).
+    ``from_checkpoint(path, demo_weight=v, demo_modality="pose")`` makes the near-goal demo discount compare the
+    env's ``pose`` with the demo frames' poses instead of the images (ours; :class:`tvr_rl.rewards.demo_distance.
+    PoseDistance`; the module then reads ``pose`` too).
 
     Every observation also carries ``"progress"`` ``[1]``, p of that state. The encoder runs in eval
     mode under ``no_grad``; outside a ``ParallelEnv`` it encodes the whole batch in one forward pass.
@@ -369,7 +372,12 @@ class ProgressRewardTransform(_ProgressReward):
     def from_checkpoint(cls, path: str | os.PathLike, device=None, **options) -> ProgressRewardTransform:
         """Build the transform from a ``tvr-rl train`` checkpoint (file or directory)."""
         from tvr_rl.models import make_embedding_module, make_novelty_module
-        from tvr_rl.rewards.demo_distance import frames_from_anchors, make_demo_novelty_module
+        from tvr_rl.rewards.demo_distance import (
+            check_demo_modality,
+            frames_from_anchors,
+            make_demo_novelty_module,
+            pose_anchors,
+        )
         from tvr_rl.training import load_checkpoint, load_model
         from tvr_rl.training.checkpoint import checkpoint_task
 
@@ -379,7 +387,11 @@ class ProgressRewardTransform(_ProgressReward):
         weight = resolve_novelty_weight(options.pop("novelty_weight", None), anchors, path, novelty)
         demo_weight = check_demo_weight(options.pop("demo_weight", None))
         demo_tolerance = check_demo_tolerance(options.pop("demo_tolerance", None))
-        if demo_weight > 0 and "demo_ref" not in anchors:
+        demo_modality = check_demo_modality(options.pop("demo_modality", None))
+        poses, demo_ref = None, anchors.get("demo_ref")
+        if demo_weight > 0 and demo_modality == "pose":  # the pose demo distance (ours)
+            poses, demo_ref = pose_anchors(anchors, path)
+        if demo_weight > 0 and demo_ref is None:
             raise ValueError(
                 f"{path} has no anchors['demo_ref'], so demo_weight={demo_weight} cannot be applied; "
                 "retrain it with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)"
@@ -387,7 +399,7 @@ class ProgressRewardTransform(_ProgressReward):
         if demo_weight > 0:
             # beside the recon novelty; with novelty="demo" the constructor refuses the pair (one demo error)
             module = make_demo_novelty_module(
-                model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon"
+                model, frames_from_anchors(anchors), with_recon=weight > 0 and novelty == "recon", poses=poses
             )
         elif weight == 0:
             module = make_embedding_module(model)
@@ -403,7 +415,7 @@ class ProgressRewardTransform(_ProgressReward):
             novelty_weight=weight,
             recon_ref=anchors.get(NOVELTY_REF_KEY[novelty]),
             demo_weight=demo_weight,
-            demo_ref=anchors["demo_ref"] * demo_tolerance if "demo_ref" in anchors else None,
+            demo_ref=demo_ref * demo_tolerance if demo_ref is not None else None,
             **options,
         )
         return transform if device is None else transform.to(device)

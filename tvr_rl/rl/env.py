@@ -100,6 +100,7 @@ def dense_reward_options(
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
+    demo_modality: str | None = None,
     precision: str | None = None,
     progress_mode: str | None = None,
     reward_scale: float | None = None,
@@ -113,6 +114,7 @@ def dense_reward_options(
         "demo_weight": demo_weight,
         "demo_tolerance": demo_tolerance,
         "demo_mode": demo_mode,
+        "demo_modality": demo_modality,
         "precision": precision or "float32",
         "mode": progress_mode or "progress",
         "scale": 1.0 if reward_scale is None else reward_scale,
@@ -120,7 +122,7 @@ def dense_reward_options(
     }
 
 
-VIEW_KEYS = ("model", "novelty_weight", "novelty", "demo_weight", "demo_tolerance", "demo_mode")
+VIEW_KEYS = ("model", "novelty_weight", "novelty", "demo_weight", "demo_tolerance", "demo_mode", "demo_modality")
 """What a ``reward_views`` entry may say: its checkpoint and its own options (as :func:`make_environment` names
 them; the precision, mode and scale are the reward's, shared)."""
 
@@ -176,7 +178,7 @@ def reward_view_members(task: str, reward_model: str | os.PathLike | None, rewar
             (
                 path,
                 camera,
-                {k: options[k] for k in ("novelty_weight", "novelty", "demo_weight", "demo_tolerance", "demo_mode")},
+                {k: options[k] for k in VIEW_KEYS[1:]},
             )
         )
     return out
@@ -241,6 +243,7 @@ def make_environment(
     demo_weight: float | None = None,
     demo_tolerance: float | None = None,
     demo_mode: str | None = None,
+    demo_modality: str | None = None,
     precision: str | None = None,
     progress_mode: str | None = None,
     reward_scale: float | None = None,
@@ -270,6 +273,8 @@ def make_environment(
         demo_tolerance: ``dense`` only: kappa of that discount (ours; ``None``: 1): the demo distance is free up
             to ``kappa * anchors["demo_ref"]``.
         demo_mode: ``dense`` only: how that discount applies, ``"subtract"`` (``None``) or ``"scale"`` (ours).
+        demo_modality: ``dense`` only: what that discount compares with the demos' frames, ``"images"`` (``None``)
+            or ``"pose"`` (ours; the lap joint's B pose, :class:`tvr_rl.rewards.demo_distance.PoseDistance`).
         precision: ``dense`` only: ``"float32"`` (``None``) or ``"bfloat16"`` (ours, for speed: the reward model under
             ``torch.autocast``; :data:`tvr_rl.rewards.progress.PRECISIONS`).
         progress_mode: ``dense`` only: ``"progress"`` (``None``: the reward is p of s_{t+1}, Eq. (1)) or ``"delta"``
@@ -335,6 +340,7 @@ def make_environment(
             demo_weight=demo_weight,
             demo_tolerance=demo_tolerance,
             demo_mode=demo_mode,
+            demo_modality=demo_modality,
             precision=precision,
             progress_mode=progress_mode,
             reward_scale=reward_scale,

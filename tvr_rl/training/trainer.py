@@ -161,7 +161,8 @@ def batch_indices(seed: int, step: int, n: int, batch_size: int) -> torch.Tensor
 
 def load_training_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tuple[TensorDictBase, dict[str, Any]]:
     """The TVFS dataset in ``data_dir`` (:func:`tvr_rl.sampling.load_pairs`, a memmap: nothing is read yet),
-    checked, narrowed to what a model reading ``keys`` trains on, and its ``meta.json``: ``(pairs, meta)``.
+    checked, narrowed to what a model reading ``keys`` trains on (and ``("next", "pose")`` where the data has it, for
+    the pose demo distance's ``demo_pose_ref``), and its ``meta.json``: ``(pairs, meta)``.
 
     The dataset is first checked against the checksum its ``meta.json`` records.
 
@@ -180,6 +181,8 @@ def load_training_pairs(data_dir: str | os.PathLike, keys: Sequence[str]) -> tup
         raise KeyError(
             f"{Path(data_dir) / 'pairs'} lacks {missing} (has {sorted(map(str, have))}); pick modalities the data holds"
         )
+    if ("next", "pose") in have and ("next", "pose") not in need:  # not trained on: the pose demo distance's reference
+        need.append(("next", "pose"))
     return pairs.select(*need), meta
 
 
