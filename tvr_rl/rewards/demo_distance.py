@@ -223,7 +223,7 @@ def pose_anchors(anchors: dict[str, torch.Tensor], where) -> tuple[torch.Tensor,
         raise ValueError(
             f"{where} has no anchors['demo_pose'] / ['demo_pose_ref'], so demo_modality='pose' cannot be applied; "
             "retrain it with `tvr-rl train` on demos that carry 'pose' (the lap joint's), or add them with "
-            "tvr_rl.rewards.demo_distance.demo_anchors"
+            "`python tools/add_demo_anchors.py`"
         )
     return anchors["demo_pose"], anchors["demo_pose_ref"]
 
