@@ -128,10 +128,9 @@ def test_every_option_has_help_and_every_help_prints():
         if not action.help or action.help == argparse.SUPPRESS
     ]
     assert not missing, f"options without help text: {missing}"
-    for name in commands:
-        result = _run_cli(name, "--help")
-        assert result.returncode == 0, result.stderr
-        assert "%%" not in result.stdout and "%(" not in result.stdout, result.stdout
+    for name, parser in commands.items():  # the text --help prints (one command's in a fresh process: below)
+        text = parser.format_help()
+        assert "%%" not in text and "%(" not in text and f"usage: tvr-rl {name}" in text, text
 
 
 def test_plot_help_says_95_percent():
@@ -139,7 +138,7 @@ def test_plot_help_says_95_percent():
     assert "95% bootstrap CIs" in " ".join(out.split()) and "%%" not in out
 
 
-def test_choices_come_from_the_registries():
+def test_choices_come_from_the_registries(capsys):
     from tvr_rl.analysis.stats import AGGREGATES
     from tvr_rl.envs import TASKS
     from tvr_rl.logging import LOGGERS
@@ -163,10 +162,11 @@ def test_choices_come_from_the_registries():
     assert choices("plot", "--aggregate") == list(AGGREGATES)
     assert choices("sample", "--kernel") == list(KERNELS)
     # the help lists them, and a bad value names them
-    assert ", ".join(PRESETS) in " ".join(_run_cli("train", "--help").stdout.split())
-    result = _run_cli("train", "--data", "d", "--demos", "d", "--out", "o", "--preset", "fast")
-    assert result.returncode == 2
-    assert f"invalid choice: 'fast' (choose from {', '.join(map(repr, PRESETS))})" in result.stderr
+    assert ", ".join(PRESETS) in " ".join(commands["train"].format_help().split())
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(["train", "--data", "d", "--demos", "d", "--out", "o", "--preset", "fast"])
+    assert exit_.value.code == 2
+    assert f"invalid choice: 'fast' (choose from {', '.join(map(repr, PRESETS))})" in capsys.readouterr().err
 
 
 def test_sample_piecewise_kernel_from_the_cli(tmp_path, lap_joint_demos, capsys):

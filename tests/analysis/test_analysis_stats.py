@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from tvr_rl.analysis import bootstrap_ci, iqm, probability_of_improvement, probability_of_improvement_ci
+from tvr_rl.analysis.stats import mean
 
 
 def test_iqm_known_values():
@@ -21,6 +22,15 @@ def test_bootstrap_is_seeded_and_brackets_the_statistic():
     assert a != bootstrap_ci(x, np.mean, n_boot=500, rng=4)
     assert a[0] <= x.mean() <= a[1] and x.min() <= a[0] and a[1] <= x.max()
     assert bootstrap_ci([0.4], np.mean) == (0.4, 0.4)
+
+
+@pytest.mark.parametrize("statistic", [iqm, mean])
+def test_bootstrap_of_all_resamples_at_once_is_the_one_by_one_bootstrap(statistic):
+    # iqm and mean take axis: every resample in one call; a statistic without axis is called per resample
+    x = np.random.default_rng(1).random(7).round(1)  # ties, as in success rates
+    one_by_one = bootstrap_ci(x, lambda row: statistic(row), n_boot=300, rng=5)
+    assert bootstrap_ci(x, statistic, n_boot=300, rng=5) == one_by_one
+    assert statistic(np.stack([x, x[::-1]]), axis=1).tolist() == [statistic(x)] * 2
 
 
 def test_probability_of_improvement():

@@ -77,19 +77,19 @@ def test_missing_experiment_is_a_clear_error(tmp_path):
 
 @pytest.mark.slow
 def test_real_runs(tmp_path):
-    for reward in ("distance", "sparse"):
-        for seed in (0, 1):
-            result = run_recipe(
-                "preset=smoke",
-                f"reward={reward}",
-                f"seed={seed}",
-                "collector.total_frames=200",
-                "eval.every=100",
-                "log_every=100",
-                f"runs_dir={tmp_path / 'runs'}",
-                cwd=tmp_path,
-            )
-            assert result.returncode == 0, result.stderr[-2000:]
+    # one multirun (Hydra's basic launcher: the four runs one after another in one process), as users sweep
+    result = run_recipe(
+        "-m",
+        "preset=smoke",
+        "reward=distance,sparse",
+        "seed=0,1",
+        "collector.total_frames=200",
+        "eval.every=100",
+        "log_every=100",
+        f"runs_dir={tmp_path / 'runs'}",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
     exp = tmp_path / "runs" / "smoke"
     assert len(load_curves(exp)) == 4
     result = plot_runs(exp, tmp_path / "report")

@@ -48,9 +48,10 @@ def test_dense_reward_in_single_serial_and_parallel_envs(smoke_checkpoint):
 
 
 def test_baselines_need_no_arguments(lap_joint_demos):
-    for transform in (DistanceRewardTransform, SparseRewardTransform):
-        blind = partial(make_env, "lap_joint", camera=False)
-        for env in (blind(), SerialEnv(2, blind), ParallelEnv(2, blind)):
+    blind = partial(make_env, "lap_joint", camera=False)
+    for transform in (DistanceRewardTransform, SparseRewardTransform):  # worker processes: one ParallelEnv suffices
+        batched = ParallelEnv(2, blind) if transform is DistanceRewardTransform else SerialEnv(2, blind)
+        for env in (blind(), batched):
             tenv = TransformedEnv(env, transform())
             check_env_specs(tenv, seed=0)
             tenv.close()

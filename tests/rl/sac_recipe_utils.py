@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
+from functools import cache
 from pathlib import Path
 
 RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "sac" / "sac.py"
@@ -26,6 +28,23 @@ def run_recipe(*overrides: str, cwd: Path, timeout: float = 120) -> subprocess.C
         text=True,
         timeout=timeout,
     )
+
+
+@cache
+def recipe_module():
+    """``recipes/sac/sac.py`` imported (not run): its config checks, called in this process."""
+    spec = importlib.util.spec_from_file_location("sac_recipe", RECIPE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def compose_config(*overrides: str):
+    """The recipe's config for ``overrides`` as Hydra composes it for the script (no run, no files)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(RECIPE.parent), version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
 
 
 def start_recipe(*overrides: str, cwd: Path) -> subprocess.Popen:

@@ -6,7 +6,8 @@ import json
 
 import pytest
 import yaml
-from sac_recipe_utils import read_rows, run_recipe
+from hydra.errors import ConfigCompositionException
+from sac_recipe_utils import compose_config, read_rows, recipe_module, run_recipe
 
 pytestmark = pytest.mark.slow
 
@@ -28,14 +29,16 @@ def _check_run(run_dir, total=400, every=200):
     assert latest["counters"]["env_steps"] == total
 
 
-@pytest.mark.parametrize("reward", ["distance", "sparse"])
-def test_smoke_baselines(tmp_path, reward):
-    result = run_recipe("preset=smoke", f"reward={reward}", f"runs_dir={tmp_path / 'runs'}", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr[-3000:]
-    run_dir = tmp_path / "runs" / "smoke" / "lap_joint" / reward / "seed_0"
+def _check_baseline_run(run_dir, reward):
     _check_run(run_dir)
     config = yaml.safe_load((run_dir / "config.yaml").read_text())
     assert config["preset"] == "smoke" and config["reward"] == reward and config["env"]["horizon"] == 50
+
+
+def test_smoke_sparse(tmp_path):
+    result = run_recipe("preset=smoke", "reward=sparse", f"runs_dir={tmp_path / 'runs'}", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    _check_baseline_run(tmp_path / "runs" / "smoke" / "lap_joint" / "sparse" / "seed_0", "sparse")
 
 
 def test_smoke_dense(tmp_path, smoke_checkpoint):
@@ -48,56 +51,52 @@ def test_smoke_dense(tmp_path, smoke_checkpoint):
 
 
 def test_unknown_key_fails(tmp_path):
-    result = run_recipe("preset=smoke", "optim.learning_rate=1e-3", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0
-    assert "learning_rate" in result.stderr
-    # '+' adds a key that nothing reads: refused before anything runs
+    # the script, as users run it: refused before anything runs, the error on stderr
     result = run_recipe("preset=smoke", "+optim.learning_rate=0.1", f"runs_dir={tmp_path}", cwd=tmp_path)
     assert result.returncode != 0 and "unknown config keys ['optim.learning_rate']" in result.stderr
     assert not (tmp_path / "smoke" / "lap_joint" / "distance" / "seed_0" / "config.yaml").exists()
+    # without '+', Hydra itself refuses a key config.yaml does not declare
+    with pytest.raises(ConfigCompositionException, match="learning_rate"):
+        compose_config("preset=smoke", "optim.learning_rate=1e-3")
 
 
-def test_dense_without_reward_model_fails(tmp_path):
-    result = run_recipe("preset=smoke", "reward=dense", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0
-    assert "reward=dense needs reward_model=" in result.stderr
-    result = run_recipe(
-        "preset=smoke", "reward=dense", "reward_model=missing/model", f"runs_dir={tmp_path}", cwd=tmp_path
-    )
-    assert result.returncode != 0 and "reward_model=missing/model does not exist" in result.stderr
-    result = run_recipe(
-        "preset=smoke", "reward=distance", "reward_views=[{model:missing/model}]", f"runs_dir={tmp_path}", cwd=tmp_path
-    )
-    assert result.returncode != 0 and "reward_views go with reward=dense" in result.stderr
-    result = run_recipe("preset=smoke", "reward=dense", f"reward_model={tmp_path}", "reward_views=[x]", cwd=tmp_path)
-    assert result.returncode != 0 and "reward_views entries are {model: <checkpoint>, novelty_weight: ...}, got x" in (
-        result.stderr
-    )
-    result = run_recipe("preset=smoke", "reward_views_reduce=max", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0 and "reward_views_reduce='max' must be null/min or mean" in result.stderr
+BAD_VALUES = [  # (overrides, what the one-line error says); each checked before anything runs
+    (["reward=dense"], "reward=dense needs reward_model="),
+    (["reward=dense", "reward_model=missing/model"], "reward_model=missing/model does not exist"),
+    (["reward=distance", "reward_views=[{model:missing/model}]"], "reward_views go with reward=dense"),
+    (
+        ["reward=dense", "reward_model=.", "reward_views=[x]"],
+        "reward_views entries are {model: <checkpoint>, novelty_weight: ...}, got x",
+    ),
+    (["reward_views_reduce=max"], "reward_views_reduce='max' must be null/min or mean"),
+    (["reward=shaped"], "reward='shaped'"),
+    (["eval.every=75"], "eval.every=75 must be a positive multiple of collector.frames_per_batch=50"),
+    (["progress_mode=potential"], "progress_mode='potential' must be null/progress"),
+    (["reward_precision=float16"], "reward_precision='float16' must be null (float32) or one of"),
+    (["success_bonus=-1"], "success_bonus must be >= 0"),
+    (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),
+    (["+optim.learning_rate=0.1"], "unknown config keys ['optim.learning_rate']"),
+]
 
 
-def test_bad_values_fail(tmp_path):
-    result = run_recipe("preset=smoke", "reward=shaped", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0 and "reward='shaped'" in result.stderr
-    result = run_recipe("preset=smoke", "eval.every=75", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert (
-        result.returncode != 0
-        and "eval.every=75 must be a positive multiple of collector.frames_per_batch=50" in result.stderr
-    )
-    result = run_recipe("preset=smoke", "progress_mode=potential", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0 and "progress_mode='potential' must be null/progress" in result.stderr
-    result = run_recipe("preset=smoke", "reward_precision=float16", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0 and "reward_precision='float16' must be null (float32) or one of" in result.stderr
-    result = run_recipe("preset=smoke", "success_bonus=-1", f"runs_dir={tmp_path}", cwd=tmp_path)
-    assert result.returncode != 0 and "success_bonus must be >= 0" in result.stderr
+@pytest.mark.parametrize(("overrides", "message"), BAD_VALUES, ids=[" ".join(o) for o, _ in BAD_VALUES])
+def test_bad_values_fail(overrides, message):
+    cfg = compose_config("preset=smoke", *overrides)
+    with pytest.raises((ValueError, FileNotFoundError)) as error:
+        recipe_module().check_config(cfg)
+    assert message in str(error.value) and "\n" not in str(error.value)
 
 
-def test_the_same_seed_gives_the_same_run(tmp_path):
+def test_good_config_passes():
+    recipe_module().check_config(compose_config("preset=smoke", "reward=distance", "seed=3"))
+
+
+def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):
     runs = []
     for name in ("a", "b"):
         result = run_recipe("preset=smoke", "reward=distance", f"runs_dir={tmp_path / name}", cwd=tmp_path)
         assert result.returncode == 0, result.stderr[-3000:]
+        _check_baseline_run(tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0", "distance")
         metrics = tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0" / "metrics"
         runs.append(
             {
@@ -123,5 +122,3 @@ def test_progress_bar_shows_fps_success_and_eta(tmp_path):
     # auto (the default): no bar when stderr is not a terminal, as in a sweep's log files
     result = run_recipe(*args, "experiment=auto", cwd=tmp_path)
     assert result.returncode == 0 and "frame/s" not in result.stderr
-    result = run_recipe(*args, "experiment=bad", "progress_bar=sometimes", cwd=tmp_path)
-    assert result.returncode != 0 and "progress_bar='sometimes' must be auto" in result.stderr

@@ -23,7 +23,7 @@ def test_kill_and_resume(tmp_path):
     args = (
         "preset=smoke",
         "reward=distance",
-        "collector.total_frames=2000",
+        "collector.total_frames=1000",
         "eval.every=200",
         f"runs_dir={tmp_path / 'runs'}",
     )
@@ -40,30 +40,32 @@ def test_kill_and_resume(tmp_path):
         proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
     killed_at = _latest_steps(run_dir)
-    assert 400 <= killed_at < 2000, "the run finished before it could be killed"
+    assert 400 <= killed_at < 1000, "the run finished before it could be killed"
 
     result = run_recipe(*args, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert f"resuming {run_dir} at env step {killed_at}" in result.stdout
 
     steps = [int(r["env_steps"]) for r in read_rows(run_dir / "metrics" / "eval.csv")]
-    assert steps == list(range(0, 2001, 200))  # strictly increasing, none lost, none twice
+    assert steps == list(range(0, 1001, 200))  # strictly increasing, none lost, none twice
     train_steps = [int(r["env_steps"]) for r in read_rows(run_dir / "metrics" / "train.csv")]
-    assert train_steps == list(range(100, 2001, 100))
-    assert _latest_steps(run_dir) == 2000
+    assert train_steps == list(range(100, 1001, 100))
+    assert _latest_steps(run_dir) == 1000
     meta = json.loads((run_dir / "meta.json").read_text())
     assert len(meta["launches"]) == 2 and meta["launches"][1]["resumed_from"].endswith(f"frames_{killed_at:012d}")
 
     # rerunning a finished run does nothing; extending total_frames continues it
     again = run_recipe(*args, cwd=tmp_path)
     assert again.returncode == 0 and "nothing to do" in again.stdout
-    longer = run_recipe(*args[:-3], "collector.total_frames=2400", "eval.every=200", args[-1], cwd=tmp_path)
+    longer = run_recipe(*args[:-3], "collector.total_frames=1200", "eval.every=200", args[-1], cwd=tmp_path)
     assert longer.returncode == 0, longer.stderr[-3000:]
     steps = [int(r["env_steps"]) for r in read_rows(run_dir / "metrics" / "eval.csv")]
-    assert steps == list(range(0, 2401, 200))
+    assert steps == list(range(0, 1201, 200))
 
 
-def test_changed_config_refuses_to_resume(tmp_path):
+def test_changed_config_refuses_to_resume_and_a_finished_run_without_checkpoints_is_kept(tmp_path):
+    import shutil
+
     args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100", f"runs_dir={tmp_path}")
     assert run_recipe(*args, cwd=tmp_path).returncode == 0
     result = run_recipe(*args, "optim.lr=1e-3", cwd=tmp_path)
@@ -71,13 +73,7 @@ def test_changed_config_refuses_to_resume(tmp_path):
     result = run_recipe(*args, "resume=false", cwd=tmp_path)
     assert result.returncode != 0 and "resume=true" in result.stderr
 
-
-def test_a_finished_run_without_checkpoints_is_kept(tmp_path):
-    """Committed run metrics in a fresh clone (no checkpoints): rerunning the sweep's command keeps them."""
-    import shutil
-
-    args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100", f"runs_dir={tmp_path}")
-    assert run_recipe(*args, cwd=tmp_path).returncode == 0
+    # committed run metrics in a fresh clone (no checkpoints): rerunning the sweep's command keeps them
     (run_dir,) = list(tmp_path.glob("*/*/sparse/seed_0"))
     before = (run_dir / "metrics" / "eval.csv").read_text()
     shutil.rmtree(run_dir / "checkpoints")

@@ -9,31 +9,41 @@ Examples:
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.stats import trim_mean
 
 AGGREGATES = ("iqm", "mean")
 
 
-def iqm(values: Sequence[float]) -> float:
+def iqm(values: Sequence[float], axis: int | None = None) -> float | np.ndarray:
     """Interquartile mean: the mean of the middle 50% (``scipy.stats.trim_mean(x, 0.25)``, as rliable).
 
-    With fewer than 4 values nothing is trimmed and the IQM is the mean.
+    With fewer than 4 values nothing is trimmed and the IQM is the mean. ``axis``: the IQM of each row (an array).
     """
+    from scipy.stats import trim_mean  # here: scipy.stats takes ~1 s to import, and the SAC recipe never needs it
+
     x = np.asarray(values, dtype=np.float64)
     if x.size == 0:
         raise ValueError("iqm of no values")
-    return float(trim_mean(x, 0.25))
+    if axis is None:
+        return float(trim_mean(x, 0.25))
+    return trim_mean(x, 0.25, axis=axis)
 
 
-def aggregate_fn(kind: str) -> Callable[[np.ndarray], float]:
-    """The aggregate named ``kind`` (``iqm`` or ``mean``)."""
+def mean(values: Sequence[float], axis: int | None = None) -> float | np.ndarray:
+    """The mean (of each row along ``axis``, as :func:`iqm`)."""
+    x = np.asarray(values, dtype=np.float64)
+    return float(np.mean(x)) if axis is None else np.mean(x, axis=axis)
+
+
+def aggregate_fn(kind: str) -> Callable[..., float]:
+    """The aggregate named ``kind`` (``iqm`` or ``mean``); both take ``axis`` for one value per row."""
     if kind == "iqm":
         return iqm
     if kind == "mean":
-        return lambda x: float(np.mean(x))
+        return mean
     raise ValueError(f"unknown aggregate {kind!r}; valid aggregates: {list(AGGREGATES)}")
 
 
@@ -47,7 +57,8 @@ def bootstrap_ci(
 ) -> tuple[float, float]:
     """Percentile-bootstrap CI of ``statistic`` over ``values`` (resampling seeds with replacement).
 
-    One value gives a zero-width interval at it. ``rng`` (a seed or a generator) makes it reproducible.
+    One value gives a zero-width interval at it. ``rng`` (a seed or a generator) makes it reproducible. A
+    ``statistic`` that takes ``axis`` (as :func:`iqm` and :func:`mean`) gets all resamples at once, one per row.
     """
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
@@ -58,7 +69,11 @@ def bootstrap_ci(
         return float(x[0]), float(x[0])
     rng = np.random.default_rng(rng)
     idx = rng.integers(0, x.size, size=(n_boot, x.size))
-    stats = np.array([statistic(x[row]) for row in idx])
+    samples = x[idx]  # [n_boot, seeds]
+    if "axis" in inspect.signature(statistic).parameters:
+        stats = np.asarray(statistic(samples, axis=1), dtype=np.float64)
+    else:
+        stats = np.array([statistic(row) for row in samples])
     alpha = (1.0 - confidence) / 2
     return float(np.quantile(stats, alpha)), float(np.quantile(stats, 1 - alpha))
 
