@@ -14,6 +14,7 @@ novelty: null
 novelty_weight: 0
 demo_weight: null
 demo_mode: null
+demo_modality: null
 progress_mode: null
 reward_scale: null
 success_bonus: null
