@@ -96,8 +96,9 @@ def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):
     for name in ("a", "b"):
         result = run_recipe("preset=smoke", "reward=distance", f"runs_dir={tmp_path / name}", cwd=tmp_path)
         assert result.returncode == 0, result.stderr[-3000:]
-        _check_baseline_run(tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0", "distance")
-        metrics = tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0" / "metrics"
+        run_dir = tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0"
+        _check_baseline_run(run_dir, "distance")
+        metrics = run_dir / "metrics"
         runs.append(
             {
                 f: [
