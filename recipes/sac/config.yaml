@@ -14,6 +14,7 @@ runs_dir: runs           # relative paths are relative to the directory the comm
 reward_model: null       # checkpoint (file or folder) of `tvr-rl train`, required for reward=dense
 reward_views: []         # reward=dense (ours): more models, each trained on another camera's demos, e.g. [{model: docs/results/models/door_birdview, novelty_weight: 0}]; the reward is the smallest p of all (the views must agree)
 reward_views_reduce: null  # with reward_views (ours): null/min (the smallest p: every view must agree) | mean (their mean: views of different things, e.g. the arm's approach and the door alone)
+reward_views_weights: null  # with reward_views_reduce=mean (ours): one weight per model, reward_model first (null: equal), e.g. [0.1,0.9]
 reward_mode: batched     # reward=dense: batched (once per collected batch, images dropped after) | step (inside the env, every step)
 novelty: null            # reward=dense: the novelty measure (ours): null/recon (reconstruction error) | demo (distance to the demo frames)
 novelty_weight: null     # reward=dense: w of p - w * novelty (ours); null: 2 for models with recon_ref; 0: the paper's Eq. (1)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import random
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import hydra
@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from tvr_rl.envs import TASKS
 from tvr_rl.logging import MetricLogger, run_directory
 from tvr_rl.rewards.progress import PRECISIONS
-from tvr_rl.rewards.transforms import REWARDS, VIEWS_REDUCE, check_success_bonus
+from tvr_rl.rewards.transforms import REWARDS, VIEWS_REDUCE, check_success_bonus, check_view_weights
 from tvr_rl.rl import (
     EVAL_METRICS,
     LoopProgress,
@@ -131,6 +131,11 @@ def check_config(cfg: DictConfig) -> None:
         raise ValueError(f"reward_views_reduce={cfg.reward_views_reduce!r} must be null/min or mean")
     if cfg.reward_views_reduce not in (None, "min") and not cfg.reward_views:
         raise ValueError(f"reward_views_reduce={cfg.reward_views_reduce} combines reward_views; give reward_views too")
+    if cfg.get("reward_views_weights") is not None:
+        weights = cfg.reward_views_weights
+        if not isinstance(weights, Sequence) or isinstance(weights, str):
+            raise ValueError(f"reward_views_weights={weights} must be a list, one weight per model, e.g. [0.1,0.9]")
+        check_view_weights(list(weights), 1 + len(cfg.reward_views or ()), cfg.reward_views_reduce or "min")
     fpb = cfg.collector.frames_per_batch
     for key, value in (
         ("collector.total_frames", cfg.collector.total_frames),
@@ -171,6 +176,7 @@ def learned_reward_options(cfg: DictConfig) -> dict:
         reward_scale=cfg.get("reward_scale"),
         reward_views=[dict(view) for view in cfg.get("reward_views") or ()],
         views_reduce=cfg.get("reward_views_reduce"),
+        views_weights=None if cfg.get("reward_views_weights") is None else list(cfg.reward_views_weights),
         device=cfg.get("device", "cpu"),
     )
 

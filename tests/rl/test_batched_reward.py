@@ -165,6 +165,12 @@ def test_reward_views_are_the_minimum_of_each_cameras_reward():
     assert "pixels_birdview" not in labelled["next"].keys()
     mean = make_batched_reward("door", side, reward_views=views, views_reduce="mean")(_door_rollout(env, actions))
     torch.testing.assert_close(mean["next", "reward"], (p_side + p_bird) / 2, atol=1e-5, rtol=1e-5)
+    # a weighted mean (ours): the weights are the models', reward_model's first, and need not sum to 1
+    weighted = make_batched_reward("door", side, reward_views=views, views_reduce="mean", views_weights=[1, 3])
+    torch.testing.assert_close(
+        weighted(_door_rollout(env, actions))["next", "reward"], 0.25 * p_side + 0.75 * p_bird, atol=1e-5, rtol=1e-5
+    )
+    assert not torch.allclose(0.25 * p_side + 0.75 * p_bird, (p_side + p_bird) / 2, atol=1e-3)
 
 
 def test_reward_views_refuse_what_cannot_work(smoke_checkpoint):
@@ -192,3 +198,15 @@ def test_reward_views_refuse_what_cannot_work(smoke_checkpoint):
         MinProgressRewardTransform(list(reward.members), reduce="max")
     with pytest.raises(ValueError, match="views_reduce='mean' combines several views' rewards; pass views"):
         make_environment("door", "dense", reward_model=side, views_reduce="mean")
+    with pytest.raises(ValueError, match=r"views_weights=\[1, 3\] combines several views' rewards; pass views"):
+        make_environment("door", "dense", reward_model=side, views_reduce="mean", views_weights=[1, 3])
+    members = list(reward.members)
+    for weights, reduce, says in (
+        ([0.1, 0.9], "min", r"view weights \[0.1, 0.9\] weight a mean; pass reduce='mean'"),
+        ([1.0], "mean", r"view weights \[1.0\] need one weight per model \(2: reward_model first"),
+        ([-1, 2], "mean", r"view weights \[-1.0, 2.0\] must be numbers >= 0 with a positive sum"),
+        ([0, 0], "mean", r"view weights \[0.0, 0.0\] must be numbers >= 0 with a positive sum"),
+        (["a", 1], "mean", r"view weights \['a', 1\] must be numbers >= 0"),
+    ):
+        with pytest.raises(ValueError, match=says):
+            MinProgressRewardTransform(members, reduce=reduce, weights=weights)

@@ -69,6 +69,8 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
         "reward_views entries are {model: <checkpoint>, novelty_weight: ...}, got x",
     ),
     (["reward_views_reduce=max"], "reward_views_reduce='max' must be null/min or mean"),
+    (["reward_views_weights=0.5"], "reward_views_weights=0.5 must be a list, one weight per model"),
+    (["reward_views_weights=[0.1,0.9]"], "view weights [0.1, 0.9] weight a mean; pass reduce='mean'"),
     (["reward=shaped"], "reward='shaped'"),
     (["eval.every=75"], "eval.every=75 must be a positive multiple of collector.frames_per_batch=50"),
     (["progress_mode=potential"], "progress_mode='potential' must be null/progress"),

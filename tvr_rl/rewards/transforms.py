@@ -465,6 +465,26 @@ or ``mean`` (ours, for views of different things, e.g. one that sees the arm's a
 door, ``handleview_masked``: the approach pays through the first, the door's state through the second)."""
 
 
+def check_view_weights(weights: Sequence[float] | None, n: int, reduce: str) -> list[float] | None:
+    """``weights`` of a ``reduce="mean"`` of ``n`` views as floats, or a one-line error naming the bad value."""
+    if weights is None:
+        return None
+    weights = list(weights)
+    if reduce != "mean":
+        raise ValueError(f"view weights {weights} weight a mean; pass reduce='mean' (reward_views_reduce=mean) too")
+    if len(weights) != n:
+        raise ValueError(
+            f"view weights {weights} need one weight per model ({n}: reward_model first, then each reward_views entry)"
+        )
+    try:
+        weights = [float(w) for w in weights]
+    except (TypeError, ValueError):
+        raise ValueError(f"view weights {weights} must be numbers >= 0 with a positive sum") from None
+    if not all(w >= 0 for w in weights) or not sum(weights) > 0:
+        raise ValueError(f"view weights {weights} must be numbers >= 0 with a positive sum, e.g. [0.1, 0.9]")
+    return weights
+
+
 class MinProgressRewardTransform(_ProgressReward):
     """A learned reward several views must agree on (ours, not the paper's): p = min_k p_k over learned rewards that
     each see the scene from their own camera, then ``mode``, ``clip`` and ``scale`` as in
@@ -481,6 +501,9 @@ class MinProgressRewardTransform(_ProgressReward):
             ``scale`` and ``success_bonus`` are not used, only their ``progress_of``.
         mode, clip, scale, out_key, progress_key, success_bonus: as in :class:`ProgressRewardTransform`.
         reduce: ``"min"`` (the default) or ``"mean"`` of the members' p (:data:`VIEWS_REDUCE`).
+        weights: with ``reduce="mean"`` (ours): one weight >= 0 per member, the mean then sum_k w_k p_k / sum_k w_k
+            (``None``: equal weights), e.g. ``[0.1, 0.9]`` to keep a view that can be fooled by the arm's pose to a
+            tenth of the reward.
 
     Every observation carries ``"progress"``, the minimum (:meth:`members_progress` gives each member's).
     :meth:`from_checkpoints` builds it from ``tvr-rl train`` checkpoints of the same task.
@@ -497,10 +520,12 @@ class MinProgressRewardTransform(_ProgressReward):
         progress_key: str = "progress",
         success_bonus: float | None = 0.0,
         reduce: str = "min",
+        weights: Sequence[float] | None = None,
     ):
         members = list(members)
         if reduce not in VIEWS_REDUCE:
             raise ValueError(f"reduce must be one of {list(VIEWS_REDUCE)} (how the views' p combine), got {reduce!r}")
+        weights = check_view_weights(weights, len(members), reduce)
         if len(members) < 2 or not all(isinstance(m, ProgressRewardTransform) for m in members):
             raise ValueError(
                 f"MinProgressRewardTransform needs >= 2 ProgressRewardTransforms (one per camera), got {members!r}"
@@ -527,6 +552,10 @@ class MinProgressRewardTransform(_ProgressReward):
         self.members = torch.nn.ModuleList(members)
         self.task = next(iter(tasks), None)
         self.reduce = reduce
+        self.weights = weights
+        if weights is not None:
+            w = torch.tensor(weights, dtype=torch.float32)
+            self.register_buffer("_weights", w / w.sum(), persistent=False)
 
     @classmethod
     def from_checkpoints(
@@ -549,7 +578,7 @@ class MinProgressRewardTransform(_ProgressReward):
             )
         own = {
             key: options.pop(key)
-            for key in ("mode", "clip", "scale", "success_bonus", "progress_key", "out_key", "reduce")
+            for key in ("mode", "clip", "scale", "success_bonus", "progress_key", "out_key", "reduce", "weights")
             if key in options
         }
         members = [
@@ -570,9 +599,13 @@ class MinProgressRewardTransform(_ProgressReward):
 
     @torch.no_grad()
     def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """The smallest of the members' p (``reduce="mean"``: their mean), ``[..., 1]``."""
+        """The smallest of the members' p (``reduce="mean"``: their mean, weighted with ``weights``), ``[..., 1]``."""
         p = self.members_progress(tensordict)
-        return p.amin(dim=-1) if self.reduce == "min" else p.mean(dim=-1)
+        if self.reduce == "min":
+            return p.amin(dim=-1)
+        if self.weights is None:
+            return p.mean(dim=-1)
+        return (p * self._weights.to(p.dtype)).sum(dim=-1)
 
 
 class DistanceRewardTransform(_ObservationReward):
@@ -666,8 +699,10 @@ def make_reward_transform(
         if not os.path.exists(reward_model):
             raise FileNotFoundError(f"reward model {reward_model} does not exist; train one with `tvr-rl train`")
         reduce = options.pop("views_reduce", None) or "min"
-        if reduce != "min" and not views:
-            raise ValueError(f"views_reduce={reduce!r} combines several views' rewards; pass views (reward_views) too")
+        weights = options.pop("views_weights", None)
+        if (reduce != "min" or weights is not None) and not views:
+            what = f"views_reduce={reduce!r}" if weights is None else f"views_weights={list(weights)}"
+            raise ValueError(f"{what} combines several views' rewards; pass views (reward_views) too")
         for path, _, _ in views:
             if not os.path.exists(path):
                 raise FileNotFoundError(f"reward view model {path} does not exist; train one with `tvr-rl train`")
@@ -678,6 +713,7 @@ def make_reward_transform(
                 device=device,
                 member_options=[{}, *(mine for _, _, mine in views)],
                 reduce=reduce,
+                weights=weights,
                 **options,
             )
         else:

@@ -105,6 +105,7 @@ def dense_reward_options(
     progress_mode: str | None = None,
     reward_scale: float | None = None,
     views_reduce: str | None = None,
+    views_weights=None,
 ) -> dict:
     """The learned reward's options as :func:`make_environment` names them (``None``: the default), in the names of
     :meth:`ProgressRewardTransform.from_checkpoint <tvr_rl.rewards.ProgressRewardTransform.from_checkpoint>`."""
@@ -119,6 +120,7 @@ def dense_reward_options(
         "mode": progress_mode or "progress",
         "scale": 1.0 if reward_scale is None else reward_scale,
         "views_reduce": views_reduce or "min",
+        "views_weights": None if views_weights is None else list(views_weights),
     }
 
 
@@ -250,6 +252,7 @@ def make_environment(
     success_bonus: float | None = None,
     reward_views=(),
     views_reduce: str | None = None,
+    views_weights=None,
     reward_mode: str = "step",
     image_size: int = 64,
     horizon: int = 200,
@@ -285,6 +288,8 @@ def make_environment(
             (:data:`VIEW_KEYS`), each trained on demos from another camera; the env renders those cameras too and the
             reward is the smallest of all the models' p (:class:`~tvr_rl.rewards.MinProgressRewardTransform`).
         views_reduce: with ``reward_views`` (ours): ``"min"`` (``None``: the default) or ``"mean"`` of the models' p.
+        views_weights: with ``views_reduce="mean"`` (ours): one weight per model, ``reward_model``'s first, then each
+            view's (``None``: equal): the mean is weighted (:class:`~tvr_rl.rewards.MinProgressRewardTransform`).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.
@@ -345,6 +350,7 @@ def make_environment(
             progress_mode=progress_mode,
             reward_scale=reward_scale,
             views_reduce=views_reduce,
+            views_weights=views_weights,
         )
         if reward == "dense"
         else {}
