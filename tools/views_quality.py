@@ -32,6 +32,21 @@ def _scores(model: str, novelty_weight: float | None, paired: list) -> list[np.n
     return [progress_along_demo(net, anchors, demo, novelty_weight=weight).double().numpy() for demo in paired]
 
 
+def _trace(demo, p: dict[str, np.ndarray], every: int = 3) -> None:
+    """Every ``every``-th step of one episode: the door's lever angle and hinge progress beside each reward's p."""
+
+    def along(key):  # [T + 1]: the observations and the final next observation, as p is
+        return torch.cat(
+            [demo[key].reshape(demo.shape[0], -1)[:, 0], demo["next", key].reshape(demo.shape[0], -1)[-1:, 0]]
+        )
+
+    lever, hinge = along("handle_angle").numpy(), along("progress_gt").numpy()
+    print("| step | lever (rad) | hinge progress | " + " | ".join(f"p {k}" for k in p) + " |")
+    print("|---" * (3 + len(p)) + "|")
+    for t in [*range(0, len(lever) - 1, every), len(lever) - 1]:
+        print(f"| {t} | {lever[t]:.2f} | {hinge[t]:.2f} | " + " | ".join(f"{v[t]:.2f}" for v in p.values()) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for prefix in ("", "view-"):
@@ -39,6 +54,15 @@ def main() -> None:
         parser.add_argument(f"--{prefix}demos", type=Path, required=True, help="held-out expert demos of this camera")
         parser.add_argument(f"--{prefix}failures", type=Path, required=True, help="failing demos of this camera")
         parser.add_argument(f"--{prefix}novelty-weight", type=float, default=None, help="w; default: the model's")
+    parser.add_argument(
+        "--view-weight",
+        type=float,
+        default=None,
+        help="also score the weighted mean (1 - W) p_model + W p_view (reward_views_weights=[1-W,W], ours)",
+    )
+    parser.add_argument(
+        "--trace", type=int, default=None, metavar="K", help="print each view's p along held-out expert K (door)"
+    )
     parser.add_argument("--out", type=Path, default=None, help="write the metrics here (JSON)")
     args = parser.parse_args()
 
@@ -65,6 +89,13 @@ def main() -> None:
     }
     p["min"] = [np.minimum(a, b) for a, b in zip(p["main"], p["view"], strict=True)]
     p["mean"] = [(a + b) / 2 for a, b in zip(p["main"], p["view"], strict=True)]  # reward_views_reduce=mean
+    if args.view_weight is not None:
+        if not 0 <= args.view_weight <= 1:
+            raise SystemExit(f"--view-weight {args.view_weight} must be in [0, 1] (the view's share of the mean)")
+        w = args.view_weight
+        p["weighted"] = [(1 - w) * a + w * b for a, b in zip(p["main"], p["view"], strict=True)]
+    if args.trace is not None:
+        _trace(sets["main"][args.trace][0], {k: v[args.trace] for k, v in p.items() if k not in ("min", "mean")})
     out = {"n_success": sum(success), "n_failed": len(success) - sum(success)}
     for name, trajs in p.items():
         good = [t for t, ok, src in zip(trajs, success, source, strict=True) if ok and src == "demos"]
@@ -77,7 +108,7 @@ def main() -> None:
             "final_p_failure_max": max(finals_f),
         }
         print(
-            f"{name:4s}: VOC {out[name]['voc']:.3f}, AUROC {out[name]['auroc']:.3f} (final p: successes >= "
+            f"{name:8s}: VOC {out[name]['voc']:.3f}, AUROC {out[name]['auroc']:.3f} (final p: successes >= "
             f"{min(finals_s):.3f}, failures <= {max(finals_f):.3f})"
         )
     out["config"] = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
