@@ -138,6 +138,25 @@ def test_plot_help_says_95_percent():
     assert "95% bootstrap CIs" in " ".join(out.split()) and "%%" not in out
 
 
+def test_help_reads_the_registries_without_importing_torch():
+    """Every registry the options list is a literal in its module's source, read without importing it (the test
+    below checks the names equal the imported ones), so a command's ``--help`` does not import torch."""
+    from tvr_rl import cli
+
+    registries = [v for v in vars(cli).values() if isinstance(v, cli._Registry)]
+    assert len(registries) == 8 and all(r.literal() is not None for r in registries)
+    code = (
+        "import sys; from tvr_rl.cli import build_parser\n"
+        "for command in ('demo', 'sample', 'train', 'evaluate', 'plot'):\n"
+        "    try:\n        build_parser().parse_args([command, '--help'])\n    except SystemExit:\n        pass\n"
+        "print('torch' in sys.modules, file=sys.stderr)"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0 and done.stderr.strip().splitlines()[-1] == "False", done.stderr
+    assert "--preset {smoke," in done.stdout or "smoke" in done.stdout
+
+
 def test_choices_come_from_the_registries(capsys):
     from tvr_rl.analysis.stats import AGGREGATES
     from tvr_rl.envs import TASKS

@@ -171,8 +171,34 @@ class _Registry:
 
     def names(self) -> list:
         if self._names is None:
-            self._names = [self.cast(name) for name in getattr(importlib.import_module(self.module), self.name)]
+            names = self.literal()
+            if names is None:
+                names = getattr(importlib.import_module(self.module), self.name)
+            self._names = [self.cast(name) for name in names]
         return self._names
+
+    def literal(self):
+        """The registry as its module's source writes it (a literal tuple, or a dict's keys), read without importing
+        the module (and torch with it: ``tvr-rl train --help`` then takes a second, not five), or ``None`` when
+        the module does not assign it a literal; tests check that it equals the imported value."""
+        import ast
+
+        path = Path(tvr_rl.__file__).parent.joinpath(*self.module.split(".")[1:]).with_suffix(".py")
+        for node in ast.parse(path.read_text()).body:
+            target = node.target if isinstance(node, ast.AnnAssign) else None
+            if isinstance(node, ast.Assign) and len(node.targets) == 1:
+                target = node.targets[0]
+            if isinstance(target, ast.Name) and target.id == self.name and node.value is not None:
+                if isinstance(node.value, ast.Dict):  # the keys (the values may be anything)
+                    try:
+                        return [ast.literal_eval(key) for key in node.value.keys]
+                    except ValueError:
+                        return None
+                try:
+                    return list(ast.literal_eval(node.value))
+                except ValueError:
+                    return None
+        return None
 
     def __contains__(self, value) -> bool:
         return value in self.names()
