@@ -128,17 +128,18 @@ hydra:
     - preset=cpu
     - experiment=cpu_50k_seated_pose_scale
     - task=lap_joint
-    - seed=4,6
+    - seed=7,8,9
     - reward=dense
     - demo_weight=2
     - demo_modality=pose
     - demo_mode=scale
     - reward_model=docs/results/models/lap_joint_seated_pose
     - runs_dir=docs/results/lap_joint_sac/runs
+    - resume=true
   job:
     name: sac
     chdir: false
-    override_dirname: demo_modality=pose,demo_mode=scale,demo_weight=2,experiment=cpu_50k_seated_pose_scale,preset=cpu,reward=dense,reward_model=docs/results/models/lap_joint_seated_pose,runs_dir=docs/results/lap_joint_sac/runs,seed=4,6,task=lap_joint
+    override_dirname: demo_modality=pose,demo_mode=scale,demo_weight=2,experiment=cpu_50k_seated_pose_scale,preset=cpu,resume=true,reward=dense,reward_model=docs/results/models/lap_joint_seated_pose,runs_dir=docs/results/lap_joint_sac/runs,seed=7,8,9,task=lap_joint
     id: ???
     num: ???
     config_name: config
@@ -152,12 +153,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt_door
+    cwd: /work/wt_lj
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt_door/recipes/sac
+    - path: /work/wt_lj/recipes/sac
       schema: file
       provider: main
     - path: ''
