@@ -135,6 +135,30 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def cpu_kind() -> dict[str, str | None]:
+    """What tells two CPUs with one model name apart (``/proc/cpuinfo``'s family and model numbers, e.g. an "AMD EPYC"
+    of family 25 or 26) and the vector instructions torch's kernels dispatch to (``torch.backends.cpu``: ``"AVX2"``,
+    ``"AVX512"``, ...): both change float round-off, so a seed's curve is the same run only where they match."""
+    info: dict[str, str | None] = {"cpu_family": None, "cpu_model_number": None, "cpu_capability": None}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            key = key.strip()
+            if key == "cpu family" and info["cpu_family"] is None:
+                info["cpu_family"] = value.strip()
+            elif key == "model" and info["cpu_model_number"] is None:
+                info["cpu_model_number"] = value.strip()
+    except OSError:
+        pass
+    try:
+        import torch
+
+        info["cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+    except (ImportError, AttributeError):
+        pass
+    return info
+
+
 def write_meta(run_dir: str | os.PathLike, *, command: Sequence[str] | None = None, extra: dict | None = None) -> dict:
     """Write (or extend, on resume) ``meta.json``: git commit, versions, command line; one entry per launch."""
     path = Path(run_dir) / "meta.json"
@@ -150,6 +174,7 @@ def write_meta(run_dir: str | os.PathLike, *, command: Sequence[str] | None = No
         "platform": platform.platform(),
         "cpu": cpu_model(),
         "cpu_count": os.cpu_count(),
+        **cpu_kind(),
         **(extra or {}),
     }
     meta["launches"].append(launch)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,6 +77,9 @@ def test_metric_logger_and_meta(tmp_path):
     assert "torchrl" in meta["packages"]
     launch = meta["launches"][-1]
     assert launch["cpu"] and launch["cpu_count"] == os.cpu_count()  # a seed's curve is per kind of CPU
+    assert launch["cpu_capability"] == torch.backends.cpu.get_cpu_capability()  # and per instruction set
+    if Path("/proc/cpuinfo").is_file():
+        assert launch["cpu_family"].isdigit() and launch["cpu_model_number"].isdigit()
 
 
 def test_wandb_mirror_offline_without_a_key(tmp_path, monkeypatch):
