@@ -154,7 +154,7 @@ def test_help_reads_the_registries_without_importing_torch():
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 0 and done.stderr.strip().splitlines()[-1] == "False", done.stderr
-    assert "--preset {smoke," in done.stdout or "smoke" in done.stdout
+    assert "smoke" in done.stdout
 
 
 def test_choices_come_from_the_registries(capsys):

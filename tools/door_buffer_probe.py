@@ -32,7 +32,9 @@ def probe(run: Path, frames: int) -> dict:
     import torch
     from tensordict import TensorDict
 
-    storage = run / "checkpoints" / f"frames_{frames:012d}" / "replay_buffer" / "storage"
+    from tvr_rl.rl.checkpoint import checkpoint_name
+
+    storage = run / "checkpoints" / checkpoint_name(frames) / "replay_buffer" / "storage"
     if not storage.is_dir():
         have = sorted(p.name for p in (run / "checkpoints").glob("frames_*"))
         raise SystemExit(f"{storage} does not exist; this run's checkpoints: {have or 'none'}")

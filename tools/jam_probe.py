@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -128,6 +129,7 @@ def ends(run: str, frames: int, model_path: str) -> None:
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from tvr_rl.rl import make_environment, make_loss_module, make_sac_agent
+    from tvr_rl.rl.checkpoint import checkpoint_name
 
     torch.set_num_threads(1)
     cfg = OmegaConf.load(f"{run}/config.yaml")
@@ -145,7 +147,7 @@ def ends(run: str, frames: int, model_path: str) -> None:
     )
     loss, _ = make_loss_module(actor, qvalue, env.action_spec)
     # checkpoints written before the weights-only format hold numpy scalars: trusted files of our own runs
-    state = torch.load(f"{run}/checkpoints/frames_{frames:012d}/state.pt", weights_only=False)
+    state = torch.load(Path(run) / "checkpoints" / checkpoint_name(frames) / "state.pt", weights_only=False)
     loss.load_state_dict(state["modules"]["loss"])
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         for seed in range(10000, 10010):

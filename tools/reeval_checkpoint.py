@@ -28,6 +28,7 @@ def load_run(run: Path, frames: int):
     """The run's evaluation env, its deterministic actor at checkpoint ``frames``, the learned reward's relabel
     (``reward_mode=batched`` runs; else None), its config and the checkpoint's state, as the recipe builds them."""
     from tvr_rl.rl import make_batched_reward, make_environment, make_loss_module, make_sac_agent
+    from tvr_rl.rl.checkpoint import checkpoint_name
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes" / "sac"))
     from sac import learned_reward_options
@@ -58,7 +59,7 @@ def load_run(run: Path, frames: int):
     )
     loss, _ = make_loss_module(actor, qvalue, env.action_spec)
     # checkpoints of runs begun before the weights-only format hold numpy scalars: files of our own runs
-    state = torch.load(run / "checkpoints" / f"frames_{frames:012d}" / "state.pt", weights_only=False)
+    state = torch.load(run / "checkpoints" / checkpoint_name(frames) / "state.pt", weights_only=False)
     loss.load_state_dict(state["modules"]["loss"])
     actor.eval()
     return cfg, env, actor, relabel, state

@@ -123,40 +123,40 @@ def package_versions(packages: Iterable[str] = PACKAGES) -> dict[str, str | None
     return versions
 
 
+def _cpuinfo() -> dict[str, str]:
+    """The first processor's fields of ``/proc/cpuinfo`` (empty where there is none)."""
+    fields: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    return fields
+
+
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere): float results, and so a seed's
     curve, are only the same on the same kind of CPU, so every run records it."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return _cpuinfo().get("model name") or platform.processor() or platform.machine()
 
 
 def cpu_kind() -> dict[str, str | None]:
     """What tells two CPUs with one model name apart (``/proc/cpuinfo``'s family and model numbers, e.g. an "AMD EPYC"
     of family 25 or 26) and the vector instructions torch's kernels dispatch to (``torch.backends.cpu``: ``"AVX2"``,
     ``"AVX512"``, ...): both change float round-off, so a seed's curve is the same run only where they match."""
-    info: dict[str, str | None] = {"cpu_family": None, "cpu_model_number": None, "cpu_capability": None}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            key = key.strip()
-            if key == "cpu family" and info["cpu_family"] is None:
-                info["cpu_family"] = value.strip()
-            elif key == "model" and info["cpu_model_number"] is None:
-                info["cpu_model_number"] = value.strip()
-    except OSError:
-        pass
+    fields = _cpuinfo()
     try:
         import torch
 
-        info["cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+        capability = torch.backends.cpu.get_cpu_capability()
     except (ImportError, AttributeError):
-        pass
-    return info
+        capability = None
+    return {
+        "cpu_family": fields.get("cpu family"),
+        "cpu_model_number": fields.get("model"),
+        "cpu_capability": capability,
+    }
 
 
 def write_meta(run_dir: str | os.PathLike, *, command: Sequence[str] | None = None, extra: dict | None = None) -> dict:

@@ -29,6 +29,11 @@ FORMAT_VERSION = 1
 LATEST = "latest.json"
 
 
+def checkpoint_name(env_steps: int) -> str:
+    """The folder name of the checkpoint written at ``env_steps`` (``frames_<N>``, zero-padded so names sort by N)."""
+    return f"frames_{int(env_steps):012d}"
+
+
 def save_training_state(
     checkpoint_dir: str | os.PathLike,
     *,
@@ -53,7 +58,7 @@ def save_training_state(
         raise ValueError(f"keep must be >= 1 checkpoint, got {keep}")
     root = Path(checkpoint_dir)
     root.mkdir(parents=True, exist_ok=True)
-    name = f"frames_{int(counters['env_steps']):012d}"
+    name = checkpoint_name(counters["env_steps"])
     tmp = root / f".tmp-{name}-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
