@@ -5,6 +5,9 @@
 Each ``name=<experiment>/<reward>[:<seed>,<seed>,...]`` becomes ``<scratch>/lap_joint/<name>/seed_<k>/metrics/eval.csv``
 holding the run's rows up to the budget; a run that has not reached the budget is left out (and counted), so a
 figure never mixes finished and unfinished runs. Runs are read from ``docs/results/lap_joint_sac/runs`` (``--runs``).
+
+A name given more than once pools its groups into one row of the figure: the n-th repeat's seed k is written as
+``seed_<100 n + k>`` (``dense=a/dense dense=b/dense``: a's seeds 0-9 and b's as 100-109), so no two runs share a folder.
 """
 
 from __future__ import annotations
@@ -24,8 +27,11 @@ def main() -> None:
     parser.add_argument("--task", default="lap_joint")
     args = parser.parse_args()
     shutil.rmtree(args.out, ignore_errors=True)
+    repeats: dict[str, int] = {}
     for group in args.groups:
         name, _, spec = group.partition("=")
+        offset = 100 * repeats.get(name, 0)
+        repeats[name] = repeats.get(name, 0) + 1
         path, _, seeds = spec.partition(":")
         experiment, reward = path.split("/")
         source = args.runs / experiment / args.task / reward
@@ -42,12 +48,14 @@ def main() -> None:
             if len(rows) < 2 or int(rows[-1][0]) < args.budget:
                 short += 1
                 continue
-            out = args.out / args.task / name / run.name / "metrics"
+            seed = int(run.name.removeprefix("seed_")) + offset
+            out = args.out / args.task / name / f"seed_{seed}" / "metrics"
             out.mkdir(parents=True)
             with (out / "eval.csv").open("w", newline="") as f:
                 csv.writer(f).writerows(rows)
             kept += 1
-        print(f"{name}: {kept} runs reaching {args.budget} env steps ({short} short of it)")
+        pooled = f" (pooled, seeds + {offset})" if offset else ""
+        print(f"{name}: {kept} runs of {experiment}/{reward} reaching {args.budget} env steps ({short} short of it){pooled}")
 
 
 if __name__ == "__main__":
