@@ -68,7 +68,9 @@ def write_model(task: str, size: int, folder: Path) -> Path:
 
 def collect_steps_per_s(env_fn, frames: int, batch: int, label=None) -> float:
     """Env steps/s of a Collector over ``env_fn`` (random actions), ``label`` applied to each batch."""
-    collector = Collector(env_fn, None, frames_per_batch=batch, total_frames=frames + batch)
+    collector = Collector(
+        env_fn, None, frames_per_batch=batch, total_frames=frames + batch, auto_register_policy_transforms=False
+    )
     it = iter(collector)
     first = next(it)  # warm-up batch: env start, first renders
     if label is not None:

@@ -55,7 +55,9 @@ def main() -> None:
                 csv.writer(f).writerows(rows)
             kept += 1
         pooled = f" (pooled, seeds + {offset})" if offset else ""
-        print(f"{name}: {kept} runs of {experiment}/{reward} reaching {args.budget} env steps ({short} short of it){pooled}")
+        print(
+            f"{name}: {kept} runs of {experiment}/{reward} reaching {args.budget} env steps ({short} short of it){pooled}"
+        )
 
 
 if __name__ == "__main__":

@@ -136,11 +136,15 @@ def test_collectors_run_with_each_reward(smoke_checkpoint):
         return TransformedEnv(lap_joint_64(), make_reward_transform(kind, task="lap_joint", **options))
 
     for kind in ("dense", "distance", "sparse"):
-        collector = Collector(partial(env_with, kind), frames_per_batch=4, total_frames=8)
+        collector = Collector(
+            partial(env_with, kind), frames_per_batch=4, total_frames=8, auto_register_policy_transforms=False
+        )
         batches = list(collector)
         collector.shutdown()
         assert len(batches) == 2 and batches[0]["next", "reward"].shape == (4, 1)
-    multi = MultiSyncCollector([partial(env_with, "distance")] * 2, frames_per_batch=8, total_frames=8)
+    multi = MultiSyncCollector(
+        [partial(env_with, "distance")] * 2, frames_per_batch=8, total_frames=8, auto_register_policy_transforms=False
+    )
     (batch,) = list(multi)
     multi.shutdown()
     assert batch["next", "reward"].numel() == 8 and (batch["next", "reward"] < 0).all()

@@ -33,7 +33,9 @@ def _policy():
 
 
 def _collect(env_fn, batches=2, postproc=None):
-    collector = Collector(env_fn, _policy(), frames_per_batch=12, total_frames=12 * batches)
+    collector = Collector(
+        env_fn, _policy(), frames_per_batch=12, total_frames=12 * batches, auto_register_policy_transforms=False
+    )
     out = [postproc(b) if postproc else b for b in collector]
     collector.shutdown()
     return torch.cat(out)
