@@ -52,7 +52,7 @@ def test_kill_and_resume(tmp_path):
     assert train_steps == list(range(100, 1001, 100))
     assert _latest_steps(run_dir) == 1000
     meta = json.loads((run_dir / "meta.json").read_text())
-    assert len(meta["launches"]) == 2 and meta["launches"][1]["resumed_from"].endswith(f"frames_{killed_at:012d}")
+    assert len(meta["launches"]) == 2 and meta["launches"][1]["resumed_from"] == f"checkpoints/frames_{killed_at:012d}"
 
     # rerunning a finished run does nothing; extending total_frames continues it
     again = run_recipe(*args, cwd=tmp_path)

@@ -144,7 +144,7 @@ def open_run(
     total_frames: int,
 ) -> RunStart:
     """Check that ``run_dir`` may (re)start with ``config``, then write ``run_dir/config.yaml`` and add this launch to
-    ``run_dir/meta.json`` (:func:`tvr_rl.logging.write_meta`, with ``resumed_from``: the checkpoint, or None).
+    ``run_dir/meta.json`` (:func:`tvr_rl.logging.write_meta`, with ``resumed_from``: the checkpoint relative to ``run_dir``, or None).
 
     Args:
         run_dir: the run directory (created).
@@ -187,7 +187,9 @@ def open_run(
                 print(f"complete: {run_dir} already reached {reached} env steps (metrics/timing.json); nothing to do")
                 return RunStart(None, complete=True, reached=reached)
     OmegaConf.save(config, run_dir / "config.yaml")
-    write_meta(run_dir, extra={"resumed_from": str(checkpoint) if checkpoint else None})
+    # relative to the run: the same record wherever the run directory lies (a worktree, a symlinked runs_dir, a clone)
+    resumed_from = os.path.relpath(checkpoint, run_dir) if checkpoint else None
+    write_meta(run_dir, extra={"resumed_from": resumed_from})
     return RunStart(checkpoint)
 
 
