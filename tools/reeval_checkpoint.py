@@ -1,6 +1,6 @@
 """Evaluate a SAC run's checkpoint again, as the recipe's evaluation does, and print the ``eval.csv`` row.
 
-    python tools/reeval_checkpoint.py <run dir> --frames 100000 [--frames 95000 ...]
+    python tools/reeval_checkpoint.py <run dir> --frames 100000 [--frames 95000 ...] [--stochastic SEED]
 
 The run's own ``config.yaml`` builds the evaluation env and the agent (``recipes/sac/sac.py``'s code path:
 ``make_environment``, ``make_sac_agent``, ``make_loss_module``, the batched learned reward as the relabel of
@@ -9,6 +9,9 @@ The run's own ``config.yaml`` builds the evaluation env and the agent (``recipes
 ``episodes`` come from the checkpoint's counters, ``time_s`` is its loop time. The same checkpoint gives the same
 row the run wrote at that step (the evaluation depends on nothing else), which is what this checks when both
 exist, and what restores a row the run wrote but lost (docs/results/lap_joint_sac.md, ninth session).
+
+``--stochastic SEED`` evaluates the stochastic policy instead (actions sampled as in training, torch seeded with
+SEED before each checkpoint's episodes): the same episodes, the policy the run collects with, not the recipe's row.
 """
 
 from __future__ import annotations
@@ -65,16 +68,21 @@ def load_run(run: Path, frames: int):
     return cfg, env, actor, relabel, state
 
 
-def reevaluate(run: Path, frames: int) -> dict:
+def reevaluate(run: Path, frames: int, stochastic: int | None = None) -> dict:
+    from torchrl.envs import ExplorationType
+
     from tvr_rl.rl import EVAL_METRICS, evaluate, evaluation_seeds
 
     cfg, env, actor, relabel, state = load_run(run, frames)
+    if stochastic is not None:
+        torch.manual_seed(stochastic)
     metrics = evaluate(
         env,
         actor,
         seeds=evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset),
         max_steps=cfg.env.horizon,
         relabel=relabel,
+        exploration=ExplorationType.DETERMINISTIC if stochastic is None else ExplorationType.RANDOM,
     )
     env.close()
     c = state["counters"]
@@ -88,10 +96,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run", type=Path, help="a SAC run directory (config.yaml, checkpoints/)")
     parser.add_argument("--frames", type=int, action="append", required=True, help="the checkpoint's env steps")
+    parser.add_argument(
+        "--stochastic", type=int, metavar="SEED", help="sample the actions (torch seeded with SEED), as in training"
+    )
     args = parser.parse_args()
     writer = None
     for frames in args.frames:
-        row = reevaluate(args.run, frames)
+        row = reevaluate(args.run, frames, args.stochastic)
         if writer is None:
             writer = csv.DictWriter(sys.stdout, fieldnames=list(row))
             writer.writeheader()

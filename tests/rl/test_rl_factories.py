@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from torchrl.envs import ExplorationType
 
 from tvr_rl.rl import (
     evaluate,
@@ -48,6 +49,12 @@ def test_evaluate_runs_whole_episodes_on_fixed_seeds():
     assert first == second
     assert first["episode_length"] == 7.0 and 0.0 <= first["success_rate"] <= 1.0
     assert first["return"] < 0  # the distance reward's own return
+    # the stochastic policy (as in training) on the same episodes: other actions, reproducible with a seeded torch
+    draws = []
+    for _ in range(2):
+        torch.manual_seed(3)
+        draws.append(evaluate(env, actor, seeds=seeds, max_steps=7, exploration=ExplorationType.RANDOM))
+    assert draws[0] == draws[1] and draws[0]["return"] != first["return"]
 
 
 def test_checkpoint_round_trip(tmp_path):

@@ -31,11 +31,15 @@ def evaluate(
     seeds: Sequence[int],
     max_steps: int,
     relabel: Callable | None = None,
+    exploration: ExplorationType = ExplorationType.DETERMINISTIC,
 ) -> dict[str, float]:
     """Run one deterministic episode per seed in ``env`` (a single, unbatched env) and average.
 
     ``relabel``: a reward transform applied to each finished episode (the learned reward of an env built with
     ``reward_mode="batched"``, which keeps the images and emits its own reward); ``None``: the env's reward.
+    ``exploration``: how the policy acts; ``DETERMINISTIC`` (the recipe's evaluation: the tanh of the Gaussian's
+    mean), or ``RANDOM`` to measure the stochastic policy the runs train with (its samples draw from torch's RNG:
+    seed it first for a reproducible number).
 
     Each episode runs to its own ``done`` (or ``max_steps``): episodes are never cut short by
     another finishing, because there is no other in the batch.
@@ -52,7 +56,7 @@ def evaluate(
     if params and params[0].device != env.device:
         policy = copy.deepcopy(policy).to(env.device)  # a CPU copy acts in the CPU simulator
     totals = dict.fromkeys(EVAL_METRICS, 0.0)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    with set_exploration_type(exploration):
         for seed in seeds:
             env.set_seed(int(seed))
             td = env.rollout(max_steps, policy, break_when_any_done=True, auto_reset=True)
