@@ -81,6 +81,8 @@ eval:
   episodes: 10           # episodes per evaluation, one whole episode at a time, deterministic policy
   seed_offset: 10000     # eval episode i resets with seed seed_offset + i (the same for every run, never a training seed)
   at_start: true         # also evaluate the untrained policy at env step 0
+  stochastic: null       # true: also the stochastic policy (actions sampled as in training) on the same episodes:
+                         #   eval.csv's <metric>_stochastic columns; torch's RNG is forked, so the run itself is unchanged
 
 checkpoint:
   every: null            # env steps between checkpoints; null: after every evaluation (and always at the end)

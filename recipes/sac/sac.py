@@ -59,6 +59,7 @@ TRAIN_COLUMNS = (
     "success_frac episode_return fps updates_per_s time_s time_collect_s time_train_s time_eval_s time_checkpoint_s"
 ).split()  # the statistics of tvr_rl.rl.TrainingWindow.row and PhaseTimers.columns, placed by LoopCounters.row
 EVAL_COLUMNS = ["env_steps", "epoch", "updates", *EVAL_METRICS, "episodes", "time_s"]
+STOCHASTIC_COLUMNS = [f"{key}_stochastic" for key in EVAL_METRICS]  # eval.stochastic=true: the sampled policy's
 # Keys whose change between a run and its resumption is harmless (extending a run is allowed).
 RESUMABLE_CHANGES = set(
     "collector.total_frames collector.backend collector.num_workers logger wandb resume device num_threads runs_dir "
@@ -257,7 +258,7 @@ def main(cfg: DictConfig) -> None:
     name = f"{cfg.experiment}/{cfg.task}/{cfg.reward}"
     logger = MetricLogger(
         run_dir,
-        {"train": TRAIN_COLUMNS, "eval": EVAL_COLUMNS},
+        {"train": TRAIN_COLUMNS, "eval": EVAL_COLUMNS + (STOCHASTIC_COLUMNS if cfg.eval.stochastic else [])},
         backend=cfg.logger,
         wandb_options=dict(
             project=cfg.wandb.project, mode=cfg.wandb.mode, config=resolved, name=f"{name}/seed_{cfg.seed}", group=name
@@ -276,7 +277,11 @@ def main(cfg: DictConfig) -> None:
     progress = LoopProgress(total_frames, initial=counters.env_steps, enabled=cfg.progress_bar)
     recorder = RunRecorder(run_dir, logger, counters, timers, progress, epoch_frames=cfg.epoch_frames)
     relabel = batched_reward.transform if batched_reward else None  # reward_mode=batched: eval episodes too
-    evaluation = dict(seeds=evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset), max_steps=cfg.env.horizon)
+    evaluation = dict(
+        seeds=evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset),
+        max_steps=cfg.env.horizon,
+        stochastic_seed=cfg.seed if cfg.eval.stochastic else None,
+    )
     training_state = dict(modules=modules, optimizers=optimizers, replay_buffer=saved_buffer, keep=cfg.checkpoint.keep)
     checkpoint_every = cfg.checkpoint.every or cfg.eval.every
 

@@ -94,9 +94,16 @@ def test_good_config_passes():
 
 
 def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):
+    """Run b also evaluates the stochastic policy (eval.stochastic=true): its own columns, and the run unchanged."""
     runs = []
-    for name in ("a", "b"):
-        result = run_recipe("preset=smoke", "reward=distance", f"runs_dir={tmp_path / name}", cwd=tmp_path)
+    for name, stochastic in (("a", "null"), ("b", "true")):
+        result = run_recipe(
+            "preset=smoke",
+            "reward=distance",
+            f"eval.stochastic={stochastic}",
+            f"runs_dir={tmp_path / name}",
+            cwd=tmp_path,
+        )
         assert result.returncode == 0, result.stderr[-3000:]
         run_dir = tmp_path / name / "smoke" / "lap_joint" / "distance" / "seed_0"
         _check_baseline_run(run_dir, "distance")
@@ -110,7 +117,11 @@ def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):
                 for f in ("train.csv", "eval.csv")
             }
         )
+    sampled = [{k: row.pop(k) for k in list(row) if k.endswith("_stochastic")} for row in runs[1]["eval.csv"]]
     assert runs[0] == runs[1]  # every loss, reward and evaluation number, row by row
+    assert all(0.0 <= float(r["progress_gt_final_stochastic"]) <= 1.0 for r in sampled) and len(sampled) == 3
+    # other actions than the deterministic policy's on the same episodes
+    assert [r["return_stochastic"] for r in sampled] != [r["return"] for r in runs[1]["eval.csv"]]
 
 
 def test_progress_bar_shows_fps_success_and_eta(tmp_path):

@@ -18,10 +18,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import ReplayBuffer
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, ExplorationType
 
 from tvr_rl.logging import MetricLogger
 from tvr_rl.rl.checkpoint import save_training_state
@@ -75,12 +76,30 @@ class RunRecorder:
         seeds: Sequence[int],
         max_steps: int,
         relabel: Callable | None = None,
+        stochastic_seed: int | None = None,
     ) -> dict[str, float]:
         """:func:`tvr_rl.rl.evaluate` of ``actor`` (in eval mode meanwhile) in ``env``, timed as ``eval``; a row of
-        ``eval.csv`` and a line above the bar. Returns the metrics."""
+        ``eval.csv`` and a line above the bar. Returns the metrics.
+
+        With ``stochastic_seed`` (the run's seed), the same episodes again with the stochastic policy, its samples
+        drawn from a torch RNG seeded by ``(stochastic_seed, env_steps)`` inside :func:`torch.random.fork_rng`, so the
+        training's own random stream is untouched: the ``<metric>_stochastic`` columns."""
         with self.timers.time("eval"):
             actor.eval()
             metrics = evaluate(env, actor, seeds=seeds, max_steps=max_steps, relabel=relabel)
+            if stochastic_seed is not None:
+                draw = np.random.SeedSequence([int(stochastic_seed), self.counters.env_steps]).generate_state(1)[0]
+                with torch.random.fork_rng(devices=[]):
+                    torch.manual_seed(int(draw))
+                    sampled = evaluate(
+                        env,
+                        actor,
+                        seeds=seeds,
+                        max_steps=max_steps,
+                        relabel=relabel,
+                        exploration=ExplorationType.RANDOM,
+                    )
+                metrics.update({f"{key}_stochastic": value for key, value in sampled.items()})
             actor.train()
         self.logger.log("eval", {**self.counters.row(self.epoch_frames), **metrics, "time_s": self.timers.elapsed()})
         self.counters.last_eval = self.counters.env_steps
