@@ -7,6 +7,7 @@ runs_dir: docs/results/lap_joint_sac/runs
 reward_model: docs/results/models/lap_joint_seated_pose
 reward_views: []
 reward_views_reduce: null
+reward_views_weights: null
 reward_mode: batched
 novelty: null
 novelty_weight: null
