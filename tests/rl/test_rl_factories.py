@@ -95,9 +95,18 @@ def test_collector_backends():
     actor, *_ = _agent(env)
     collector = make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="multisync", num_workers=2)
     collector.set_seed(0)
-    batches = [data.numel() for data in collector]
+    batches, actions = [], []
+    for data in collector:
+        batches.append(data.numel())
+        actions.append(data["action"].mean().item())
+        with torch.no_grad():  # new weights: loc +5 (tanh -> +1), a tiny scale; the workers see them once sent
+            head = [m for m in actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+            head.weight.zero_()
+            head.bias[:6], head.bias[6:] = 5.0, -8.0
+        collector.update_policy_weights_()
     collector.shutdown()
     assert batches == [20, 20]
+    assert abs(actions[0]) < 0.5 and actions[1] > 0.99  # each worker acts with the weights of the last update
     with pytest.raises(ValueError, match="valid backends"):
         make_collector(env_fn, actor, frames_per_batch=20, total_frames=40, backend="threads")
     try:

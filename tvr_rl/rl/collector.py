@@ -65,10 +65,14 @@ def make_collector(
     if num_workers < 1:
         raise ValueError(f"collector.num_workers must be >= 1 for backend {backend!r}, got {num_workers}")
     fns = [env_fn if seed is None else partial(env_fn, seed=seed + 2**24 * i) for i in range(num_workers)]
-    if backend == "multisync":
-        return MultiSyncCollector(fns, policy, **common)
-    if backend == "multiasync":
-        return MultiAsyncCollector(fns, policy, **common)
+    if backend in ("multisync", "multiasync"):
+        from torchrl.weight_update import SharedMemWeightSyncScheme
+
+        # atomic: each worker acts with a private copy of the weights, replaced at update_policy_weights_() only (the
+        # default from torchrl v0.16); not atomic, a worker reads the learner's weights while an optimizer step writes them
+        schemes = {"policy": SharedMemWeightSyncScheme(atomic=True)}
+        kind = MultiSyncCollector if backend == "multisync" else MultiAsyncCollector
+        return kind(fns, policy, weight_sync_schemes=schemes, **common)
     try:
         import ray  # noqa: F401
     except ModuleNotFoundError as err:
