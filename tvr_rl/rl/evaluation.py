@@ -33,7 +33,8 @@ def evaluate(
     relabel: Callable | None = None,
     exploration: ExplorationType = ExplorationType.DETERMINISTIC,
 ) -> dict[str, float]:
-    """Run one deterministic episode per seed in ``env`` (a single, unbatched env) and average.
+    """Run one episode per seed in ``env`` (a single, unbatched env), the policy acting deterministically unless
+    ``exploration`` says otherwise, and average.
 
     ``relabel``: a reward transform applied to each finished episode (the learned reward of an env built with
     ``reward_mode="batched"``, which keeps the images and emits its own reward); ``None``: the env's reward.

@@ -144,7 +144,8 @@ def open_run(
     total_frames: int,
 ) -> RunStart:
     """Check that ``run_dir`` may (re)start with ``config``, then write ``run_dir/config.yaml`` and add this launch to
-    ``run_dir/meta.json`` (:func:`tvr_rl.logging.write_meta`, with ``resumed_from``: the checkpoint relative to ``run_dir``, or None).
+    ``run_dir/meta.json`` (:func:`tvr_rl.logging.write_meta`, with ``resumed_from``: the checkpoint relative to
+    ``run_dir``, or None).
 
     Args:
         run_dir: the run directory (created).
