@@ -3,6 +3,7 @@
     python tools/jam_probe.py buffers <run dir> [<run dir> ...]
     python tools/jam_probe.py grid --model docs/results/models/lap_joint_seated [--demo-weight 2]
     python tools/jam_probe.py ends <run dir> --frames 50000 [--model docs/results/models/lap_joint_seated]
+    python tools/jam_probe.py lateral [--model docs/results/models/lap_joint_seated] [--demo-weight 2]
     python tools/jam_probe.py tilt --model docs/results/models/lap_joint_seated [--demo-weight 2] \
         [--demo-modality pose --demo-tolerance 1]   # pose: a model with anchors['demo_pose'] (ours)
 
@@ -14,7 +15,12 @@ prints, for each demo tolerance kappa, how much the best-paid 3 mm offset gets o
 height and the tune block's Spearman with ground-truth progress (docs/results/reward_quality.md, "The jam at the
 engagement and the demo tolerance"). ``ends`` loads a run's actor from its checkpoint at ``--frames``, runs it
 deterministically on the fixed evaluation seeds 10000-10009 and prints where B ends (offset, rotation, the learned
-reward of the last 20 steps). ``tilt`` scores B placed above the seat with x offsets, a twist about its long
+reward of the last 20 steps, the mean vertical force on B and the mean action over them: B resting on A pushes
+down, F_z < 0). ``lateral`` places B level at heights x lateral offsets (x and y apart) and prints, per offset, the
+SAC reward and its parts (Eq. (1) alone, with the reconstruction novelty, with the demo discount), how many pixels
+of the 64 px image change and how far the embedding moves (in units of |h_g - h_0|): whether the reward can tell
+a 1 mm alignment from a 6 mm one where B rests on A (docs/results/lap_joint_sac.md, "the deterministic stall").
+``tilt`` scores B placed above the seat with x offsets, a twist about its long
 axis (pitch) and a roll, through ``ProgressRewardTransform`` (the SAC reward), for any model (``rgbd+pose`` too).
 """
 
@@ -128,6 +134,7 @@ def ends(run: str, frames: int, model_path: str) -> None:
     from omegaconf import OmegaConf
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from tvr_rl.envs.lap_joint import OBS_FT_SCALE
     from tvr_rl.rl import make_environment, make_loss_module, make_sac_agent
     from tvr_rl.rl.checkpoint import checkpoint_name
 
@@ -155,12 +162,77 @@ def ends(run: str, frames: int, model_path: str) -> None:
             td = env.rollout(200, actor, break_when_any_done=True, auto_reset=True)
             obs = td["next", "observation"][-1].numpy()
             dp, rv = obs[:3] * 1000, np.degrees(obs[3:6])
+            # observation[12:18]: the F/T mean of the step in units of 10 N (OBS_FT_SCALE), [14] its z force
+            f_z = td["next", "observation"][-20:, 14].mean().item() / OBS_FT_SCALE
+            a = td["action"][-20:].mean(0).numpy()
             print(
                 f"seed {seed}: seated at any step {bool(td['next', 'success'].any())!s:5}, at the end "
                 f"{bool(td['next', 'success'][-1])!s:5}; B ends at x {dp[0]:+6.1f} y {dp[1]:+6.1f} z {dp[2]:+6.1f} mm, "
                 f"roll {rv[0]:+5.1f} pitch {rv[1]:+5.1f} yaw {rv[2]:+5.1f} deg; learned reward (last 20 steps) "
-                f"{td['next', 'reward'][-20:].mean().item():+.3f}; progress_gt {td['next', 'progress_gt'][-1].item():.3f}"
+                f"{td['next', 'reward'][-20:].mean().item():+.3f}; progress_gt {td['next', 'progress_gt'][-1].item():.3f}; "
+                f"F_z {f_z:+6.1f} N, mean action xyz {a[0]:+.2f} {a[1]:+.2f} {a[2]:+.2f} rot {a[3]:+.2f} {a[4]:+.2f} {a[5]:+.2f}"
             )
+
+
+LATERAL_OFFSETS_MM = (0, 1, 2, 4, 6, 8, 12, 16)
+LATERAL_HEIGHTS = (0.08, 0.065, 0.05, 0.025)  # start, above A, B resting on A's top (50 mm), on A's shoulders (25 mm)
+
+
+def lateral(model_path: str, demo_weight: float) -> None:
+    import pybullet as p
+    from tensordict import TensorDict
+
+    from tvr_rl.envs import make_env
+    from tvr_rl.envs.lap_joint import SEAT
+    from tvr_rl.models import make_embedding_module
+    from tvr_rl.rewards import ProgressRewardTransform
+    from tvr_rl.training import load_model
+
+    torch.set_num_threads(1)
+    variants = {
+        "the SAC reward": dict(demo_weight=demo_weight),
+        "Eq. (1) alone": dict(novelty_weight=0.0),
+        "Eq. (1) - recon novelty": dict(),
+        "Eq. (1) - demo discount": dict(novelty_weight=0.0, demo_weight=demo_weight),
+    }
+    rewards = {name: ProgressRewardTransform.from_checkpoint(model_path, **o) for name, o in variants.items()}
+    model, anchors = load_model(model_path)
+    embedding = make_embedding_module(model)
+    env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
+    sim = env.sim
+    sim.reset(np.random.default_rng(0))
+    rows, pixels, depth = [], [], []
+    for h in LATERAL_HEIGHTS:
+        for axis in (0, 1):
+            for mm in LATERAL_OFFSETS_MM:
+                offset = np.zeros(3)
+                offset[axis], offset[2] = mm / 1000, h
+                p.resetBasePositionAndOrientation(
+                    sim.beam_b, (SEAT + offset).tolist(), (0, 0, 0, 1), physicsClientId=sim.client
+                )
+                rgb, d = sim.render()
+                pixels.append(rgb), depth.append(d), rows.append((h, "xy"[axis]))
+    env.close()
+    td = TensorDict(
+        {"pixels": torch.as_tensor(np.stack(pixels)), "depth": torch.as_tensor(np.stack(depth))}, [len(rows)]
+    )
+    values = {name: r.progress_of(td).squeeze(-1).numpy() for name, r in rewards.items()}
+    with torch.no_grad():
+        h_all = embedding(td.clone())["embedding"]
+    scale = (anchors["h_g"] - anchors["h_0"]).norm().item()
+    rgb_all = td["pixels"].float()
+    n = len(LATERAL_OFFSETS_MM)
+    print(f"offsets (mm): {' '.join(f'{mm:>6d}' for mm in LATERAL_OFFSETS_MM)}")
+    for start in range(0, len(rows), n):
+        h, axis = rows[start]
+        block = slice(start, start + n)
+        print(f"B {h * 1000:.0f} mm up, offset in {axis}:")
+        for name, v in values.items():
+            print(f"  {name:26s}" + " ".join(f"{x:+6.3f}" for x in v[block]))
+        changed = ((rgb_all[block] - rgb_all[start]).abs().sum(-1) > 10).flatten(1).sum(-1)
+        moved = (h_all[block] - h_all[start]).norm(dim=-1) / scale
+        print(f"  {'pixels changed (of 4096)':26s}" + " ".join(f"{int(x):6d}" for x in changed))
+        print(f"  {'embedding moved / |h_g-h_0|':26s}" + " ".join(f"{x:6.3f}" for x in moved))
 
 
 def tilt(model_path: str, demo_weight: float, demo_modality: str = "images", demo_tolerance: float = 1.0) -> None:
@@ -220,6 +292,9 @@ def main() -> None:
     e.add_argument("run", help="a run directory with checkpoints")
     e.add_argument("--frames", type=int, required=True, help="the checkpoint's env step (e.g. 50000)")
     e.add_argument("--model", default="docs/results/models/lap_joint_seated", help="the reward model to score with")
+    lat = sub.add_parser("lateral", help="the reward and its parts on B placed level at lateral offsets")
+    lat.add_argument("--model", default="docs/results/models/lap_joint_seated", help="a `tvr-rl train` checkpoint")
+    lat.add_argument("--demo-weight", type=float, default=2.0, help="v of the near-goal demo discount")
     t = sub.add_parser("tilt", help="the SAC reward on B placed above the seat: offsets, twist, roll")
     t.add_argument("--model", required=True, help="a `tvr-rl train` checkpoint")
     t.add_argument("--demo-weight", type=float, default=2.0, help="v of the near-goal demo discount")
@@ -232,6 +307,8 @@ def main() -> None:
         grid(args.model, args.demo_weight, args.kappas)
     elif args.command == "ends":
         ends(args.run, args.frames, args.model)
+    elif args.command == "lateral":
+        lateral(args.model, args.demo_weight)
     else:
         tilt(args.model, args.demo_weight, args.demo_modality, args.demo_tolerance)
 
