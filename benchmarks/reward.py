@@ -14,7 +14,9 @@ Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random ac
 
 The reward model is an untrained ``TemporalVariantModel`` at the env's image size (speed does not depend on the
 weights), saved as a checkpoint so the env loads it the way the recipe does; ``--novelty-weight`` (default 2, the
-recipe's default reward) runs the decoder too. The targets (issue "The learned reward at the env's speed"): lap
+recipe's default reward) runs the decoder too; ``--demo-weight v`` (default 0) adds the near-goal demo discount (ours):
+the checkpoint then carries 133 random demo frames at the env's size (as many as ``lap_joint_seated``'s) and every
+image is also compared with them. ``--novelty-weight 0 --demo-weight 2`` is the reward without a decoder. The targets (issue "The learned reward at the env's speed"): lap
 joint batched >= 0.85x of camera at 128 px, >= 0.80x at 64 px.
 
     python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000 --repeats 3] [--device cuda]
@@ -39,9 +41,12 @@ from tvr_rl.rewards import ProgressRewardTransform
 from tvr_rl.rl import BatchedReward, make_environment
 from tvr_rl.training.checkpoint import FORMAT_VERSION, save_checkpoint
 
+DEMO_FRAMES = 133  # lap_joint_seated's: two demos of the seated goal
+
 
 def write_model(task: str, size: int, folder: Path) -> Path:
-    """An untrained reward model at ``size`` px, written as a ``tvr-rl train`` checkpoint of ``task``."""
+    """An untrained reward model at ``size`` px, written as a ``tvr-rl train`` checkpoint of ``task``, with
+    ``DEMO_FRAMES`` random demo frames for the near-goal demo discount."""
     torch.manual_seed(0)
     model = TemporalVariantModel("rgbd", image_size=size)
     g = torch.Generator().manual_seed(0)
@@ -49,6 +54,9 @@ def write_model(task: str, size: int, folder: Path) -> Path:
         "h_0": torch.randn(model.config["latent_dim"], generator=g),
         "h_g": torch.randn(model.config["latent_dim"], generator=g),
         "recon_ref": torch.tensor(1.0),
+        "demo_pixels": torch.randint(0, 256, (DEMO_FRAMES, size, size, 3), generator=g, dtype=torch.uint8),
+        "demo_depth": torch.rand(DEMO_FRAMES, size, size, 1, generator=g),
+        "demo_ref": torch.tensor(1.0),
     }
     path = folder / f"{task}_{size}" / "checkpoint.pt"
     path.parent.mkdir(parents=True)
@@ -109,13 +117,15 @@ def main() -> None:
     parser.add_argument("--door-frames", type=int, default=200, help="timed env steps per row (door: ~50 ms a step)")
     parser.add_argument("--batch", type=int, default=1000, help="collector frames_per_batch (the recipe's: 1000)")
     parser.add_argument("--novelty-weight", type=float, default=2.0, help="0: Eq. (1) alone, no decoder")
+    parser.add_argument("--demo-weight", type=float, default=0.0, help="v of the near-goal demo discount (ours)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3, help="rounds of the four ways, alternated; best of each")
     parser.add_argument("--device", default="cpu", help="where the reward model runs (cpu, cuda)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(
-        f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}"
+        f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}, "
+        f"demo_weight={args.demo_weight:g}"
     )
     print(
         f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'bf16 steps/s':>14}"
@@ -131,6 +141,7 @@ def main() -> None:
                 common = dict(
                     reward_model=model,
                     novelty_weight=args.novelty_weight,
+                    demo_weight=args.demo_weight,
                     image_size=size,
                     horizon=200,
                     seed=0,
@@ -143,7 +154,11 @@ def main() -> None:
                 def labeller(precision, model=model):
                     return BatchedReward(
                         ProgressRewardTransform.from_checkpoint(
-                            model, device=args.device, novelty_weight=args.novelty_weight, precision=precision
+                            model,
+                            device=args.device,
+                            novelty_weight=args.novelty_weight,
+                            demo_weight=args.demo_weight,
+                            precision=precision,
                         )
                     )
 

@@ -12,10 +12,17 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_the_reward_benchmark_runs_and_prints_its_ratio_lines():
+@pytest.mark.parametrize(
+    "reward",
+    [[], ["--novelty-weight", "0", "--demo-weight", "2"]],
+    ids=["recon novelty (default)", "demo discount, no decoder"],
+)
+def test_the_reward_benchmark_runs_and_prints_its_ratio_lines(reward):
     result = subprocess.run(
         [
             sys.executable,
@@ -30,6 +37,7 @@ def test_the_reward_benchmark_runs_and_prints_its_ratio_lines():
             "50",
             "--repeats",
             "1",
+            *reward,
         ],
         cwd=ROOT,
         env=dict(os.environ, OMP_NUM_THREADS="1"),
@@ -42,3 +50,4 @@ def test_the_reward_benchmark_runs_and_prints_its_ratio_lines():
     ratios = [float(x) for x in row.split()[-3:]]
     assert all(0 < r < 5 for r in ratios), row
     assert re.search(r"64 px \+decoder\s+batch   1:\s+\d", result.stdout)
+    assert f"demo_weight={reward[-1] if reward else 0}" in result.stdout
