@@ -38,7 +38,7 @@ collector:
   backend: single
   num_workers: 2
   frames_per_batch: 1000
-  total_frames: 50000
+  total_frames: 100000
   init_random_frames: 5000
 replay_buffer:
   size: 50000
