@@ -14,10 +14,11 @@ Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random ac
 
 The reward model is an untrained ``TemporalVariantModel`` at the env's image size (speed does not depend on the
 weights), saved as a checkpoint so the env loads it the way the recipe does; ``--novelty-weight`` (default 2, the
-recipe's default reward) runs the decoder too; ``--demo-weight v`` (default 0) adds the near-goal demo discount (ours):
-the checkpoint then carries 133 random demo frames at the env's size (as many as ``lap_joint_seated``'s) and every
-image is also compared with them. ``--novelty-weight 0 --demo-weight 2`` is the reward without a decoder. The targets (issue "The learned reward at the env's speed"): lap
-joint batched >= 0.85x of camera at 128 px, >= 0.80x at 64 px.
+recipe's default reward) runs the decoder too. The checkpoint carries 133 random demo frames at the env's size (as
+many as ``lap_joint_seated``'s); ``--demo-weight v`` (default 0: unused) adds the near-goal demo discount (ours),
+which compares every image with them: ``--novelty-weight 0 --demo-weight 2`` is the reward without a decoder. The
+targets (issue "The learned reward at the env's speed"): lap joint batched >= 0.85x of camera at 128 px, >= 0.80x
+at 64 px.
 
     python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000 --repeats 3] [--device cuda]
 

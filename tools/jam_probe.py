@@ -76,12 +76,30 @@ def _reward(eq1, novelty, e_over_ref, kappa, demo_weight, novelty_weight=2.0):
     return eq1 - novelty_weight * novelty - demo_weight * np.clip(eq1, 0, 1) * demo_novelty
 
 
+def _render_placements(placements) -> tuple[np.ndarray, np.ndarray]:
+    """B placed at ``SEAT + offset`` with quaternion ``q`` for each ``(offset, q)`` of ``placements``, rendered by
+    the lap joint's 64 px camera: ``(pixels [N, 64, 64, 3], depth [N, 64, 64, 1])``."""
+    import pybullet as p
+
+    from tvr_rl.envs import make_env
+    from tvr_rl.envs.lap_joint import SEAT
+
+    env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
+    sim = env.sim
+    sim.reset(np.random.default_rng(0))
+    pixels, depth = [], []
+    for offset, q in placements:
+        p.resetBasePositionAndOrientation(sim.beam_b, (SEAT + offset).tolist(), q, physicsClientId=sim.client)
+        rgb, d = sim.render()
+        pixels.append(rgb), depth.append(d)
+    env.close()
+    return np.stack(pixels), np.stack(depth)
+
+
 def grid(model_path: str, demo_weight: float, kappas: list[float]) -> None:
     import pybullet as p
     from scipy.stats import spearmanr
 
-    from tvr_rl.envs import make_env
-    from tvr_rl.envs.lap_joint import SEAT
     from tvr_rl.rewards import offdemo
     from tvr_rl.rewards.demo_distance import DemoDistance, frames_from_anchors
     from tvr_rl.training import load_model
@@ -90,21 +108,16 @@ def grid(model_path: str, demo_weight: float, kappas: list[float]) -> None:
     model, anchors = load_model(model_path)
     model.eval()
     demo = DemoDistance(model.static_encoder, frames_from_anchors(anchors))
-    env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
-    sim = env.sim
-    sim.reset(np.random.default_rng(0))
-    places, pixels, depth = [], [], []
-    for h in (0.06, 0.04, 0.03, 0.026, 0.02, 0.015, 0.01, 0.005, 0.0):
-        for dx in (-0.006, -0.003, -0.001, 0.0, 0.001, 0.003, 0.006):
-            for dy in (-0.003, 0.0, 0.003):
-                for pitch in (0.0, 0.1):
-                    q = p.getQuaternionFromEuler([0, pitch, 0])
-                    p.resetBasePositionAndOrientation(
-                        sim.beam_b, (SEAT + [dx, dy, h]).tolist(), q, physicsClientId=sim.client
-                    )
-                    rgb, d = sim.render()
-                    pixels.append(rgb), depth.append(d), places.append((h, dx, dy, pitch))
-    env.close()
+    places = [
+        (h, dx, dy, pitch)
+        for h in (0.06, 0.04, 0.03, 0.026, 0.02, 0.015, 0.01, 0.005, 0.0)
+        for dx in (-0.006, -0.003, -0.001, 0.0, 0.001, 0.003, 0.006)
+        for dy in (-0.003, 0.0, 0.003)
+        for pitch in (0.0, 0.1)
+    ]
+    pixels, depth = _render_placements(
+        [(np.array([dx, dy, h]), p.getQuaternionFromEuler([0, pitch, 0])) for h, dx, dy, pitch in places]
+    )
     places = np.array(places)
     g = _scores(model, anchors, demo, pixels, depth)
     rollouts = offdemo.offdemo_rollouts("lap_joint", 5, image_size=64, split="tune")
@@ -179,11 +192,8 @@ LATERAL_HEIGHTS = (0.08, 0.065, 0.05, 0.025)  # start, above A, B resting on A's
 
 
 def lateral(model_path: str, demo_weight: float) -> None:
-    import pybullet as p
     from tensordict import TensorDict
 
-    from tvr_rl.envs import make_env
-    from tvr_rl.envs.lap_joint import SEAT
     from tvr_rl.models import make_embedding_module
     from tvr_rl.rewards import ProgressRewardTransform
     from tvr_rl.training import load_model
@@ -198,24 +208,12 @@ def lateral(model_path: str, demo_weight: float) -> None:
     rewards = {name: ProgressRewardTransform.from_checkpoint(model_path, **o) for name, o in variants.items()}
     model, anchors = load_model(model_path)
     embedding = make_embedding_module(model)
-    env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
-    sim = env.sim
-    sim.reset(np.random.default_rng(0))
-    rows, pixels, depth = [], [], []
-    for h in LATERAL_HEIGHTS:
-        for axis in (0, 1):
-            for mm in LATERAL_OFFSETS_MM:
-                offset = np.zeros(3)
-                offset[axis], offset[2] = mm / 1000, h
-                p.resetBasePositionAndOrientation(
-                    sim.beam_b, (SEAT + offset).tolist(), (0, 0, 0, 1), physicsClientId=sim.client
-                )
-                rgb, d = sim.render()
-                pixels.append(rgb), depth.append(d), rows.append((h, "xy"[axis]))
-    env.close()
-    td = TensorDict(
-        {"pixels": torch.as_tensor(np.stack(pixels)), "depth": torch.as_tensor(np.stack(depth))}, [len(rows)]
-    )
+    rows = [(h, axis, mm) for h in LATERAL_HEIGHTS for axis in (0, 1) for mm in LATERAL_OFFSETS_MM]
+    offsets = np.zeros((len(rows), 3))
+    for i, (h, axis, mm) in enumerate(rows):
+        offsets[i, axis], offsets[i, 2] = mm / 1000, h
+    pixels, depth = _render_placements([(offset, (0, 0, 0, 1)) for offset in offsets])
+    td = TensorDict({"pixels": torch.as_tensor(pixels), "depth": torch.as_tensor(depth)}, [len(rows)])
     values = {name: r.progress_of(td).squeeze(-1).numpy() for name, r in rewards.items()}
     with torch.no_grad():
         h_all = embedding(td.clone())["embedding"]
@@ -224,9 +222,9 @@ def lateral(model_path: str, demo_weight: float) -> None:
     n = len(LATERAL_OFFSETS_MM)
     print(f"offsets (mm): {' '.join(f'{mm:>6d}' for mm in LATERAL_OFFSETS_MM)}")
     for start in range(0, len(rows), n):
-        h, axis = rows[start]
+        h, axis, _ = rows[start]
         block = slice(start, start + n)
-        print(f"B {h * 1000:.0f} mm up, offset in {axis}:")
+        print(f"B {h * 1000:.0f} mm up, offset in {'xy'[axis]}:")
         for name, v in values.items():
             print(f"  {name:26s}" + " ".join(f"{x:+6.3f}" for x in v[block]))
         changed = ((rgb_all[block] - rgb_all[start]).abs().sum(-1) > 10).flatten(1).sum(-1)
@@ -239,7 +237,6 @@ def tilt(model_path: str, demo_weight: float, demo_modality: str = "images", dem
     import pybullet as p
     from tensordict import TensorDict
 
-    from tvr_rl.envs import make_env
     from tvr_rl.envs.lap_joint import SEAT, _quat_to_rotvec
     from tvr_rl.rewards import ProgressRewardTransform
 
@@ -247,30 +244,27 @@ def tilt(model_path: str, demo_weight: float, demo_modality: str = "images", dem
     reward = ProgressRewardTransform.from_checkpoint(
         model_path, demo_weight=demo_weight, demo_modality=demo_modality, demo_tolerance=demo_tolerance
     )
-    env = make_env("lap_joint", image_size=64, camera=True, sim_state=False)
-    sim = env.sim
-    sim.reset(np.random.default_rng(0))
-    places, obs = [], []
-    for dz in (0.05, 0.025, 0.01, 0.0025, 0.0):
-        for dx, roll, pitch in [(0, 0, 0), (0.003, 0, 0), (-0.003, 0, 0), (0.006, 0, 0), (-0.006, 0, 0)] + [
-            (-0.001, 0, 3),
-            (-0.001, 0, 4),
-            (-0.001, 0, 6),
-            (-0.001, 0, 8),
-            (-0.001, 0, -6),
-            (0, 3, 0),
-            (0, -3, 0),
-        ]:
-            q = p.getQuaternionFromEuler([np.radians(roll), np.radians(pitch), 0])
-            pos = SEAT + [dx, 0.0, dz]
-            p.resetBasePositionAndOrientation(sim.beam_b, pos.tolist(), q, physicsClientId=sim.client)
-            rgb, depth = sim.render()
-            pose = np.concatenate([pos, _quat_to_rotvec(np.asarray(q))]).astype(np.float32)
-            places.append((dz, dx, roll, pitch)), obs.append((rgb, depth, pose))
-    env.close()
+    turns = [(0, 0, 0), (0.003, 0, 0), (-0.003, 0, 0), (0.006, 0, 0), (-0.006, 0, 0)] + [
+        (-0.001, 0, 3),
+        (-0.001, 0, 4),
+        (-0.001, 0, 6),
+        (-0.001, 0, 8),
+        (-0.001, 0, -6),
+        (0, 3, 0),
+        (0, -3, 0),
+    ]
+    places = [(dz, dx, roll, pitch) for dz in (0.05, 0.025, 0.01, 0.0025, 0.0) for dx, roll, pitch in turns]
+    placements = [
+        (np.array([dx, 0.0, dz]), p.getQuaternionFromEuler([np.radians(roll), np.radians(pitch), 0]))
+        for dz, dx, roll, pitch in places
+    ]
+    pixels, depth = _render_placements(placements)
+    pose = np.stack(
+        [np.concatenate([SEAT + offset, _quat_to_rotvec(np.asarray(q))]) for offset, q in placements]
+    ).astype(np.float32)
     td = TensorDict(
-        {key: torch.as_tensor(np.stack([o[i] for o in obs])) for i, key in enumerate(("pixels", "depth", "pose"))},
-        [len(obs)],
+        {"pixels": torch.as_tensor(pixels), "depth": torch.as_tensor(depth), "pose": torch.as_tensor(pose)},
+        [len(places)],
     )
     values = reward.progress_of(td).squeeze(-1).numpy()
     for (dz, dx, roll, pitch), v in zip(places, values, strict=True):
