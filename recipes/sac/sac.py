@@ -37,6 +37,7 @@ from tvr_rl.rl import (
     PhaseTimers,
     RunRecorder,
     TrainingWindow,
+    check_oracle_lateral,
     check_reward_mode,
     environment_factory,
     evaluation_seeds,
@@ -105,6 +106,14 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
         raise ValueError(f"reward_scale={cfg.reward_scale} must be > 0 (null: 1)")
     check_success_bonus(cfg.success_bonus)
+    if check_oracle_lateral(cfg.oracle_lateral) and (
+        cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint"
+    ):
+        raise ValueError(
+            f"oracle_lateral={cfg.oracle_lateral} is a diagnostic of the lap joint's learned reward: it needs "
+            f"task=lap_joint reward=dense reward_mode=batched (got task={cfg.task} reward={cfg.reward} "
+            f"reward_mode={cfg.reward_mode}); set oracle_lateral=null otherwise"
+        )
     if cfg.progress_bar not in ("auto", True, False):
         raise ValueError(f"progress_bar={cfg.progress_bar!r} must be auto (on a terminal only), true or false")
     if cfg.reward == "dense":
@@ -217,7 +226,11 @@ def main(cfg: DictConfig) -> None:
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched = cfg.reward == "dense" and cfg.reward_mode == "batched"
     batched_reward = (
-        make_batched_reward(cfg.task, reward_model, success_bonus=cfg.success_bonus, **dense) if batched else None
+        make_batched_reward(
+            cfg.task, reward_model, success_bonus=cfg.success_bonus, oracle_lateral=cfg.oracle_lateral, **dense
+        )
+        if batched
+        else None
     )
 
     # ---- agent, loss, target updates, optimizers

@@ -15,6 +15,7 @@ from torchrl.envs import Compose, ExcludeTransform, RewardSum, StepCounter, Tran
 from tvr_rl.envs import make_env
 from tvr_rl.rewards import DistanceRewardTransform, MinProgressRewardTransform, ProgressRewardTransform
 from tvr_rl.rl import KEEP_KEYS, BatchedReward, evaluate, make_batched_reward, make_environment, make_sac_agent
+from tvr_rl.rl.env import ORACLE_LATERAL_CAP
 
 HORIZON = 5  # episodes of 5 steps: a batch of 12 crosses two episode ends and holds two resets
 
@@ -125,6 +126,22 @@ def test_progress_mode_and_reward_scale_reach_the_batched_reward(smoke_checkpoin
     delta = make_batched_reward("lap_joint", smoke_checkpoint, progress_mode="delta", reward_scale=2.0)(data.clone())
     torch.testing.assert_close(plain["next", "reward"], plain["next", "progress"])  # Eq. (1): p of s_{t+1}
     torch.testing.assert_close(delta["next", "reward"], 2.0 * (plain["next", "progress"] - plain["progress"]))
+
+
+def test_the_oracle_lateral_diagnostic_subtracts_the_capped_lateral_offset(smoke_checkpoint):
+    env = make_environment(
+        "lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched", horizon=HORIZON, seed=7
+    )
+    data = env.rollout(2 * HORIZON, _policy(), break_when_any_done=False)
+    plain = make_batched_reward("lap_joint", smoke_checkpoint)(data.clone())
+    oracle = make_batched_reward("lap_joint", smoke_checkpoint, oracle_lateral=10.0)(data.clone())
+    offset = data["next", "observation"][..., :2].norm(dim=-1, keepdim=True)  # B's lateral offset from the seat
+    assert (offset > ORACLE_LATERAL_CAP).any()  # the cap is exercised by the rollout
+    expected = plain["next", "reward"] - 10.0 * offset.clamp(max=ORACLE_LATERAL_CAP)
+    torch.testing.assert_close(oracle["next", "reward"], expected)
+    torch.testing.assert_close(oracle["next", "progress"], plain["next", "progress"])  # the learned p unchanged
+    with pytest.raises(ValueError, match=r"oracle_lateral must be >= 0.*-1"):
+        make_batched_reward("lap_joint", smoke_checkpoint, oracle_lateral=-1)
 
 
 DOOR_MODELS = Path(__file__).parents[2] / "docs" / "results" / "models"

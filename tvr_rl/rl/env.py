@@ -12,6 +12,7 @@ reward of a whole collected batch at once and drops them (SAC needs the reward o
 
 from __future__ import annotations
 
+import math
 import os
 from functools import partial
 
@@ -36,6 +37,18 @@ def check_reward_mode(reward_mode: str) -> str:
     return reward_mode
 
 
+ORACLE_LATERAL_CAP = 0.02
+"""Metres: the diagnostic ``oracle_lateral`` term saturates here (the stalled dense policies rest 6-14 mm off)."""
+
+
+def check_oracle_lateral(weight: float | None) -> float:
+    """``None`` -> 0 (off); refuse a negative or non-finite weight."""
+    value = 0.0 if weight is None else float(weight)
+    if not (value >= 0 and math.isfinite(value)):
+        raise ValueError(f"oracle_lateral must be >= 0 (a diagnostic weight per metre; 0/None: off), got {weight}")
+    return value
+
+
 class BatchedReward:
     """The learned reward of collected transitions, computed once per batch (``reward_mode="batched"``).
 
@@ -48,11 +61,17 @@ class BatchedReward:
 
     Args:
         transform: the learned reward (``ProgressRewardTransform``); its ``in_keys`` are the image keys dropped.
+        oracle_lateral: a diagnostic, **not a method** (privileged state, lap joint only; 0: off): subtracts
+            ``oracle_lateral * min(||(x - x_g)_xy||, ORACLE_LATERAL_CAP)`` (metres) from every transition's reward,
+            read from the policy observation's first two entries (B's lateral offset from the seat). It measures
+            what a reward that resolves the last millimetres of lateral alignment would be worth to SAC
+            (``docs/results/lap_joint_sac.md``, nineteenth session); a reward for users never reads the goal.
     """
 
-    def __init__(self, transform: ProgressRewardTransform):
+    def __init__(self, transform: ProgressRewardTransform, oracle_lateral: float | None = None):
         self.transform = transform
         self.image_keys = list(transform.in_keys)
+        self.oracle_lateral = check_oracle_lateral(oracle_lateral)
         self._return: torch.Tensor | None = None
 
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
@@ -70,6 +89,9 @@ class BatchedReward:
         data.set(t.progress_key, p_now)
         nxt.set(t.progress_key, p_next)
         t.write_reward(nxt, t.reward_from(p_now, p_next))
+        if self.oracle_lateral:
+            lateral = nxt.get("observation")[..., :2].norm(dim=-1, keepdim=True).clamp(max=ORACLE_LATERAL_CAP)
+            nxt.set("reward", nxt.get("reward") - self.oracle_lateral * lateral)
         self._episode_returns(data)
         return data.exclude(*self.image_keys, *(("next", key) for key in self.image_keys))
 
@@ -193,11 +215,13 @@ def make_batched_reward(
     success_bonus: float | None = None,
     device: str = "cpu",
     reward_views=(),
+    oracle_lateral: float | None = None,
     **options,
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``); ``options`` are the
     learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`), and ``reward_views``
-    its more cameras' models (:func:`make_environment`)."""
+    its more cameras' models (:func:`make_environment`); ``oracle_lateral`` is :class:`BatchedReward`'s diagnostic
+    term (not a method)."""
     return BatchedReward(
         make_reward_transform(
             "dense",
@@ -207,7 +231,8 @@ def make_batched_reward(
             success_bonus=success_bonus,
             views=reward_view_members(task, reward_model, reward_views),
             **dense_reward_options(**options),
-        )
+        ),
+        oracle_lateral=oracle_lateral,
     )
 
 
