@@ -76,6 +76,8 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
     (["progress_mode=potential"], "progress_mode='potential' must be null/progress"),
     (["reward_precision=float16"], "reward_precision='float16' must be null (float32) or one of"),
     (["success_bonus=-1"], "success_bonus must be >= 0"),
+    (["oracle_lateral=-1"], "oracle_lateral must be >= 0"),
+    (["reward=distance", "oracle_lateral=10"], "oracle_lateral=10 is a diagnostic of the lap joint's learned reward"),
     (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),
     (["+optim.learning_rate=0.1"], "unknown config keys ['optim.learning_rate']"),
 ]
