@@ -65,6 +65,10 @@ def test_baselines_need_no_arguments(lap_joint_demos):
     assert sparse["next", "reward"][-1].item() == 1.0 and sparse["next", "reward"][:-1].sum() == 0
     torch.testing.assert_close(sparse["next", "env_reward"], demo["next", "reward"])
 
+    truth = make_reward_transform("progress_gt", task="lap_joint")(demo.clone())  # the diagnostic ceiling
+    torch.testing.assert_close(truth["next", "reward"], demo["next", "progress_gt"])
+    assert truth["next", "reward"][-1].item() > 0.9 > truth["next", "reward"][0].item()  # the expert seats
+
 
 def test_success_bonus_adds_b_on_every_successful_step(lap_joint_demos, smoke_checkpoint):
     """The option of every reward (ours): + b where s_{t+1} is a success, on the recorded expert demo (it seats)."""

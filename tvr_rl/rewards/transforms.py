@@ -670,8 +670,25 @@ class EnvRewardTransform(_ObservationReward):
         return next_tensordict.get("reward")
 
 
-REWARDS = ("dense", "distance", "sparse", "env")
-"""The paper's three rewards, and ``env``: the task's own reward (a reference, e.g. robosuite's shaped door reward)."""
+class GroundTruthProgressRewardTransform(_ObservationReward):
+    """A diagnostic reference, **not a method** (ours): the task's ground-truth progress ``progress_gt`` of s_{t+1}
+    (the lap joint's ``1 - pose error / the episode's initial pose error``, clipped to [0, 1]; the door's hinge
+    angle over the goal's), the privileged number every evaluation scores. As a training reward it measures what
+    SAC does with a dense reward that is exactly right everywhere: a ceiling for any learned reward at a preset."""
+
+    def __init__(
+        self, progress_key: str = "progress_gt", *, out_key: str = "reward", success_bonus: float | None = 0.0
+    ):
+        super().__init__([progress_key], out_key, success_bonus)
+        self.progress_key = progress_key
+
+    def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
+        return next_tensordict.get(self.progress_key).to(torch.float32)
+
+
+REWARDS = ("dense", "distance", "sparse", "env", "progress_gt")
+"""The paper's three rewards, ``env``: the task's own reward (a reference, e.g. robosuite's shaped door reward), and
+``progress_gt``: the ground-truth progress (a diagnostic ceiling, privileged state; not a method)."""
 
 
 def make_reward_transform(
@@ -731,4 +748,6 @@ def make_reward_transform(
         return SparseRewardTransform(**options)
     if kind == "env":
         return EnvRewardTransform(**options)
+    if kind == "progress_gt":
+        return GroundTruthProgressRewardTransform(**options)
     raise ValueError(f"unknown reward {kind!r}; valid rewards: {list(REWARDS)}")
