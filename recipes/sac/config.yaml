@@ -6,7 +6,7 @@ defaults:
   - preset: cpu          # smoke (seconds, for tests) | cpu (lap joint on a 2-core CPU) | paper (door, 500 epochs)
 
 task: lap_joint          # lap_joint | door | any task in tvr_rl.envs.TASKS (docs/bring-your-own-env.md)
-reward: distance         # dense (learned, needs reward_model) | distance (-gamma ||x - x_g||) | sparse (1 on success) | env (the task's own: door = robosuite's shaped) | progress_gt (a diagnostic ceiling, NOT a method: the ground-truth progress evaluations score)
+reward: distance         # dense (learned, needs reward_model) | distance (-gamma ||x - x_g||) | sparse (1 on success) | env (the task's own: door = robosuite's shaped) | pose_error (lap joint; a diagnostic ceiling, NOT a method: -10 x the ground-truth pose error, rotation included)
 seed: 0                  # training seed: torch, numpy, random and the training env's resets (eval seeds are separate)
 preset: cpu              # name of the preset in use (each preset file sets it; recorded in config.yaml)
 experiment: default      # runs go to <runs_dir>/<experiment>/<task>/<reward>/seed_<seed>/

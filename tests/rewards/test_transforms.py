@@ -16,9 +16,11 @@ from torchrl.envs.utils import check_env_specs
 
 from tvr_rl.demos import load_demos
 from tvr_rl.envs import make_env
+from tvr_rl.envs.lap_joint import PROGRESS_ROT_WEIGHT
 from tvr_rl.models import TemporalVariantModel, make_embedding_module
 from tvr_rl.rewards import (
     DistanceRewardTransform,
+    PoseErrorRewardTransform,
     ProgressRewardTransform,
     SparseRewardTransform,
     make_reward_transform,
@@ -65,9 +67,14 @@ def test_baselines_need_no_arguments(lap_joint_demos):
     assert sparse["next", "reward"][-1].item() == 1.0 and sparse["next", "reward"][:-1].sum() == 0
     torch.testing.assert_close(sparse["next", "env_reward"], demo["next", "reward"])
 
-    truth = make_reward_transform("progress_gt", task="lap_joint")(demo.clone())  # the diagnostic ceiling
-    torch.testing.assert_close(truth["next", "reward"], demo["next", "progress_gt"])
-    assert truth["next", "reward"][-1].item() > 0.9 > truth["next", "reward"][0].item()  # the expert seats
+    # the diagnostic ceiling: -10 x the pose error progress_gt is made of (1 - error / the initial error)
+    truth = make_reward_transform("pose_error", task="lap_joint")(demo.clone())
+    error = -truth["next", "reward"] / 10.0
+    pose, goal = demo["pose"][0], demo["goal_position"][0]
+    initial = (pose[:3] - goal).norm() + PROGRESS_ROT_WEIGHT * pose[3:].norm()  # the reset's error
+    expected = (1.0 - error / initial).clamp(0.0, 1.0)
+    torch.testing.assert_close(expected, demo["next", "progress_gt"], atol=1e-4, rtol=0)
+    assert PoseErrorRewardTransform().rot_weight == PROGRESS_ROT_WEIGHT
 
 
 def test_success_bonus_adds_b_on_every_successful_step(lap_joint_demos, smoke_checkpoint):

@@ -670,25 +670,48 @@ class EnvRewardTransform(_ObservationReward):
         return next_tensordict.get("reward")
 
 
-class GroundTruthProgressRewardTransform(_ObservationReward):
-    """A diagnostic reference, **not a method** (ours): the task's ground-truth progress ``progress_gt`` of s_{t+1}
-    (the lap joint's ``1 - pose error / the episode's initial pose error``, clipped to [0, 1]; the door's hinge
-    angle over the goal's), the privileged number every evaluation scores. As a training reward it measures what
-    SAC does with a dense reward that is exactly right everywhere: a ceiling for any learned reward at a preset."""
+class PoseErrorRewardTransform(_ObservationReward):
+    """A diagnostic reference, **not a method** (ours): the ground-truth pose error as the reward,
+    ``-gamma * (||x - x_g|| + rot_weight * ||theta||)`` with ``theta`` the held object's rotation vector relative to
+    the goal (the lap joint's ``pose``: B's position and rotation vector; the seat is unrotated). It is the distance
+    baseline completed with the rotation, the error the lap joint's ``progress_gt`` is made of (``1 - error / the
+    episode's initial error``), unclipped: privileged state, dense and right everywhere, so it measures what SAC does
+    at a preset with a reward no learned one can be expected to beat.
+
+    Args:
+        pose_key: ``[..., 6]`` position and rotation vector (the lap joint emits ``pose``).
+        goal_key: ``[..., 3]`` the goal position.
+        gamma: the scale (10 per metre: the lap joint's distance baseline).
+        rot_weight: metres per radian (0.05: the lap joint's ``PROGRESS_ROT_WEIGHT``, as in ``progress_gt``).
+    """
 
     def __init__(
-        self, progress_key: str = "progress_gt", *, out_key: str = "reward", success_bonus: float | None = 0.0
+        self,
+        pose_key: str = "pose",
+        goal_key: str = "goal_position",
+        *,
+        gamma: float = 10.0,
+        rot_weight: float = 0.05,
+        out_key: str = "reward",
+        success_bonus: float | None = 0.0,
     ):
-        super().__init__([progress_key], out_key, success_bonus)
-        self.progress_key = progress_key
+        if not gamma > 0 or not rot_weight >= 0:
+            raise ValueError(f"gamma must be > 0 and rot_weight >= 0, got gamma={gamma}, rot_weight={rot_weight}")
+        super().__init__([pose_key, goal_key], out_key, success_bonus)
+        self.pose_key, self.goal_key = pose_key, goal_key
+        self.gamma, self.rot_weight = float(gamma), float(rot_weight)
 
     def _reward(self, tensordict, next_tensordict) -> torch.Tensor:
-        return next_tensordict.get(self.progress_key).to(torch.float32)
+        pose, goal = next_tensordict.get(self.pose_key), next_tensordict.get(self.goal_key)
+        error = (pose[..., :3] - goal).norm(dim=-1, keepdim=True) + self.rot_weight * pose[..., 3:6].norm(
+            dim=-1, keepdim=True
+        )
+        return -self.gamma * error
 
 
-REWARDS = ("dense", "distance", "sparse", "env", "progress_gt")
+REWARDS = ("dense", "distance", "sparse", "env", "pose_error")
 """The paper's three rewards, ``env``: the task's own reward (a reference, e.g. robosuite's shaped door reward), and
-``progress_gt``: the ground-truth progress (a diagnostic ceiling, privileged state; not a method)."""
+``pose_error``: the ground-truth pose error (a diagnostic ceiling, privileged state, lap joint; not a method)."""
 
 
 def make_reward_transform(
@@ -748,6 +771,6 @@ def make_reward_transform(
         return SparseRewardTransform(**options)
     if kind == "env":
         return EnvRewardTransform(**options)
-    if kind == "progress_gt":
-        return GroundTruthProgressRewardTransform(**options)
+    if kind == "pose_error":
+        return PoseErrorRewardTransform(**options)
     raise ValueError(f"unknown reward {kind!r}; valid rewards: {list(REWARDS)}")
