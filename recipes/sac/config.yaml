@@ -24,6 +24,7 @@ demo_modality: null      # reward=dense: what that discount compares with the de
 progress_mode: null      # reward=dense: null/progress (the paper's: p of s_t+1, Eq. (1)) | delta (p_t+1 - p_t, potential-based shaping)
 reward_scale: null       # reward=dense: multiplies the learned reward; null: 1
 oracle_lateral: null     # a diagnostic, NOT a method (lap joint, reward=dense, batched): - w * min(||(x - x_g)_xy||, 20 mm) added to the learned reward (privileged state; measures what lateral resolution near the seat is worth); null/0: off
+oracle_rotation: null    # a diagnostic, NOT a method (same conditions): - w * ||theta|| (B's rotation vector, radians) added to the learned reward; null/0: off
 success_bonus: null      # any reward: + b on every transition into a successful state (ours; the sparse signal added); null/0: off
 reward_precision: null   # reward=dense: null/float32 | bfloat16 (ours, for speed: the model under torch.autocast; 2-4x on CPUs with AMX/AVX-512 BF16, rewards within ~0.03)
 demo_tolerance: null     # reward=dense: kappa of that discount: the demo distance is free up to kappa * demo_ref (ours); null: 1

@@ -106,14 +106,15 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
         raise ValueError(f"reward_scale={cfg.reward_scale} must be > 0 (null: 1)")
     check_success_bonus(cfg.success_bonus)
-    if check_oracle_lateral(cfg.oracle_lateral) and (
-        cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint"
-    ):
-        raise ValueError(
-            f"oracle_lateral={cfg.oracle_lateral} is a diagnostic of the lap joint's learned reward: it needs "
-            f"task=lap_joint reward=dense reward_mode=batched (got task={cfg.task} reward={cfg.reward} "
-            f"reward_mode={cfg.reward_mode}); set oracle_lateral=null otherwise"
-        )
+    for name in ("oracle_lateral", "oracle_rotation"):
+        if check_oracle_lateral(cfg[name], name) and (
+            cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint"
+        ):
+            raise ValueError(
+                f"{name}={cfg[name]} is a diagnostic of the lap joint's learned reward: it needs task=lap_joint "
+                f"reward=dense reward_mode=batched (got task={cfg.task} reward={cfg.reward} "
+                f"reward_mode={cfg.reward_mode}); set {name}=null otherwise"
+            )
     if cfg.progress_bar not in ("auto", True, False):
         raise ValueError(f"progress_bar={cfg.progress_bar!r} must be auto (on a terminal only), true or false")
     if cfg.reward == "dense":
@@ -227,7 +228,12 @@ def main(cfg: DictConfig) -> None:
     batched = cfg.reward == "dense" and cfg.reward_mode == "batched"
     batched_reward = (
         make_batched_reward(
-            cfg.task, reward_model, success_bonus=cfg.success_bonus, oracle_lateral=cfg.oracle_lateral, **dense
+            cfg.task,
+            reward_model,
+            success_bonus=cfg.success_bonus,
+            oracle_lateral=cfg.oracle_lateral,
+            oracle_rotation=cfg.oracle_rotation,
+            **dense,
         )
         if batched
         else None

@@ -128,7 +128,7 @@ def test_progress_mode_and_reward_scale_reach_the_batched_reward(smoke_checkpoin
     torch.testing.assert_close(delta["next", "reward"], 2.0 * (plain["next", "progress"] - plain["progress"]))
 
 
-def test_the_oracle_lateral_diagnostic_subtracts_the_capped_lateral_offset(smoke_checkpoint):
+def test_the_oracle_diagnostics_subtract_the_capped_lateral_offset_and_the_rotation(smoke_checkpoint):
     env = make_environment(
         "lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched", horizon=HORIZON, seed=7
     )
@@ -140,8 +140,14 @@ def test_the_oracle_lateral_diagnostic_subtracts_the_capped_lateral_offset(smoke
     expected = plain["next", "reward"] - 10.0 * offset.clamp(max=ORACLE_LATERAL_CAP)
     torch.testing.assert_close(oracle["next", "reward"], expected)
     torch.testing.assert_close(oracle["next", "progress"], plain["next", "progress"])  # the learned p unchanged
+    rotated = make_batched_reward("lap_joint", smoke_checkpoint, oracle_rotation=0.5)(data.clone())
+    rotation = data["next", "observation"][..., 3:6].norm(dim=-1, keepdim=True)  # B's rotation vector, radians
+    assert (rotation > 0.01).any()
+    torch.testing.assert_close(rotated["next", "reward"], plain["next", "reward"] - 0.5 * rotation)
     with pytest.raises(ValueError, match=r"oracle_lateral must be >= 0.*-1"):
         make_batched_reward("lap_joint", smoke_checkpoint, oracle_lateral=-1)
+    with pytest.raises(ValueError, match=r"oracle_rotation must be >= 0.*-2"):
+        make_batched_reward("lap_joint", smoke_checkpoint, oracle_rotation=-2)
 
 
 DOOR_MODELS = Path(__file__).parents[2] / "docs" / "results" / "models"

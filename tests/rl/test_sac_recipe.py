@@ -78,6 +78,7 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
     (["success_bonus=-1"], "success_bonus must be >= 0"),
     (["oracle_lateral=-1"], "oracle_lateral must be >= 0"),
     (["reward=distance", "oracle_lateral=10"], "oracle_lateral=10 is a diagnostic of the lap joint's learned reward"),
+    (["reward=sparse", "oracle_rotation=0.5"], "oracle_rotation=0.5 is a diagnostic of the lap joint's learned reward"),
     (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),
     (["+optim.learning_rate=0.1"], "unknown config keys ['optim.learning_rate']"),
 ]

@@ -41,11 +41,11 @@ ORACLE_LATERAL_CAP = 0.02
 """Metres: the diagnostic ``oracle_lateral`` term saturates here (the stalled dense policies rest 6-14 mm off)."""
 
 
-def check_oracle_lateral(weight: float | None) -> float:
-    """``None`` -> 0 (off); refuse a negative or non-finite weight."""
+def check_oracle_lateral(weight: float | None, name: str = "oracle_lateral") -> float:
+    """``None`` -> 0 (off); refuse a negative or non-finite weight of a diagnostic term (``name`` in the error)."""
     value = 0.0 if weight is None else float(weight)
     if not (value >= 0 and math.isfinite(value)):
-        raise ValueError(f"oracle_lateral must be >= 0 (a diagnostic weight per metre; 0/None: off), got {weight}")
+        raise ValueError(f"{name} must be >= 0 (a diagnostic weight; 0/None: off), got {weight}")
     return value
 
 
@@ -66,12 +66,21 @@ class BatchedReward:
             read from the policy observation's first two entries (B's lateral offset from the seat). It measures
             what a reward that resolves the last millimetres of lateral alignment would be worth to SAC
             (``docs/results/lap_joint_sac.md``, nineteenth session); a reward for users never reads the goal.
+        oracle_rotation: the same kind of diagnostic (0: off): subtracts ``oracle_rotation * ||theta||`` (radians),
+            B's rotation vector relative to the seat (the policy observation's entries 3-5): what a reward that
+            sees B's rotation as the ground-truth pose error does would be worth.
     """
 
-    def __init__(self, transform: ProgressRewardTransform, oracle_lateral: float | None = None):
+    def __init__(
+        self,
+        transform: ProgressRewardTransform,
+        oracle_lateral: float | None = None,
+        oracle_rotation: float | None = None,
+    ):
         self.transform = transform
         self.image_keys = list(transform.in_keys)
         self.oracle_lateral = check_oracle_lateral(oracle_lateral)
+        self.oracle_rotation = check_oracle_lateral(oracle_rotation, "oracle_rotation")
         self._return: torch.Tensor | None = None
 
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
@@ -92,6 +101,9 @@ class BatchedReward:
         if self.oracle_lateral:
             lateral = nxt.get("observation")[..., :2].norm(dim=-1, keepdim=True).clamp(max=ORACLE_LATERAL_CAP)
             nxt.set("reward", nxt.get("reward") - self.oracle_lateral * lateral)
+        if self.oracle_rotation:
+            rotation = nxt.get("observation")[..., 3:6].norm(dim=-1, keepdim=True)
+            nxt.set("reward", nxt.get("reward") - self.oracle_rotation * rotation)
         self._episode_returns(data)
         return data.exclude(*self.image_keys, *(("next", key) for key in self.image_keys))
 
@@ -216,12 +228,13 @@ def make_batched_reward(
     device: str = "cpu",
     reward_views=(),
     oracle_lateral: float | None = None,
+    oracle_rotation: float | None = None,
     **options,
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``); ``options`` are the
     learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`), and ``reward_views``
-    its more cameras' models (:func:`make_environment`); ``oracle_lateral`` is :class:`BatchedReward`'s diagnostic
-    term (not a method)."""
+    its more cameras' models (:func:`make_environment`); ``oracle_lateral`` and ``oracle_rotation`` are
+    :class:`BatchedReward`'s diagnostic terms (not methods)."""
     return BatchedReward(
         make_reward_transform(
             "dense",
@@ -233,6 +246,7 @@ def make_batched_reward(
             **dense_reward_options(**options),
         ),
         oracle_lateral=oracle_lateral,
+        oracle_rotation=oracle_rotation,
     )
 
 
