@@ -37,7 +37,7 @@ from tvr_rl.rl import (
     PhaseTimers,
     RunRecorder,
     TrainingWindow,
-    check_oracle_lateral,
+    check_oracle_weight,
     check_reward_mode,
     environment_factory,
     evaluation_seeds,
@@ -107,7 +107,7 @@ def check_config(cfg: DictConfig) -> None:
         raise ValueError(f"reward_scale={cfg.reward_scale} must be > 0 (null: 1)")
     check_success_bonus(cfg.success_bonus)
     for name in ("oracle_lateral", "oracle_rotation"):
-        if check_oracle_lateral(cfg[name], name) and (
+        if check_oracle_weight(cfg[name], name) and (
             cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint"
         ):
             raise ValueError(
