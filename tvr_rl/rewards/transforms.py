@@ -681,7 +681,8 @@ class PoseErrorRewardTransform(_ObservationReward):
     Args:
         pose_key: ``[..., 6]`` position and rotation vector (the lap joint emits ``pose``).
         goal_key: ``[..., 3]`` the goal position.
-        gamma: the scale (10 per metre: the lap joint's distance baseline).
+        gamma: the scale (per task, as the distance baseline's: :attr:`~tvr_rl.envs.TaskInfo.distance_gamma`, 10 for
+            the lap joint).
         rot_weight: metres per radian (0.05: the lap joint's ``PROGRESS_ROT_WEIGHT``, as in ``progress_gt``).
     """
 
@@ -763,9 +764,9 @@ def make_reward_transform(
         return transform
     if views:
         raise ValueError(f"views (more cameras' learned rewards) go with reward 'dense', not {kind!r}")
+    if kind in ("distance", "pose_error") and task in TASKS:
+        options.setdefault("gamma", TASKS[task].distance_gamma)  # pose_error: the distance baseline + rotation
     if kind == "distance":
-        if task in TASKS:
-            options.setdefault("gamma", TASKS[task].distance_gamma)
         return DistanceRewardTransform(**options)
     if kind == "sparse":
         return SparseRewardTransform(**options)
