@@ -41,7 +41,7 @@ ORACLE_LATERAL_CAP = 0.02
 """Metres: the diagnostic ``oracle_lateral`` term saturates here (the stalled dense policies rest 6-14 mm off)."""
 
 
-def check_oracle_weight(weight: float | None, name: str = "oracle_lateral") -> float:
+def check_oracle_weight(weight: float | None, name: str) -> float:
     """``None`` -> 0 (off); refuse a negative or non-finite weight of a diagnostic term (``name`` in the error)."""
     value = 0.0 if weight is None else float(weight)
     if not (value >= 0 and math.isfinite(value)):
@@ -79,7 +79,7 @@ class BatchedReward:
     ):
         self.transform = transform
         self.image_keys = list(transform.in_keys)
-        self.oracle_lateral = check_oracle_weight(oracle_lateral)
+        self.oracle_lateral = check_oracle_weight(oracle_lateral, "oracle_lateral")
         self.oracle_rotation = check_oracle_weight(oracle_rotation, "oracle_rotation")
         self._return: torch.Tensor | None = None
 
