@@ -115,6 +115,16 @@ def check_config(cfg: DictConfig) -> None:
                 f"reward=dense reward_mode=batched (got task={cfg.task} reward={cfg.reward} "
                 f"reward_mode={cfg.reward_mode}); set {name}=null otherwise"
             )
+    if cfg.oracle_progress not in (True, False):
+        raise ValueError(f"oracle_progress={cfg.oracle_progress!r} must be true or false (a diagnostic; false: off)")
+    if cfg.oracle_progress and (
+        cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint" or cfg.reward_views
+    ):
+        raise ValueError(
+            f"oracle_progress=true is a diagnostic of the lap joint's learned reward: it needs task=lap_joint "
+            f"reward=dense reward_mode=batched and no reward_views (got task={cfg.task} reward={cfg.reward} "
+            f"reward_mode={cfg.reward_mode}); set oracle_progress=false otherwise"
+        )
     if cfg.progress_bar not in ("auto", True, False):
         raise ValueError(f"progress_bar={cfg.progress_bar!r} must be auto (on a terminal only), true or false")
     if cfg.reward == "dense":
@@ -233,6 +243,7 @@ def main(cfg: DictConfig) -> None:
             success_bonus=cfg.success_bonus,
             oracle_lateral=cfg.oracle_lateral,
             oracle_rotation=cfg.oracle_rotation,
+            oracle_progress=cfg.oracle_progress,
             **dense,
         )
         if batched

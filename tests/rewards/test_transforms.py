@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from functools import partial
 from pathlib import Path
@@ -204,6 +205,17 @@ def test_progress_is_eq_1():
     h_0, h_g = torch.tensor([0.0, 0.0]), torch.tensor([2.0, 0.0])
     p = progress(torch.tensor([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [-1.0, 0.0]]), h_0, h_g)
     torch.testing.assert_close(p, torch.tensor([0.0, 0.5, 1.0, -0.5]))
+
+
+def test_a_base_progress_takes_eq_1s_place_under_the_discounts():
+    """``base`` (the diagnostic ``oracle_progress``) replaces Eq. (1), and the demo discount is weighted by it."""
+    h_0, h_g = torch.tensor([0.0, 0.0]), torch.tensor([2.0, 0.0])
+    h = torch.tensor([[2.0, 0.0], [2.0, 0.0], [0.0, 0.0]])  # Eq. (1): 1, 1, 0
+    base = torch.tensor([0.5, 1.5, -0.2])
+    demo_error = torch.full((3,), math.e)  # novelty ln(e / 1) = 1 everywhere
+    p = progress(h, h_0, h_g, demo_error=demo_error, demo_ref=1.0, demo_weight=2.0, base=base)
+    torch.testing.assert_close(p, base - 2.0 * base.clamp(0, 1))  # 0.5 - 1, 1.5 - 2, -0.2 - 0
+    torch.testing.assert_close(progress(h, h_0, h_g, base=base), base)
 
 
 def test_docs_example_runs(smoke_checkpoint, tmp_path, monkeypatch):

@@ -150,6 +150,40 @@ def test_the_oracle_diagnostics_subtract_the_capped_lateral_offset_and_the_rotat
         make_batched_reward("lap_joint", smoke_checkpoint, oracle_rotation=-2)
 
 
+def test_oracle_progress_puts_the_ground_truth_progress_under_the_learned_discounts(smoke_checkpoint):
+    env = make_environment(
+        "lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched", horizon=HORIZON, seed=7
+    )
+    data = env.rollout(2 * HORIZON, _policy(), break_when_any_done=False)
+    bare = make_batched_reward("lap_joint", smoke_checkpoint, novelty_weight=0, oracle_progress=True)(data.clone())
+    # with no discount the reward is the ground-truth progress: 1 - 10 * pose error, and pose error is what
+    # progress_gt = 1 - error / the episode's initial error is made of, so the two are affine within an episode
+    gt = data["next", "progress_gt"]
+    inside = (gt > 0) & (gt < 1)
+    assert inside.sum() >= 4
+    ratio = ((1 - bare["next", "reward"]) / (1 - gt))[inside]  # = 10 * the episode's initial error
+    episode = data["next", "observation"].new_zeros(gt.shape, dtype=torch.long)
+    episode[HORIZON:] = 1
+    for k in (0, 1):
+        r = ratio[episode[inside] == k]
+        assert r.numel() and r.min() > 0.3 and torch.allclose(r, r[0].expand_as(r), rtol=1e-4)
+    # the learned novelty discount still applies, to the new base: its difference to Eq. (1) is the bases' difference
+    # (the committed model: its novelty is active at the start height, where these rollouts stay)
+    model = Path(__file__).parents[2] / "docs" / "results" / "models" / "lap_joint_seated"
+    runs = {}
+    for name, weight, oracle in (("eq1", 0, False), ("plain", 2, False), ("oracle", 2, True), ("bare", 0, True)):
+        runs[name] = make_batched_reward("lap_joint", model, novelty_weight=weight, oracle_progress=oracle)(
+            data.clone()
+        )
+    discount = runs["plain"]["next", "reward"] - runs["eq1"]["next", "reward"]
+    assert (discount < -0.01).any()  # the discount is active on this rollout
+    torch.testing.assert_close(runs["oracle"]["next", "reward"] - runs["bare"]["next", "reward"], discount)
+    torch.testing.assert_close(runs["bare"]["next", "reward"], bare["next", "reward"])  # no learned part left
+    torch.testing.assert_close(runs["oracle"]["progress"][1:HORIZON], runs["oracle"]["next", "progress"][: HORIZON - 1])
+    with pytest.raises(ValueError, match=r"oracle_progress must be true or false.*'yes'"):
+        make_batched_reward("lap_joint", smoke_checkpoint, oracle_progress="yes")
+
+
 DOOR_MODELS = Path(__file__).parents[2] / "docs" / "results" / "models"
 
 

@@ -79,6 +79,8 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
     (["oracle_lateral=-1"], "oracle_lateral must be >= 0"),
     (["reward=distance", "oracle_lateral=10"], "oracle_lateral=10 is a diagnostic of the lap joint's learned reward"),
     (["reward=sparse", "oracle_rotation=0.5"], "oracle_rotation=0.5 is a diagnostic of the lap joint's learned reward"),
+    (["reward=distance", "oracle_progress=true"], "oracle_progress=true is a diagnostic of the lap joint's learned"),
+    (["oracle_progress=1.5"], "oracle_progress=1.5 must be true or false"),
     (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),
     (["+optim.learning_rate=0.1"], "unknown config keys ['optim.learning_rate']"),
 ]

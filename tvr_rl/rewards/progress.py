@@ -151,6 +151,7 @@ def progress(
     demo_ref: torch.Tensor | float | None = None,
     demo_weight: float = 0.0,
     demo_mode: str = "subtract",
+    base: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """p = 1 - d(h, h_g) / d(h_0, h_g)  (Eq. (1)); 0 at the start anchor, 1 at the goal anchor.
 
@@ -175,11 +176,13 @@ def progress(
             ``exp(-v * novelty_demo)`` instead, ``p - clip(p_Eq1, 0) * (1 - exp(-v * novelty_demo))``: an
             off-path state gains less by approaching the goal than an on-path one, but still gains (the
             subtracted form can make approaching off the path cost, and a policy then stays away).
+        base: ``[...]``, a progress that takes Eq. (1)'s place under the discounts (``h`` is then unused for it): the
+            diagnostic ``oracle_progress`` of the SAC recipe (:class:`tvr_rl.rl.BatchedReward`), **not a method**.
 
     Returns:
         progress ``[...]`` (not clipped: states farther from the goal than the start give p < 0).
     """
-    p = p_eq1 = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance)
+    p = p_eq1 = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance) if base is None else base
     if novelty_weight:
         if recon_error is None or recon_ref is None:
             raise ValueError(

@@ -426,19 +426,28 @@ class ProgressRewardTransform(_ProgressReward):
         return self
 
     @torch.no_grad()
-    def progress_of(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``, ``chunk_size`` images at a time."""
+    def progress_of(self, tensordict: TensorDictBase, base: torch.Tensor | None = None) -> torch.Tensor:
+        """p of the observations in ``tensordict`` (any batch shape), ``[..., 1]``, ``chunk_size`` images at a time.
+
+        ``base`` (``[..., 1]``, optional): a progress that takes Eq. (1)'s place under the novelty and demo discounts
+        (:func:`tvr_rl.rewards.progress.progress`; the diagnostic ``oracle_progress``, not a method)."""
         inputs = tensordict.select(*self.in_keys)
         if self.camera is not None:  # the extra camera's images under the names the model reads
             for env_key, model_key in zip(self.in_keys, self.model_keys, strict=True):
                 inputs.rename_key_(env_key, model_key)
         shape = inputs.batch_size
         flat = inputs.reshape(-1)
-        chunks = [self._progress_flat(flat[i : i + self.chunk_size]) for i in range(0, flat.shape[0], self.chunk_size)]
+        bases = None if base is None else base.reshape(-1).to(self.h_0.device)
+        chunks = [
+            self._progress_flat(
+                flat[i : i + self.chunk_size], None if bases is None else bases[i : i + self.chunk_size]
+            )
+            for i in range(0, flat.shape[0], self.chunk_size)
+        ]
         p = torch.cat(chunks) if chunks else torch.zeros(0, device=self.h_0.device)
         return p.reshape(*shape, 1).to(tensordict.device)
 
-    def _progress_flat(self, inputs: TensorDictBase) -> torch.Tensor:
+    def _progress_flat(self, inputs: TensorDictBase, base: torch.Tensor | None = None) -> torch.Tensor:
         device = self.h_0.device
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
             out = self.embedding(inputs.to(device))
@@ -456,6 +465,7 @@ class ProgressRewardTransform(_ProgressReward):
             demo_ref=self.demo_ref,
             demo_weight=self.demo_weight,
             demo_mode=self.demo_mode,
+            base=base,
         )
 
 

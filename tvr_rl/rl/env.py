@@ -20,7 +20,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Compose, EnvBase, ExcludeTransform, ParallelEnv, RewardSum, StepCounter, TransformedEnv
 
-from tvr_rl.envs import make_env, task_option_defaults, task_options
+from tvr_rl.envs import TASKS, make_env, task_option_defaults, task_options
+from tvr_rl.envs.lap_joint import PROGRESS_ROT_WEIGHT
 from tvr_rl.rewards.transforms import ENV_REWARD_KEY, REWARDS, ProgressRewardTransform, make_reward_transform
 
 # What survives into the collector's output (and so the replay buffer) besides the step flags:
@@ -69,6 +70,11 @@ class BatchedReward:
         oracle_rotation: the same kind of diagnostic (0: off): subtracts ``oracle_rotation * ||theta||`` (radians),
             B's rotation vector relative to the seat (the policy observation's entries 3-5): what a reward that
             sees B's rotation as the ground-truth pose error does would be worth.
+        oracle_progress: the same kind of diagnostic (``False``: off): Eq. (1) replaced, under the learned reward's
+            novelty and demo discounts, by the ground-truth progress ``1 - gamma * (||x - x_g|| + 0.05 m/rad *
+            ||theta||)`` (one plus the ``pose_error`` reward; ``gamma`` the lap joint's ``distance_gamma``, 10), read
+            from the policy observation (entries 0-2 and 3-5). The ceiling (``reward=pose_error``) with the learned
+            parts put back: what the learned discounts cost SAC beside the ground truth.
     """
 
     def __init__(
@@ -76,7 +82,18 @@ class BatchedReward:
         transform: ProgressRewardTransform,
         oracle_lateral: float | None = None,
         oracle_rotation: float | None = None,
+        oracle_progress: bool = False,
     ):
+        if oracle_progress not in (True, False):
+            raise ValueError(
+                f"oracle_progress must be true or false (a diagnostic; false: off), got {oracle_progress!r}"
+            )
+        if oracle_progress and not isinstance(transform, ProgressRewardTransform):
+            raise ValueError(
+                f"oracle_progress replaces Eq. (1) of one ProgressRewardTransform, got {type(transform).__name__}; "
+                "use a reward without reward_views"
+            )
+        self.oracle_progress = bool(oracle_progress)
         self.transform = transform
         self.image_keys = list(transform.in_keys)
         self.oracle_lateral = check_oracle_weight(oracle_lateral, "oracle_lateral")
@@ -86,7 +103,7 @@ class BatchedReward:
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
         t = self.transform
         nxt = data.get("next")
-        p_next = t.progress_of(nxt)  # [..., T, 1]
+        p_next = t.progress_of(nxt, self._base(nxt))  # [..., T, 1]
         # p of s_t is p of the previous step's s_{t+1} inside an episode: encoded only at the batch's first
         # step and after each episode end (reset observations), not once more per transition.
         p_now = torch.empty_like(p_next)
@@ -94,7 +111,8 @@ class BatchedReward:
         fresh = torch.zeros(p_next.shape[:-1], dtype=torch.bool, device=p_next.device)
         fresh[..., 0] = True
         fresh[..., 1:] = nxt.get("done")[..., :-1, 0]
-        p_now[fresh] = t.progress_of(data[fresh])
+        now = data[fresh]
+        p_now[fresh] = t.progress_of(now, self._base(now))
         data.set(t.progress_key, p_now)
         nxt.set(t.progress_key, p_next)
         t.write_reward(nxt, t.reward_from(p_now, p_next))
@@ -106,6 +124,14 @@ class BatchedReward:
             nxt.set("reward", nxt.get("reward") - self.oracle_rotation * rotation)
         self._episode_returns(data)
         return data.exclude(*self.image_keys, *(("next", key) for key in self.image_keys))
+
+    def _base(self, data: TensorDictBase) -> torch.Tensor | None:
+        """The ground-truth progress of ``oracle_progress`` (``None`` when off), ``[..., 1]``."""
+        if not self.oracle_progress:
+            return None
+        obs = data.get("observation")
+        error = obs[..., :3].norm(dim=-1, keepdim=True) + PROGRESS_ROT_WEIGHT * obs[..., 3:6].norm(dim=-1, keepdim=True)
+        return 1.0 - TASKS["lap_joint"].distance_gamma * error
 
     def _episode_returns(self, data: TensorDictBase) -> None:
         if ("next", "episode_reward") not in data.keys(True):
@@ -229,12 +255,13 @@ def make_batched_reward(
     reward_views=(),
     oracle_lateral: float | None = None,
     oracle_rotation: float | None = None,
+    oracle_progress: bool = False,
     **options,
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``); ``options`` are the
     learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`), and ``reward_views``
-    its more cameras' models (:func:`make_environment`); ``oracle_lateral`` and ``oracle_rotation`` are
-    :class:`BatchedReward`'s diagnostic terms (not methods)."""
+    its more cameras' models (:func:`make_environment`); ``oracle_lateral``, ``oracle_rotation`` and
+    ``oracle_progress`` are :class:`BatchedReward`'s diagnostics (not methods)."""
     return BatchedReward(
         make_reward_transform(
             "dense",
@@ -247,6 +274,7 @@ def make_batched_reward(
         ),
         oracle_lateral=oracle_lateral,
         oracle_rotation=oracle_rotation,
+        oracle_progress=oracle_progress,
     )
 
 
