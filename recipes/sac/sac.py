@@ -64,7 +64,8 @@ STOCHASTIC_COLUMNS = [f"{key}_stochastic" for key in EVAL_METRICS]  # eval.stoch
 # Keys whose change between a run and its resumption is harmless (extending a run is allowed).
 RESUMABLE_CHANGES = set(
     "collector.total_frames collector.backend collector.num_workers logger wandb resume device num_threads runs_dir "
-    "reward_model checkpoint.keep reward_mode progress_bar".split()  # reward_mode: the same numbers, computed elsewhere
+    "reward_model checkpoint.keep reward_mode progress_bar eval.learned_return".split()
+    # reward_mode: the same numbers, computed elsewhere; eval.learned_return: only eval.csv's return column
 )
 
 
@@ -115,8 +116,15 @@ def check_config(cfg: DictConfig) -> None:
                 f"reward=dense reward_mode=batched (got task={cfg.task} reward={cfg.reward} "
                 f"reward_mode={cfg.reward_mode}); set {name}=null otherwise"
             )
-    if cfg.oracle_progress not in (True, False):
-        raise ValueError(f"oracle_progress={cfg.oracle_progress!r} must be true or false (a diagnostic; false: off)")
+    if cfg.eval.get("learned_return") not in (None, True, False):
+        raise ValueError(
+            f"eval.learned_return={cfg.eval.learned_return!r} must be true or false (true: eval episodes scored with the "
+            "learned reward too, the camera on; null/false: ground truth only)"
+        )
+    if cfg.oracle_progress not in (None, True, False):
+        raise ValueError(
+            f"oracle_progress={cfg.oracle_progress!r} must be true or false (a diagnostic; null/false: off)"
+        )
     if cfg.oracle_progress and (
         cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint" or cfg.reward_views
     ):
@@ -233,7 +241,14 @@ def main(cfg: DictConfig) -> None:
         **dense,
     )
     train_env_fn = environment_factory(cfg.task, cfg.reward, num_envs=cfg.env.num_envs, **env_options)
-    eval_env = make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
+    # the evaluation scores the ground truth (success, progress_gt); the learned reward's own return only when asked
+    # (eval.learned_return=true): otherwise the eval env renders no images, the same episodes at a distance run's cost
+    learned_return = cfg.reward != "dense" or bool(cfg.eval.get("learned_return"))
+    eval_env = (
+        make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
+        if learned_return
+        else make_environment(cfg.task, "env", num_envs=1, success_bonus=cfg.success_bonus, **env_settings(cfg))
+    )
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched = cfg.reward == "dense" and cfg.reward_mode == "batched"
     batched_reward = (
@@ -243,7 +258,7 @@ def main(cfg: DictConfig) -> None:
             success_bonus=cfg.success_bonus,
             oracle_lateral=cfg.oracle_lateral,
             oracle_rotation=cfg.oracle_rotation,
-            oracle_progress=cfg.oracle_progress,
+            oracle_progress=bool(cfg.oracle_progress),
             **dense,
         )
         if batched
@@ -306,11 +321,13 @@ def main(cfg: DictConfig) -> None:
     timers = PhaseTimers(*PHASES, elapsed_s=counters.elapsed_s)
     progress = LoopProgress(total_frames, initial=counters.env_steps, enabled=cfg.progress_bar)
     recorder = RunRecorder(run_dir, logger, counters, timers, progress, epoch_frames=cfg.epoch_frames)
-    relabel = batched_reward.transform if batched_reward else None  # reward_mode=batched: eval episodes too
+    # reward_mode=batched: the learned reward labels the eval episodes too (with eval.learned_return=true)
+    relabel = batched_reward.transform if batched_reward and learned_return else None
     evaluation = dict(
         seeds=evaluation_seeds(cfg.eval.episodes, cfg.eval.seed_offset),
         max_steps=cfg.env.horizon,
         stochastic_seed=cfg.seed if cfg.eval.stochastic else None,
+        score_return=learned_return,
     )
     training_state = dict(modules=modules, optimizers=optimizers, replay_buffer=saved_buffer, keep=cfg.checkpoint.keep)
     checkpoint_every = cfg.checkpoint.every or cfg.eval.every

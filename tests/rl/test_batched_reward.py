@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from pathlib import Path
 
@@ -94,6 +95,21 @@ def test_evaluation_of_a_batched_env_scores_the_learned_reward(smoke_checkpoint)
         assert a[key] == pytest.approx(b[key], abs=1e-3), key
     with pytest.raises(ValueError, match="reward_mode must be one of"):
         make_environment("lap_joint", "dense", reward_mode="later", **options)
+
+
+def test_evaluation_without_the_camera_scores_the_same_ground_truth(smoke_checkpoint):
+    """The recipe's default (eval.learned_return=false): the env without images gives the dense env's success and
+    progress numbers exactly (the camera does not touch the physics); only the learned return is left out (NaN)."""
+    seeds = [10_000, 10_001]
+    dense = make_environment("lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched", horizon=30)
+    bare = make_environment("lap_joint", "env", horizon=30)
+    assert "pixels" in dense.observation_spec.keys() and "pixels" not in bare.observation_spec.keys()
+    actor, _ = make_sac_agent(18, dense.action_spec, hidden_sizes=(8, 8))
+    labeller = make_batched_reward("lap_joint", smoke_checkpoint)
+    a = evaluate(dense, actor, seeds=seeds, max_steps=30, relabel=labeller.transform)
+    b = evaluate(bare, actor, seeds=seeds, max_steps=30, score_return=False)
+    assert a["progress_gt_max"] > 0 and math.isnan(b.pop("return")) and not math.isnan(a.pop("return"))
+    assert a == b
 
 
 def test_bfloat16_precision_gives_the_float32_rewards_within_its_round_off():

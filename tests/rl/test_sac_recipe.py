@@ -47,7 +47,10 @@ def test_smoke_dense(tmp_path, smoke_checkpoint):
         "preset=smoke", "reward=dense", f"reward_model={smoke_checkpoint}", "runs_dir=rel_runs", cwd=tmp_path
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    _check_run(tmp_path / "rel_runs" / "smoke" / "lap_joint" / "dense" / "seed_0")
+    run = tmp_path / "rel_runs" / "smoke" / "lap_joint" / "dense" / "seed_0"
+    _check_run(run)
+    # the default evaluation renders no images: the learned reward's return is left out, the ground truth is there
+    assert all(r["return"] == "nan" for r in read_rows(run / "metrics" / "eval.csv"))
 
 
 def test_unknown_key_fails(tmp_path):
@@ -81,6 +84,7 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
     (["reward=sparse", "oracle_rotation=0.5"], "oracle_rotation=0.5 is a diagnostic of the lap joint's learned reward"),
     (["reward=distance", "oracle_progress=true"], "oracle_progress=true is a diagnostic of the lap joint's learned"),
     (["oracle_progress=1.5"], "oracle_progress=1.5 must be true or false"),
+    (["eval.learned_return=2"], "eval.learned_return=2 must be true or false"),
     (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),
     (["+optim.learning_rate=0.1"], "unknown config keys ['optim.learning_rate']"),
 ]

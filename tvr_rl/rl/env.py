@@ -103,7 +103,7 @@ class BatchedReward:
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
         t = self.transform
         nxt = data.get("next")
-        p_next = t.progress_of(nxt, self._base(nxt))  # [..., T, 1]
+        p_next = self._progress(nxt)  # [..., T, 1]
         # p of s_t is p of the previous step's s_{t+1} inside an episode: encoded only at the batch's first
         # step and after each episode end (reset observations), not once more per transition.
         p_now = torch.empty_like(p_next)
@@ -112,7 +112,7 @@ class BatchedReward:
         fresh[..., 0] = True
         fresh[..., 1:] = nxt.get("done")[..., :-1, 0]
         now = data[fresh]
-        p_now[fresh] = t.progress_of(now, self._base(now))
+        p_now[fresh] = self._progress(now)
         data.set(t.progress_key, p_now)
         nxt.set(t.progress_key, p_next)
         t.write_reward(nxt, t.reward_from(p_now, p_next))
@@ -125,13 +125,13 @@ class BatchedReward:
         self._episode_returns(data)
         return data.exclude(*self.image_keys, *(("next", key) for key in self.image_keys))
 
-    def _base(self, data: TensorDictBase) -> torch.Tensor | None:
-        """The ground-truth progress of ``oracle_progress`` (``None`` when off), ``[..., 1]``."""
+    def _progress(self, data: TensorDictBase) -> torch.Tensor:
+        """p of the observations in ``data``; with ``oracle_progress``, on the ground-truth progress's base."""
         if not self.oracle_progress:
-            return None
+            return self.transform.progress_of(data)
         obs = data.get("observation")
         error = obs[..., :3].norm(dim=-1, keepdim=True) + PROGRESS_ROT_WEIGHT * obs[..., 3:6].norm(dim=-1, keepdim=True)
-        return 1.0 - TASKS["lap_joint"].distance_gamma * error
+        return self.transform.progress_of(data, 1.0 - TASKS["lap_joint"].distance_gamma * error)
 
     def _episode_returns(self, data: TensorDictBase) -> None:
         if ("next", "episode_reward") not in data.keys(True):

@@ -32,6 +32,7 @@ def evaluate(
     max_steps: int,
     relabel: Callable | None = None,
     exploration: ExplorationType = ExplorationType.DETERMINISTIC,
+    score_return: bool = True,
 ) -> dict[str, float]:
     """Run one episode per seed in ``env`` (a single, unbatched env), the policy acting deterministically unless
     ``exploration`` says otherwise, and average.
@@ -41,6 +42,9 @@ def evaluate(
     ``exploration``: how the policy acts; ``DETERMINISTIC`` (the recipe's evaluation: the tanh of the Gaussian's
     mean), or ``RANDOM`` to measure the stochastic policy the runs train with (its samples draw from torch's RNG:
     seed it first for a reproducible number).
+
+    ``score_return=False``: ``return`` is NaN (the env's reward is not the training reward, e.g. the SAC recipe's
+    evaluation of a learned reward without the camera, ``eval.learned_return=false``).
 
     Each episode runs to its own ``done`` (or ``max_steps``): episodes are never cut short by
     another finishing, because there is no other in the batch.
@@ -71,4 +75,6 @@ def evaluate(
             totals["return"] += nxt["reward"].sum().item()
             if ENV_REWARD_KEY in nxt.keys():
                 totals["env_return"] += nxt[ENV_REWARD_KEY].sum().item()
+    if not score_return:
+        totals["return"] = float("nan")
     return {key: value / len(seeds) for key, value in totals.items()}

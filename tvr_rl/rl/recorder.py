@@ -77,16 +77,18 @@ class RunRecorder:
         max_steps: int,
         relabel: Callable | None = None,
         stochastic_seed: int | None = None,
+        score_return: bool = True,
     ) -> dict[str, float]:
         """:func:`tvr_rl.rl.evaluate` of ``actor`` (in eval mode meanwhile) in ``env``, timed as ``eval``; a row of
         ``eval.csv`` and a line above the bar. Returns the metrics.
 
         With ``stochastic_seed`` (the run's seed), the same episodes again with the stochastic policy, its samples
         drawn from a torch RNG seeded by ``(stochastic_seed, env_steps)`` inside :func:`torch.random.fork_rng`, so the
-        training's own random stream is untouched: the ``<metric>_stochastic`` columns."""
+        training's own random stream is untouched: the ``<metric>_stochastic`` columns. ``score_return=False``:
+        ``return`` is NaN (:func:`tvr_rl.rl.evaluate`)."""
         with self.timers.time("eval"):
             actor.eval()
-            metrics = evaluate(env, actor, seeds=seeds, max_steps=max_steps, relabel=relabel)
+            metrics = evaluate(env, actor, seeds=seeds, max_steps=max_steps, relabel=relabel, score_return=score_return)
             if stochastic_seed is not None:
                 draw = np.random.SeedSequence([int(stochastic_seed), self.counters.env_steps]).generate_state(1)[0]
                 with torch.random.fork_rng(devices=[]):
@@ -98,6 +100,7 @@ class RunRecorder:
                         max_steps=max_steps,
                         relabel=relabel,
                         exploration=ExplorationType.RANDOM,
+                        score_return=score_return,
                     )
                 metrics.update({f"{key}_stochastic": value for key, value in sampled.items()})
             actor.train()
