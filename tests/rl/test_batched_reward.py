@@ -97,17 +97,19 @@ def test_evaluation_of_a_batched_env_scores_the_learned_reward(smoke_checkpoint)
         make_environment("lap_joint", "dense", reward_mode="later", **options)
 
 
-def test_evaluation_without_the_camera_scores_the_same_ground_truth(smoke_checkpoint):
+@pytest.mark.parametrize("task", ["lap_joint", "door"])
+def test_evaluation_without_the_camera_scores_the_same_ground_truth(task, smoke_checkpoint):
     """The recipe's default (eval.learned_return=false): the env without images gives the dense env's success and
     progress numbers exactly (the camera does not touch the physics); only the learned return is left out (NaN)."""
-    seeds = [10_000, 10_001]
-    dense = make_environment("lap_joint", "dense", reward_model=smoke_checkpoint, reward_mode="batched", horizon=30)
-    bare = make_environment("lap_joint", "env", horizon=30)
+    model = smoke_checkpoint if task == "lap_joint" else str(DOOR_MODELS / "door")
+    seeds, steps = ([10_000, 10_001], 30) if task == "lap_joint" else ([10_000], 20)
+    dense = make_environment(task, "dense", reward_model=model, reward_mode="batched", horizon=steps)
+    bare = make_environment(task, "env", horizon=steps)
     assert "pixels" in dense.observation_spec.keys() and "pixels" not in bare.observation_spec.keys()
-    actor, _ = make_sac_agent(18, dense.action_spec, hidden_sizes=(8, 8))
-    labeller = make_batched_reward("lap_joint", smoke_checkpoint)
-    a = evaluate(dense, actor, seeds=seeds, max_steps=30, relabel=labeller.transform)
-    b = evaluate(bare, actor, seeds=seeds, max_steps=30, score_return=False)
+    actor, _ = make_sac_agent(dense.observation_spec["observation"].shape[-1], dense.action_spec, hidden_sizes=(8, 8))
+    labeller = make_batched_reward(task, model)
+    a = evaluate(dense, actor, seeds=seeds, max_steps=steps, relabel=labeller.transform)
+    b = evaluate(bare, actor, seeds=seeds, max_steps=steps, score_return=False)
     assert a["progress_gt_max"] > 0 and math.isnan(b.pop("return")) and not math.isnan(a.pop("return"))
     assert a == b
 
