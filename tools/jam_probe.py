@@ -4,6 +4,7 @@
     python tools/jam_probe.py grid --model docs/results/models/lap_joint_seated [--demo-weight 2]
     python tools/jam_probe.py ends <run dir> --frames 50000 [--model docs/results/models/lap_joint_seated]
     python tools/jam_probe.py lateral [--model docs/results/models/lap_joint_seated] [--demo-weight 2]
+    python tools/jam_probe.py descent [--model docs/results/models/lap_joint_seated]
     python tools/jam_probe.py tilt --model docs/results/models/lap_joint_seated [--demo-weight 2] \
         [--demo-modality pose --demo-tolerance 1]   # pose: a model with anchors['demo_pose'] (ours)
 
@@ -20,6 +21,8 @@ down, F_z < 0). ``lateral`` places B level at heights x lateral offsets (x and y
 SAC reward and its parts (Eq. (1) alone, with the reconstruction novelty, with the demo discount), how many pixels
 of the 64 px image change and how far the embedding moves (in units of |h_g - h_0|): whether the reward can tell
 a 1 mm alignment from a 6 mm one where B rests on A (docs/results/lap_joint_sac.md, "the deterministic stall").
+``descent`` prints Eq. (1) alone on B placed above the seat at the descent's heights (aligned, turned 0.3 rad, and
+15 mm off and turned), beside a soft nearest-demo-frame time index in the same latent space.
 ``tilt`` scores B placed above the seat with x offsets, a twist about its long
 axis (pitch) and a roll, through ``ProgressRewardTransform`` (the SAC reward), for any model (``rgbd+pose`` too).
 """
@@ -273,6 +276,38 @@ def tilt(model_path: str, demo_weight: float, demo_modality: str = "images", dem
         )
 
 
+DESCENT_HEIGHTS_MM = (80, 60, 50, 40, 30, 20, 10, 0)
+DESCENT_POSES = ((0.0, 0.0), (0.0, 0.3), (0.015, 0.3))  # (x offset m, yaw rad)
+
+
+def descent(model_path: str) -> None:
+    """Eq. (1) alone on B placed above the seat at the heights of the descent, aligned or turned, and a soft
+    nearest-demo-frame time index in the same latent space (softmax over the demo frames' distances / |h_g - h_0|,
+    temperature 0.05): whether the latent space has a slope on the approach where Eq. (1) is flat."""
+    from tvr_rl.rewards.progress import latent_distance
+    from tvr_rl.training import load_model
+
+    torch.set_num_threads(1)
+    model, anchors = load_model(model_path)
+    with torch.no_grad():
+        frames, _ = model.embed_with_recon_error(pixels=anchors["demo_pixels"], depth=anchors["demo_depth"])
+    starts = sorted(torch.cdist(anchors["h_0_per_demo"], frames).argmin(1).tolist())  # each demo's first frame
+    bounds = [*starts, frames.shape[0]]
+    time = torch.cat([torch.linspace(0, 1, end - start) for start, end in zip(bounds[:-1], bounds[1:], strict=True)])
+    scale = latent_distance(anchors["h_0"], anchors["h_g"]).item()
+    print(f"B above the seat (mm): {' '.join(f'{h:6d}' for h in DESCENT_HEIGHTS_MM)}")
+    for x, yaw in DESCENT_POSES:
+        q = (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))
+        pixels, depth = _render_placements([(np.array([x, 0.0, h / 1000]), q) for h in DESCENT_HEIGHTS_MM])
+        with torch.no_grad():
+            h, _ = model.embed_with_recon_error(pixels=torch.as_tensor(pixels), depth=torch.as_tensor(depth))
+        eq1 = 1 - latent_distance(h, anchors["h_g"]) / scale
+        weights = torch.softmax(-torch.cdist(h, frames) / scale / 0.05, dim=1)
+        print(f"x {x * 1000:.0f} mm, yaw {yaw:.1f} rad:")
+        print("  Eq. (1)            " + " ".join(f"{v:+6.2f}" for v in eq1.tolist()))
+        print("  demo time index    " + " ".join(f"{v:+6.2f}" for v in (weights @ time).tolist()))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -294,6 +329,8 @@ def main() -> None:
     t.add_argument("--demo-weight", type=float, default=2.0, help="v of the near-goal demo discount")
     t.add_argument("--demo-modality", default="images", help="what that discount compares: images | pose (ours)")
     t.add_argument("--demo-tolerance", type=float, default=1.0, help="kappa of that discount")
+    d = sub.add_parser("descent", help="Eq. (1) and a demo time index on B placed above the seat, aligned or turned")
+    d.add_argument("--model", default="docs/results/models/lap_joint_seated", help="a `tvr-rl train` checkpoint")
     args = parser.parse_args()
     if args.command == "buffers":
         buffers(args.runs)
@@ -303,6 +340,8 @@ def main() -> None:
         ends(args.run, args.frames, args.model)
     elif args.command == "lateral":
         lateral(args.model, args.demo_weight)
+    elif args.command == "descent":
+        descent(args.model)
     else:
         tilt(args.model, args.demo_weight, args.demo_modality, args.demo_tolerance)
 

@@ -25,6 +25,7 @@ progress_mode: null      # reward=dense: null/progress (the paper's: p of s_t+1,
 reward_scale: null       # reward=dense: multiplies the learned reward; null: 1
 oracle_lateral: null     # a diagnostic, NOT a method (lap joint, reward=dense, batched): - w * min(||(x - x_g)_xy||, 20 mm) added to the learned reward (privileged state; measures what lateral resolution near the seat is worth); null/0: off
 oracle_rotation: null    # a diagnostic, NOT a method (same conditions): - w * ||theta|| (B's rotation vector, radians) added to the learned reward; null/0: off
+oracle_pose_error: null  # a diagnostic, NOT a method (same conditions): - w * (||x - x_g|| + 0.05 ||theta||) added to the learned reward (w=10: the pose_error reward, whole); null/0: off
 oracle_progress: null    # a diagnostic, NOT a method (same conditions): Eq. (1) replaced by the ground-truth progress 1 - 10 (||x - x_g|| + 0.05 ||theta||) under the learned discounts (the pose_error ceiling with the learned parts put back); null/false: off
 success_bonus: null      # any reward: + b on every transition into a successful state (ours; the sparse signal added); null/0: off
 reward_precision: null   # reward=dense: null/float32 | bfloat16 (ours, for speed: the model under torch.autocast; 2-4x on CPUs with AMX/AVX-512 BF16, rewards within ~0.03)

@@ -107,7 +107,7 @@ def check_config(cfg: DictConfig) -> None:
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
         raise ValueError(f"reward_scale={cfg.reward_scale} must be > 0 (null: 1)")
     check_success_bonus(cfg.success_bonus)
-    for name in ("oracle_lateral", "oracle_rotation"):
+    for name in ("oracle_lateral", "oracle_rotation", "oracle_pose_error"):
         if check_oracle_weight(cfg[name], name) and (
             cfg.reward != "dense" or cfg.reward_mode != "batched" or cfg.task != "lap_joint"
         ):
@@ -258,6 +258,7 @@ def main(cfg: DictConfig) -> None:
             success_bonus=cfg.success_bonus,
             oracle_lateral=cfg.oracle_lateral,
             oracle_rotation=cfg.oracle_rotation,
+            oracle_pose_error=cfg.oracle_pose_error,
             oracle_progress=bool(cfg.oracle_progress),
             **dense,
         )

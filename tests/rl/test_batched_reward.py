@@ -162,6 +162,11 @@ def test_the_oracle_diagnostics_subtract_the_capped_lateral_offset_and_the_rotat
     rotation = data["next", "observation"][..., 3:6].norm(dim=-1, keepdim=True)  # B's rotation vector, radians
     assert (rotation > 0.01).any()
     torch.testing.assert_close(rotated["next", "reward"], plain["next", "reward"] - 0.5 * rotation)
+    posed = make_batched_reward("lap_joint", smoke_checkpoint, oracle_pose_error=10.0)(data.clone())
+    ceiling = make_environment("lap_joint", "pose_error", horizon=HORIZON, seed=7)  # the same rollout, its reward
+    ceiling_data = ceiling.rollout(2 * HORIZON, _policy(), break_when_any_done=False)
+    torch.testing.assert_close(ceiling_data["next", "observation"], data["next", "observation"])
+    torch.testing.assert_close(posed["next", "reward"], plain["next", "reward"] + ceiling_data["next", "reward"])
     with pytest.raises(ValueError, match=r"oracle_lateral must be >= 0.*-1"):
         make_batched_reward("lap_joint", smoke_checkpoint, oracle_lateral=-1)
     with pytest.raises(ValueError, match=r"oracle_rotation must be >= 0.*-2"):

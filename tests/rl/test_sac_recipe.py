@@ -83,6 +83,7 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
     (["reward=distance", "oracle_lateral=10"], "oracle_lateral=10 is a diagnostic of the lap joint's learned reward"),
     (["reward=sparse", "oracle_rotation=0.5"], "oracle_rotation=0.5 is a diagnostic of the lap joint's learned reward"),
     (["reward=distance", "oracle_progress=true"], "oracle_progress=true is a diagnostic of the lap joint's learned"),
+    (["reward=sparse", "oracle_pose_error=10"], "oracle_pose_error=10 is a diagnostic of the lap joint's learned"),
     (["oracle_progress=1.5"], "oracle_progress=1.5 must be true or false"),
     (["eval.learned_return=2"], "eval.learned_return=2 must be true or false"),
     (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),

@@ -50,6 +50,13 @@ def check_oracle_weight(weight: float | None, name: str) -> float:
     return value
 
 
+def pose_error(observation: torch.Tensor) -> torch.Tensor:
+    """The lap joint's ground-truth pose error ``||x - x_g|| + 0.05 m/rad * ||theta||`` (metres), ``[..., 1]``, from
+    its policy observation (entries 0-2: B's position relative to the seat, 3-5: its rotation vector)."""
+    position = observation[..., :3].norm(dim=-1, keepdim=True)
+    return position + PROGRESS_ROT_WEIGHT * observation[..., 3:6].norm(dim=-1, keepdim=True)
+
+
 class BatchedReward:
     """The learned reward of collected transitions, computed once per batch (``reward_mode="batched"``).
 
@@ -70,6 +77,9 @@ class BatchedReward:
         oracle_rotation: the same kind of diagnostic (0: off): subtracts ``oracle_rotation * ||theta||`` (radians),
             B's rotation vector relative to the seat (the policy observation's entries 3-5): what a reward that
             sees B's rotation as the ground-truth pose error does would be worth.
+        oracle_pose_error: the same kind of diagnostic (0: off): subtracts ``oracle_pose_error * (||x - x_g|| + 0.05
+            m/rad * ||theta||)`` (metres; 10: the ``pose_error`` reward, the ceiling, added whole to the learned one):
+            whether the learned reward misleads SAC beside the ground truth or only adds nothing to it.
         oracle_progress: the same kind of diagnostic (``False``: off): Eq. (1) replaced, under the learned reward's
             novelty and demo discounts, by the ground-truth progress ``1 - gamma * (||x - x_g|| + 0.05 m/rad *
             ||theta||)`` (one plus the ``pose_error`` reward; ``gamma`` the lap joint's ``distance_gamma``, 10), read
@@ -83,6 +93,7 @@ class BatchedReward:
         oracle_lateral: float | None = None,
         oracle_rotation: float | None = None,
         oracle_progress: bool = False,
+        oracle_pose_error: float | None = None,
     ):
         if oracle_progress not in (True, False):
             raise ValueError(
@@ -98,6 +109,7 @@ class BatchedReward:
         self.image_keys = list(transform.in_keys)
         self.oracle_lateral = check_oracle_weight(oracle_lateral, "oracle_lateral")
         self.oracle_rotation = check_oracle_weight(oracle_rotation, "oracle_rotation")
+        self.oracle_pose_error = check_oracle_weight(oracle_pose_error, "oracle_pose_error")
         self._return: torch.Tensor | None = None
 
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
@@ -122,6 +134,8 @@ class BatchedReward:
         if self.oracle_rotation:
             rotation = nxt.get("observation")[..., 3:6].norm(dim=-1, keepdim=True)
             nxt.set("reward", nxt.get("reward") - self.oracle_rotation * rotation)
+        if self.oracle_pose_error:
+            nxt.set("reward", nxt.get("reward") - self.oracle_pose_error * pose_error(nxt.get("observation")))
         self._episode_returns(data)
         return data.exclude(*self.image_keys, *(("next", key) for key in self.image_keys))
 
@@ -129,8 +143,7 @@ class BatchedReward:
         """p of the observations in ``data``; with ``oracle_progress``, on the ground-truth progress's base."""
         if not self.oracle_progress:
             return self.transform.progress_of(data)
-        obs = data.get("observation")
-        error = obs[..., :3].norm(dim=-1, keepdim=True) + PROGRESS_ROT_WEIGHT * obs[..., 3:6].norm(dim=-1, keepdim=True)
+        error = pose_error(data.get("observation"))
         return self.transform.progress_of(data, 1.0 - TASKS["lap_joint"].distance_gamma * error)
 
     def _episode_returns(self, data: TensorDictBase) -> None:
@@ -256,12 +269,13 @@ def make_batched_reward(
     oracle_lateral: float | None = None,
     oracle_rotation: float | None = None,
     oracle_progress: bool = False,
+    oracle_pose_error: float | None = None,
     **options,
 ) -> BatchedReward:
     """The :class:`BatchedReward` of a ``tvr-rl train`` checkpoint (checked against ``task``); ``options`` are the
     learned reward's, as :func:`make_environment` takes them (:func:`dense_reward_options`), and ``reward_views``
-    its more cameras' models (:func:`make_environment`); ``oracle_lateral``, ``oracle_rotation`` and
-    ``oracle_progress`` are :class:`BatchedReward`'s diagnostics (not methods)."""
+    its more cameras' models (:func:`make_environment`); ``oracle_lateral``, ``oracle_rotation``,
+    ``oracle_pose_error`` and ``oracle_progress`` are :class:`BatchedReward`'s diagnostics (not methods)."""
     return BatchedReward(
         make_reward_transform(
             "dense",
@@ -275,6 +289,7 @@ def make_batched_reward(
         oracle_lateral=oracle_lateral,
         oracle_rotation=oracle_rotation,
         oracle_progress=oracle_progress,
+        oracle_pose_error=oracle_pose_error,
     )
 
 
