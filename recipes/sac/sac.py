@@ -247,7 +247,7 @@ def main(cfg: DictConfig) -> None:
     eval_env = (
         make_environment(cfg.task, cfg.reward, num_envs=1, **env_options)
         if learned_return
-        else make_environment(cfg.task, "env", num_envs=1, success_bonus=cfg.success_bonus, **env_settings(cfg))
+        else make_environment(cfg.task, "env", num_envs=1, **env_settings(cfg))  # its return is not recorded
     )
     # reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched = cfg.reward == "dense" and cfg.reward_mode == "batched"

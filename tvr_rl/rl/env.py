@@ -123,8 +123,7 @@ class BatchedReward:
         fresh = torch.zeros(p_next.shape[:-1], dtype=torch.bool, device=p_next.device)
         fresh[..., 0] = True
         fresh[..., 1:] = nxt.get("done")[..., :-1, 0]
-        now = data[fresh]
-        p_now[fresh] = self._progress(now)
+        p_now[fresh] = self._progress(data[fresh])
         data.set(t.progress_key, p_now)
         nxt.set(t.progress_key, p_next)
         t.write_reward(nxt, t.reward_from(p_now, p_next))
