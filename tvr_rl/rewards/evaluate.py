@@ -553,6 +553,7 @@ def _offdemo(
         out_dir / "reward_landscape.png",
         title=f"{task}: {len(runs)} off-demo rollouts from the reset distribution",
         novelty_weight=novelty_weight,
+        demo_weight=reward.demo_weight,
     )
     buf = io.StringIO()
     writer = csv.writer(buf)

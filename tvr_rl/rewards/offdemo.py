@@ -355,14 +355,19 @@ def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -
     return out
 
 
-def plot_reward_landscape(scores: dict[str, np.ndarray], path, title: str = "", novelty_weight: float = 0.0) -> None:
+def plot_reward_landscape(
+    scores: dict[str, np.ndarray], path, title: str = "", novelty_weight: float = 0.0, demo_weight: float = 0.0
+) -> None:
     """``reward_landscape.png``: the learned reward against ``progress_gt`` (one colour per policy): Eq. (1), the
-    novelty-discounted reward when ``novelty_weight > 0``, and the normalised distance reward beside them."""
+    discounted reward as used when ``novelty_weight`` or ``demo_weight`` is on (its title names both discounts), and
+    the normalised distance reward beside them."""
     from tvr_rl.rewards.evaluate import _figure, _save_png
 
     panels = [("p_eq1", "learned progress p, Eq. (1) alone")]
-    if novelty_weight:
-        panels.append(("p", f"p - {novelty_weight:g} * novelty (the reward used)"))
+    if novelty_weight or demo_weight:
+        terms = [f"{novelty_weight:g} * novelty"] if novelty_weight else []
+        terms += [f"{demo_weight:g} * clip(p) * demo novelty"] if demo_weight else []
+        panels.append(("p", f"p - {' - '.join(terms)} (the reward used)"))
     panels.append(("distance_reward", "1 - ||x - x_g|| / ||x_0 - x_g||"))
     fig = _figure(4.0 * len(panels))
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
