@@ -70,6 +70,7 @@ nav:
       - Reward quality: results/reward_quality.md
       - SAC on the lap joint: results/lap_joint_sac.md
       - SAC on the door: results/door_sac.md
+      - The quickstart's report: results/quickstart/report/index.md
   - Architecture: architecture.md
   - API reference:
       - api/index.md

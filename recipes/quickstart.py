@@ -1,14 +1,17 @@
 """The whole pipeline on the lap joint at small scale, on a CPU: the README's main command.
 
-    python recipes/quickstart.py [--out quickstart] [--seeds 1] [--sac-frames 10000] [--jobs 2]
+    python recipes/quickstart.py [--out quickstart] [--seeds 1] [--sac-frames 15000] [--jobs 2]
 
 Stages (each one is skipped on a rerun when its output is complete, so a killed quickstart resumes):
 
-1. demos      tvr-rl demo: 2 expert demos to learn from; held-out experts, an inexpert and failing ones to score
+1. demos      tvr-rl demo: 2 expert demos to learn from (seated goal: 5 steps past the first success); held-out
+              experts, an inexpert and failing ones to score
 2. tvfs       tvr-rl sample: the paper's TVFS (I=50, N=5, K=10) around the 2 demos
 3. train      tvr-rl train: the representation (``--train-preset``, smoke by default)
-4. evaluate   tvr-rl evaluate: VOC / AUROC, the paper's progress figures, off-demo rollouts (reward landscape)
-5. sac        recipes/sac/sac.py: dense, distance and sparse rewards x ``--seeds`` seeds, short runs, ``--jobs`` at a time
+4. evaluate   tvr-rl evaluate: VOC / AUROC, the paper's progress figures, off-demo rollouts (reward landscape), all
+              of the reward SAC uses (the near-goal demo discount on, v = 2)
+5. sac        recipes/sac/sac.py preset=cpu: dense, distance and sparse rewards x ``--seeds`` seeds, the first
+              ``--sac-frames`` env steps of the lap-joint comparison, ``--jobs`` at a time
 6. plot       tvr-rl plot: final ground-truth progress and success rate vs env steps per reward, summary tables
 7. report     <out>/report/index.md linking every figure and table
 
@@ -33,6 +36,10 @@ HERE = Path(__file__).resolve().parent
 TASK = "lap_joint"
 IMAGE_SIZE = 64
 REWARDS = ("dense", "distance", "sparse")
+SETTLE_STEPS = 5  # the training demos' goal frame is B seated, not the first frame that counts as success (ours)
+DEMO_WEIGHT = 2.0  # the near-goal demo discount of the headline dense reward (ours; docs/results/lap_joint_sac.md)
+COMMITTED_MODEL = HERE.parent / "docs" / "results" / "models" / "lap_joint_seated"
+"""The reward model of the SAC comparison: the same two seated demos (seeds 0, 1), the ``default`` training preset."""
 
 
 def stage(name: str, done: bool) -> bool:
@@ -42,6 +49,12 @@ def stage(name: str, done: bool) -> bool:
 
 
 def demos_stage(out: Path) -> dict[str, Path]:
+    train_summary = out / "demos" / "train" / "summary.json"
+    if train_summary.exists() and json.loads(train_summary.read_text()).get("settle_steps", 0) != SETTLE_STEPS:
+        raise SystemExit(
+            f"{train_summary.parent} holds demos of an older quickstart (settle_steps != {SETTLE_STEPS}); "
+            "pass a new --out, or delete that folder to redo the whole quickstart there"
+        )
     sets = {
         "train": ("expert", 2, 0),  # the one or two demonstrations the reward is learned from
         "eval": ("expert", 5, 1000),  # held-out seeds, never seen in training
@@ -56,7 +69,14 @@ def demos_stage(out: Path) -> dict[str, Path]:
             (path / "summary.json").exists(),
         ):
             summary = record_demos(
-                TASK, policy, path, episodes=episodes, seed=seed, env_options={"image_size": IMAGE_SIZE}, overwrite=True
+                TASK,
+                policy,
+                path,
+                episodes=episodes,
+                seed=seed,
+                env_options={"image_size": IMAGE_SIZE},
+                overwrite=True,
+                settle_steps=SETTLE_STEPS if name == "train" else 0,
             )
             print(json.dumps({k: summary[k] for k in ("success_rate", "mean_length", "seconds")}))
         paths[name] = path
@@ -84,6 +104,18 @@ def run_parallel(jobs: list[tuple[list[str], Path]], n: int) -> None:
             print(f"sac done: {run_dir.relative_to(run_dir.parents[3])}", flush=True)
 
 
+def evaluated(report: Path, model: Path, offdemo: bool = False) -> bool:
+    """``tvr-rl evaluate`` wrote ``report`` for ``model`` (with the off-demo rollouts when ``offdemo``)."""
+    path = report / "metrics.json"
+    if not path.exists():
+        return False
+    metrics = json.loads(path.read_text())
+    scored = Path(metrics.get("model", "")).resolve()
+    return scored in (model.resolve(), (model / "checkpoint.pt").resolve()) and (
+        not offdemo or "offdemo_spearman" in metrics
+    )
+
+
 def dataset_done(path: Path) -> bool:
     """A complete TVFS dataset of this tvr_rl's format (an older format is resampled)."""
     try:
@@ -97,13 +129,33 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="quickstart", help="where everything goes")
     parser.add_argument("--seeds", type=int, default=1, help="SAC seeds per reward")
-    parser.add_argument("--sac-frames", type=int, default=10000, help="env steps per SAC run")
+    parser.add_argument(
+        "--sac-frames", type=int, default=15000, help="env steps per SAC run (a multiple of 1000, the preset's batch)"
+    )
     parser.add_argument("--train-preset", default="smoke", choices=["smoke", "default"], help="representation budget")
+    parser.add_argument(
+        "--sac-reward-model",
+        default="committed",
+        help="the dense SAC runs' reward model: committed (docs/results/models/lap_joint_seated, the comparison's: "
+        "the same demos at the default preset), trained (the one this quickstart trains), or a checkpoint folder",
+    )
     parser.add_argument("--workers", type=int, default=1, help="TVFS worker processes")
     parser.add_argument("--jobs", type=int, default=2, help="SAC runs at a time (one core each)")
     args = parser.parse_args()
     out = Path(args.out).resolve()
     start = time.perf_counter()
+    if args.sac_frames < 5000 or args.sac_frames % 1000:
+        raise SystemExit(
+            f"--sac-frames {args.sac_frames}: pass a multiple of 1000 (the cpu preset's batch) of at least 5000 "
+            "(its random steps before SAC), e.g. 15000"
+        )
+    sac_model = {"committed": COMMITTED_MODEL, "trained": out / "model"}.get(args.sac_reward_model)
+    sac_model = (sac_model or Path(args.sac_reward_model)).resolve()
+    if args.sac_reward_model != "trained" and not (sac_model / "checkpoint.pt").exists():
+        raise SystemExit(
+            f"--sac-reward-model {args.sac_reward_model}: {sac_model} holds no checkpoint.pt; "
+            "pass committed, trained or a folder written by tvr-rl train"
+        )
 
     demos = demos_stage(out)
 
@@ -120,16 +172,28 @@ def main() -> int:
         (model / "done").write_text(f"{result.step}\n")
 
     reports = out / "report"
-    evaluated = reports / "reward" / "metrics.json"
-    if stage(
-        "evaluate: held-out experts vs failing, and off-demo rollouts",
-        evaluated.exists() and "offdemo_spearman" in json.loads(evaluated.read_text()),
+    keys = ("voc", "corr_progress_gt", "auroc", "final_p_failure", "offdemo_spearman", "offdemo_far_high")
+    if sac_model != model.resolve() and stage(
+        "evaluate: the trained model, held-out experts vs failing", evaluated(reports / "reward_trained", model)
     ):
-        metrics = evaluate(model, demos["eval"], reports / "reward", failures=demos["failing"], rollouts=3)
-        keys = ("voc", "corr_progress_gt", "auroc", "final_p_failure", "offdemo_spearman", "offdemo_far_high")
+        metrics = evaluate(model, demos["eval"], reports / "reward_trained", failures=demos["failing"])
+        print(json.dumps({k: metrics[k] for k in keys[:4]}))
+    if stage(
+        "evaluate: the SAC reward, held-out experts vs failing, and off-demo rollouts",
+        evaluated(reports / "reward", sac_model, offdemo=True),
+    ):
+        metrics = evaluate(
+            sac_model, demos["eval"], reports / "reward", failures=demos["failing"], rollouts=3, demo_weight=DEMO_WEIGHT
+        )
         print(json.dumps({k: metrics[k] for k in keys}))
-    if stage("evaluate: the inexpert demo", (reports / "reward_inexpert" / "metrics.json").exists()):
-        evaluate(model, demos["inexpert"], reports / "reward_inexpert", failures=demos["failing"])
+    if stage("evaluate: the inexpert demo", evaluated(reports / "reward_inexpert", sac_model)):
+        evaluate(
+            sac_model,
+            demos["inexpert"],
+            reports / "reward_inexpert",
+            failures=demos["failing"],
+            demo_weight=DEMO_WEIGHT,
+        )
 
     runs = out / "runs"
     jobs = []
@@ -141,7 +205,7 @@ def main() -> int:
             cmd = [
                 sys.executable,
                 str(HERE / "sac" / "sac.py"),
-                "preset=quickstart",
+                "preset=cpu",
                 f"task={TASK}",
                 f"reward={reward}",
                 f"seed={seed}",
@@ -151,7 +215,7 @@ def main() -> int:
                 "progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines instead
             ]
             if reward == "dense":
-                cmd.append(f"reward_model={model}")
+                cmd += [f"reward_model={sac_model}", f"demo_weight={DEMO_WEIGHT:g}"]
             jobs.append((cmd, run_dir))
     run_parallel(jobs, args.jobs)
 
@@ -162,19 +226,48 @@ def main() -> int:
         plot_runs(runs / "quickstart", reports / "sac_progress", metric="progress_gt_final")
         plot_runs(runs / "quickstart", reports / "sac_progress_max", metric="progress_gt_max")
 
-    write_report(reports, time.perf_counter() - start)
+    write_report(reports, time.perf_counter() - start, sac_model, model, args.sac_frames)
     print(f"\nreport: {reports / 'index.md'}  ({(time.perf_counter() - start) / 60:.1f} min)")
     return 0
 
 
-def write_report(reports: Path, seconds: float) -> None:
+def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, sac_frames: int) -> None:
     metrics = json.loads((reports / "reward" / "metrics.json").read_text())
+    own = reports / "reward_trained" / "metrics.json"
+    if sac_model == trained.resolve():
+        which = f"the model this quickstart trained (`{trained}`)"
+        trained_lines = []
+    else:
+        which = f"`{sac_model}`" + (
+            " (committed: the SAC comparison's model, trained on the same two seated demos at the `default` preset)"
+            if sac_model == COMMITTED_MODEL.resolve()
+            else ""
+        )
+        m = json.loads(own.read_text())
+        trained_lines = [
+            "## The model this quickstart trained",
+            "",
+            f"`{trained}` (held-out experts vs failing demos): VOC {m['voc']:.3f}, AUROC {m['auroc']}, final progress "
+            f"of the experts {min(m['final_p_success']):.2f}–{max(m['final_p_success']):.2f} and of the failures "
+            f"{min(m['final_p_failure']):.2f}–{max(m['final_p_failure']):.2f}. The `smoke` preset (200 "
+            "iterations) shows the pipeline; the SAC runs below use the comparison's model, trained on the same demos "
+            "at the `default` preset (`--train-preset default --sac-reward-model trained` trains and uses that here: "
+            "minutes more; docs/getting-started.md says why the smoke model is not used).",
+            "",
+            "![learned progress on a successful and a failed trajectory](reward_trained/progress_success_vs_failure.png)",
+            "",
+        ]
     lines = [
         "# tvr_rl quickstart report",
         "",
-        f"Lap-joint assembly at {IMAGE_SIZE} px, made by `python recipes/quickstart.py` ({seconds / 60:.1f} min for this invocation).",
+        f"Lap-joint assembly at {IMAGE_SIZE} px, made by `python recipes/quickstart.py` ({seconds / 60:.1f} min for "
+        "this invocation).",
         "",
-        "## Reward quality (held-out expert demos vs failing ones)",
+        *trained_lines,
+        f"## The reward SAC uses: {which}",
+        "",
+        f"Eq. (1) with the novelty discount (weight {metrics['novelty_weight']:g}) and the near-goal demo discount "
+        f"(weight {metrics['demo_weight']:g}), both ours; held-out expert demos vs failing ones:",
         "",
         f"- VOC (Spearman of learned progress with time, experts): {metrics['voc']:.3f}",
         f"- correlation with ground-truth progress: {metrics['corr_progress_gt']:.3f}",
@@ -185,11 +278,10 @@ def write_report(reports: Path, seconds: float) -> None:
         "",
         "![learned progress against the hand-crafted rewards, inexpert demo](reward_inexpert/progress_vs_handcrafted.png)",
         "",
-        "## Reward quality off the demos' path (where RL explores)",
+        "## The same reward off the demos' path (where RL explores)",
         "",
         f"{metrics['offdemo_n_states']} states visited by random, noisy-expert, away-and-back and drift rollouts from the "
-        "reset distribution (fixed seeds), scored with the reward SAC uses "
-        f"(novelty weight {metrics['novelty_weight']:g}; 0 would be the paper's Eq. (1) alone):",
+        "reset distribution (fixed seeds):",
         "",
         f"- Spearman of the learned reward with ground-truth progress: {metrics['offdemo_spearman']:.3f} "
         f"(the distance reward: {metrics['offdemo_spearman_distance']:.3f})",
@@ -201,18 +293,19 @@ def write_report(reports: Path, seconds: float) -> None:
         "",
         "## SAC: dense vs distance vs sparse rewards",
         "",
-        "Short runs (`--sac-frames` env steps each; the comparison itself is `preset=cpu`, 50k steps, "
-        "docs/results/lap_joint_sac.md). Ground truth moves long before the success rate does: the best progress "
-        "reached in an evaluation episode (1 = seated, 0 = no closer than the start, rotation counted), then the "
-        "progress at the episode's end.",
-        "",
-        "![best ground-truth progress in an episode against env steps](sac_progress_max/curves.png)",
-        "",
-        _embedded_summary(reports / "sac_progress_max" / "summary.md"),
+        f"The first {sac_frames:,} env steps of the lap-joint comparison (`preset=cpu`: 5,000 random steps, then SAC; "
+        "evaluated every 5,000 steps on 10 fixed episodes; the whole comparison, 50k steps and thirty seeds, is "
+        "docs/results/lap_joint_sac.md). Success comes later (the comparison's dense reward passes 50% at 35k); what "
+        "moves first is where the episodes end: the ground-truth progress at an evaluation episode's last step "
+        "(1 = seated, 0 = no closer than the start, rotation counted).",
         "",
         "![final ground-truth progress against env steps](sac_progress/curves.png)",
         "",
         _embedded_summary(reports / "sac_progress" / "summary.md"),
+        "",
+        "![best ground-truth progress in an episode against env steps](sac_progress_max/curves.png)",
+        "",
+        _embedded_summary(reports / "sac_progress_max" / "summary.md"),
         "",
         "![success rate against env steps](sac/curves.png)",
         "",

@@ -1,6 +1,6 @@
 # @package _global_
-# The short SAC runs of recipes/quickstart.py: about half a minute each on a CPU (a dense run about a minute).
-# Far too short to learn the task; they show the whole loop and the curves' format. The comparison is preset=cpu.
+# Short SAC runs to check the whole loop: about half a minute each on a CPU (a dense run about a minute). Far too
+# short to learn the task. recipes/quickstart.py runs the first steps of preset=cpu instead (the comparison's).
 preset: quickstart
 experiment: quickstart
 epoch_frames: 500
