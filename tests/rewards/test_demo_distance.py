@@ -197,3 +197,28 @@ def test_the_pose_demo_discount_sees_a_twist_the_images_do_not(demo_checkpoint, 
         ProgressRewardTransform.from_checkpoint(checkpoint_without_demo_anchors, demo_weight=2, demo_modality="pose")
     with pytest.raises(ValueError, match="demo_modality must be one of.*got 'force'"):
         ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_modality="force")
+
+
+@pytest.mark.parametrize("frames_n, rows", [(133, 1), (133, 64), (133, 300), (20, 7), (20, 40), (26, 3)])
+def test_the_nearest_frame_distance_is_cdists_bit_for_bit(frames_n, rows, smoke_checkpoint):
+    """DemoDistance builds cdist's matrix-product form once (the frames' side), not at every call: same numbers,
+    bit for bit, in float32 and under the bfloat16 autocast of ``reward_precision=bfloat16`` (cdist stays float32)."""
+    model, _ = load_model(smoke_checkpoint)
+    size = model.static_encoder.image_size
+    g = torch.Generator().manual_seed(frames_n * 1000 + rows)
+    frames = {
+        "pixels": torch.randint(0, 256, (frames_n, size, size, 3), generator=g, dtype=torch.uint8),
+        "depth": torch.rand(frames_n, size, size, 1, generator=g) * 2.0,
+    }
+    distance = DemoDistance(model.static_encoder, frames, chunk_size=128)
+    obs = {
+        "pixels": torch.randint(0, 256, (rows, size, size, 3), generator=g, dtype=torch.uint8),
+        "depth": torch.rand(rows, size, size, 1, generator=g) * 2.0,
+    }
+    x = distance._flat(**obs)
+    expected = torch.cat([torch.cdist(c, distance.frames).pow(2).min(1).values for c in x.split(128)])
+    expected = expected / distance.frames.shape[1]
+    assert torch.equal(distance(**obs), expected)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        under = distance(**obs)
+    assert under.dtype == torch.float32 and torch.equal(under, expected)
