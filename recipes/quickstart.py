@@ -116,6 +116,25 @@ def evaluated(report: Path, model: Path, offdemo: bool = False) -> bool:
     )
 
 
+def sac_done(run_dir: Path, frames: int, reward_model: Path) -> bool:
+    """A finished SAC run of these settings; one of other settings (``--sac-frames``, ``--sac-reward-model`` changed
+    since) is a one-line error, since the report would mix the two."""
+    if not (run_dir / "done").exists():
+        return False
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    same = cfg.collector.total_frames == frames and (
+        cfg.reward != "dense" or Path(cfg.reward_model).resolve() == reward_model
+    )
+    if not same:
+        raise SystemExit(
+            f"{run_dir} was run with collector.total_frames={cfg.collector.total_frames}, "
+            f"reward_model={cfg.reward_model}, not --sac-frames {frames} and {reward_model}; pass a new --out"
+        )
+    return True
+
+
 def dataset_done(path: Path) -> bool:
     """A complete TVFS dataset of this tvr_rl's format (an older format is resampled)."""
     try:
@@ -200,7 +219,7 @@ def main() -> int:
     for reward in REWARDS:
         for seed in range(args.seeds):
             run_dir = runs / "quickstart" / TASK / reward / f"seed_{seed}"
-            if not stage(f"sac: reward={reward} seed={seed}", (run_dir / "done").exists()):
+            if not stage(f"sac: reward={reward} seed={seed}", sac_done(run_dir, args.sac_frames, sac_model)):
                 continue
             cmd = [
                 sys.executable,
