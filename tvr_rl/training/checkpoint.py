@@ -9,7 +9,7 @@ Layout of ``checkpoint.pt`` (a ``torch.save`` dict of tensors, numbers, strings,
         "config": dict,                  # the resolved training config (see tvr_rl.training.trainer.PRESETS)
         "model_config": dict,            # TemporalVariantModel(**model_config) rebuilds the architecture
         "model": state_dict,             # TemporalVariantModel weights
-        "optimizer": state_dict,         # Adam
+        "optimizer": state_dict,         # Adam (training checkpoints only: a serving one has no optimizer, rng)
         "rng": {"torch": ByteTensor, "numpy": tuple, "python": tuple, "cuda": list[ByteTensor] | None},
                                          # numpy: np.random.get_state() with its key as a list of ints
         "anchors": {"h_0": Tensor[latent_dim], "h_g": Tensor[latent_dim],       # mean over demos (Eq. (1))
@@ -18,6 +18,12 @@ Layout of ``checkpoint.pt`` (a ``torch.save`` dict of tensors, numbers, strings,
         "metrics": {"loss": float, "loss_recon": float, "loss_temporal": float, "eval_spearman": float | None},
         "elapsed_s": float,              # training wall time summed over resumed runs
     }
+
+A *serving* checkpoint (:func:`serving_checkpoint`, :func:`save_serving_checkpoint`) is the same format, same
+``format_version``, without the keys that only resuming training reads (:data:`RESUME_KEYS`: ``optimizer``,
+``rng``): about half the file. It loads with :func:`load_checkpoint` and :func:`load_model` like any other and
+scores, evaluates and serves as a reward the same; only resuming training from it is refused
+(:func:`resume_state`). The models committed under ``docs/results/models`` are serving checkpoints.
 """
 
 from __future__ import annotations
@@ -64,7 +70,10 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
 
 
 REQUIRED_KEYS = ("step", "config", "model_config", "model", "anchors")
-"""What every reader of a training checkpoint needs (resume also reads ``optimizer`` and ``rng``)."""
+"""What every reader of a training checkpoint needs (resume also reads :data:`RESUME_KEYS`)."""
+
+RESUME_KEYS = ("optimizer", "rng")
+"""What only resuming training reads: a serving checkpoint leaves them out."""
 
 
 def load_weights_only(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Any:
@@ -124,6 +133,42 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
             "the checkpoint.pt that `tvr-rl train --out DIR` writes (a SAC run's checkpoints/ hold another format)"
         )
     return ckpt
+
+
+def serving_checkpoint(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """``ckpt`` without :data:`RESUME_KEYS` (the optimizer and RNG state): a new dict sharing the same tensors, the
+    weights and anchors untouched. What is left serves the reward and the evaluation, not a resumed training."""
+    return {key: value for key, value in ckpt.items() if key not in RESUME_KEYS}
+
+
+def save_serving_checkpoint(src: str | os.PathLike, dst: str | os.PathLike | None = None) -> Path:
+    """Write the serving copy of the checkpoint at ``src`` (a ``checkpoint.pt`` or a training ``out_dir``) to ``dst``
+    (a file or a folder; default: over ``src`` itself), atomically; returns the path written.
+
+    Before committing a model: ``python -c "from tvr_rl.training.checkpoint import save_serving_checkpoint;
+    save_serving_checkpoint('models/door')"``.
+    """
+    src = Path(src)
+    src_file = src / "checkpoint.pt" if src.is_dir() else src
+    ckpt = load_checkpoint(src_file)
+    if dst is None:
+        dst = src_file
+    dst = Path(dst)
+    if dst.is_dir():
+        dst = dst / "checkpoint.pt"
+    return save_checkpoint(dst, serving_checkpoint(ckpt))
+
+
+def resume_state(ckpt: dict[str, Any], path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(optimizer_state, rng_state)`` of a training checkpoint read from ``path``, to resume its training; a
+    serving checkpoint (no :data:`RESUME_KEYS`) is a one-line error."""
+    missing = [key for key in RESUME_KEYS if key not in ckpt]
+    if missing:
+        raise ValueError(
+            f"{path} is a serving checkpoint (weights and anchors only, no {' or '.join(missing)} state): it cannot "
+            "resume training; train into another out_dir (--out), or pass resume=False (--restart) to start over"
+        )
+    return ckpt["optimizer"], ckpt["rng"]
 
 
 def _first_line(err: BaseException) -> str:
