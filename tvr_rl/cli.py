@@ -690,6 +690,41 @@ def _add_plot(sub) -> None:
     p.set_defaults(func=_plot)
 
 
+def _collect(args: argparse.Namespace) -> int:
+    from tvr_rl.analysis import collect_runs
+
+    out = _check_out(args.out)
+    _refuse_existing(out, args.overwrite)
+    result, _ = _write_staged(
+        out, lambda staging: collect_runs(args.runs, args.groups, staging, args.budget, task=args.task)
+    )
+    print(json.dumps({"out": str(out), "budget": args.budget, "groups": [vars(g) for g in result]}, indent=2))
+    return 0
+
+
+def _add_collect(sub) -> None:
+    p = sub.add_parser(
+        "collect",
+        help="gather complete SAC runs, cut at an env-step budget, into one experiment for tvr-rl plot",
+        description="Copy each chosen run's metrics/eval.csv, its rows up to --budget env steps, to "
+        "OUT/<task>/<name>/seed_<k>/metrics/eval.csv. A run that has not reached the budget is left out (and "
+        "counted): a figure never mixes finished and unfinished runs. A name given more than once pools its groups "
+        "into one row of the figure, the n-th repeat's seed k written as seed_<100 n + k>.",
+    )
+    p.add_argument(
+        "groups",
+        nargs="+",
+        metavar="NAME=EXPERIMENT/REWARD[:SEEDS]",
+        help="runs of RUNS/EXPERIMENT/<task>/REWARD (all seeds, or the comma-separated SEEDS), shown as NAME",
+    )
+    p.add_argument("--runs", required=True, help="the recipe's runs_dir, e.g. docs/results/lap_joint_sac/runs")
+    p.add_argument("--budget", required=True, type=int, help="env steps: rows up to it, of the runs that reached it")
+    p.add_argument("--out", required=True, help="the experiment folder to write; must not exist, or pass --overwrite")
+    p.add_argument("--task", default="lap_joint", help="the runs' task folder (default: %(default)s)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (once the new one is complete)")
+    p.set_defaults(func=_collect)
+
+
 COMMANDS: list[Callable] = [
     _add_demo,
     _add_import_robosuite,
@@ -697,6 +732,7 @@ COMMANDS: list[Callable] = [
     _add_sample,
     _add_train,
     _add_evaluate,
+    _add_collect,
     _add_plot,
 ]
 

@@ -1,4 +1,4 @@
-"""Learning curves of SAC runs: loading, IQM / mean with seeded bootstrap CIs, plots and a summary.
+"""Learning curves of SAC runs: collecting, loading, IQM / mean with seeded bootstrap CIs, plots and a summary.
 
 Examples:
     >>> from tvr_rl.analysis import plot_runs
@@ -9,6 +9,7 @@ Examples:
 
 from __future__ import annotations
 
+from tvr_rl.analysis.collect import Collected, RunGroup, collect_runs
 from tvr_rl.analysis.curves import Curve, common_grid, final_value, load_curves, on_grid, read_csv_column
 from tvr_rl.analysis.plot import aggregate_curve, plot_runs, steps_to_reach
 from tvr_rl.analysis.stats import (
@@ -22,10 +23,13 @@ from tvr_rl.analysis.stats import (
 
 __all__ = [
     "AGGREGATES",
+    "Collected",
     "Curve",
+    "RunGroup",
     "aggregate_curve",
     "aggregate_fn",
     "bootstrap_ci",
+    "collect_runs",
     "common_grid",
     "final_value",
     "iqm",
