@@ -81,6 +81,7 @@ nav:
       - tvr_rl.objectives: api/objectives.md
       - tvr_rl.training: api/training.md
       - tvr_rl.rewards: api/rewards.md
+      - tvr_rl.evaluation: api/evaluation.md
       - tvr_rl.rl: api/rl.md
       - tvr_rl.analysis: api/analysis.md
       - tvr_rl (logging, io, extras, cli): api/package.md

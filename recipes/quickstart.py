@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from tvr_rl.demos.collect import record_demos
-from tvr_rl.rewards.evaluate import evaluate
+from tvr_rl.evaluation.evaluate import evaluate
 from tvr_rl.sampling import load_pairs_meta, sample
 from tvr_rl.training import train
 

@@ -7,7 +7,7 @@ camera's reward and of their minimum (and mean), on the same episodes recorded o
 
 The scripted policies act on the simulator's state, not on the images, so the same seeds give the same episodes
 from every camera: the tool checks that the paired episodes' observations are identical, then scores p along each
-(:func:`tvr_rl.rewards.metrics.progress_along_demo`, each model with its options) and the elementwise minimum, with
+(:func:`tvr_rl.evaluation.metrics.progress_along_demo`, each model with its options) and the elementwise minimum, with
 the metrics of ``tvr-rl evaluate``: VOC over the successful held-out demos, AUROC of the final p (successful vs
 failed episodes).
 """
@@ -23,7 +23,7 @@ import torch
 
 
 def _scores(model: str, novelty_weight: float | None, paired: list) -> list[np.ndarray]:
-    from tvr_rl.rewards.metrics import progress_along_demo
+    from tvr_rl.evaluation.metrics import progress_along_demo
     from tvr_rl.rewards.progress import resolve_novelty_weight
     from tvr_rl.training import load_model
 
@@ -67,7 +67,7 @@ def main() -> None:
     args = parser.parse_args()
 
     from tvr_rl.demos import load_demos_with_meta
-    from tvr_rl.rewards.metrics import auroc, value_order_correlation
+    from tvr_rl.evaluation.metrics import auroc, value_order_correlation
 
     sets = {}
     for prefix, (demos, failures) in {

@@ -467,7 +467,7 @@ def _add_train(sub) -> None:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from tvr_rl.rewards.evaluate import evaluate
+    from tvr_rl.evaluation.evaluate import evaluate
     from tvr_rl.training import resolve_device
 
     resolve_device(args.device)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from tvr_rl.demos.collect import record_demos
-from tvr_rl.rewards.evaluate import evaluate
+from tvr_rl.evaluation.evaluate import evaluate
 
 MODEL = Path(__file__).parents[2] / "docs" / "results" / "models" / "lap_joint"
 

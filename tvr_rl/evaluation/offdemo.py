@@ -40,8 +40,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from tvr_rl.evaluation.figures import new_figure, save_png
+from tvr_rl.evaluation.metrics import demo_input_keys, score_frames, spearman
 from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.metrics import demo_input_keys, score_frames, spearman
 from tvr_rl.rewards.progress import latent_distance, progress
 
 OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back", "drift")
@@ -361,15 +362,13 @@ def plot_reward_landscape(
     """``reward_landscape.png``: the learned reward against ``progress_gt`` (one colour per policy): Eq. (1), the
     discounted reward as used when ``novelty_weight`` or ``demo_weight`` is on (its title names both discounts), and
     the normalised distance reward beside them."""
-    from tvr_rl.rewards.evaluate import _figure, _save_png
-
     panels = [("p_eq1", "learned progress p, Eq. (1) alone")]
     if novelty_weight or demo_weight:
         terms = [f"{novelty_weight:g} * novelty"] if novelty_weight else []
         terms += [f"{demo_weight:g} * clip(p) * demo novelty"] if demo_weight else []
         panels.append(("p", f"p - {' - '.join(terms)} (the reward used)"))
     panels.append(("distance_reward", "1 - ||x - x_g|| / ||x_0 - x_g||"))
-    fig = _figure(4.0 * len(panels))
+    fig = new_figure(4.0 * len(panels))
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]
     colours = {"random": "tab:red", "noisy_expert": "tab:blue", "away_back": "tab:green", "drift": "tab:purple"}
     raw = scores.get("progress_raw")
@@ -404,4 +403,4 @@ def plot_reward_landscape(
     axes[0].legend(fontsize=7, loc="lower right", markerscale=3)
     if title:
         fig.suptitle(title, fontsize=9)
-    _save_png(fig, path)
+    save_png(fig, path)

@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from tvr_rl.demos.storage import load_demos
+from tvr_rl.evaluation.evaluate import FIGURES, check_demo_matches_model, evaluate
 from tvr_rl.models import TemporalVariantModel
-from tvr_rl.rewards.evaluate import FIGURES, check_demo_matches_model, evaluate
 from tvr_rl.training import train
 from tvr_rl.training.checkpoint import FORMAT_VERSION, compute_anchors, save_checkpoint
 from tvr_rl.training.synthetic import write_square_pairs
@@ -121,8 +121,8 @@ def test_the_near_goal_demo_discount_is_the_transforms(smoke_checkpoint, lap_joi
     the training demo itself (every frame a demo frame) it changes nothing; metrics.json records it."""
     from tensordict import TensorDict
 
+    from tvr_rl.evaluation.metrics import demo_observations, progress_along_demo
     from tvr_rl.rewards import ProgressRewardTransform
-    from tvr_rl.rewards.metrics import demo_observations, progress_along_demo
     from tvr_rl.training import load_model
 
     model, anchors = load_model(smoke_checkpoint)

@@ -12,10 +12,8 @@ from torchrl.envs import TransformedEnv
 
 from tvr_rl.cli import main
 from tvr_rl.envs import make_env
-from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
-from tvr_rl.rewards import ProgressRewardTransform
-from tvr_rl.rewards.evaluate import evaluate
-from tvr_rl.rewards.offdemo import (
+from tvr_rl.evaluation.evaluate import evaluate
+from tvr_rl.evaluation.offdemo import (
     OFFDEMO_POLICIES,
     OFFDEMO_SEED_OFFSET,
     offdemo_metrics,
@@ -23,6 +21,8 @@ from tvr_rl.rewards.offdemo import (
     offdemo_seed,
     score_rollouts,
 )
+from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
+from tvr_rl.rewards import ProgressRewardTransform
 from tvr_rl.rewards.progress import DEFAULT_NOVELTY_WEIGHT, novelty, progress
 from tvr_rl.training import load_model
 from tvr_rl.training.checkpoint import reference_recon_error

@@ -10,8 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tvr_rl.models import TemporalVariantModel
-from tvr_rl.rewards.metrics import (
+from tvr_rl.evaluation.metrics import (
     auroc,
     correlation_with_ground_truth,
     demo_observations,
@@ -20,6 +19,7 @@ from tvr_rl.rewards.metrics import (
     spearman,
     value_order_correlation,
 )
+from tvr_rl.models import TemporalVariantModel
 from tvr_rl.training.checkpoint import compute_anchors
 from tvr_rl.training.synthetic import square_episode
 

@@ -29,10 +29,9 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
-from tvr_rl.io import atomic_write
-from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.demo_distance import check_demo_modality, demo_discount
-from tvr_rl.rewards.metrics import (
+import tvr_rl.evaluation.offdemo as offdemo
+from tvr_rl.evaluation.figures import new_figure, save_png
+from tvr_rl.evaluation.metrics import (
     auroc,
     correlation_with_ground_truth,
     demo_observations,
@@ -40,6 +39,9 @@ from tvr_rl.rewards.metrics import (
     progress_along_demo,
     value_order_correlation,
 )
+from tvr_rl.io import atomic_write
+from tvr_rl.logging import progress_bar
+from tvr_rl.rewards.demo_distance import check_demo_modality, demo_discount
 from tvr_rl.rewards.progress import (
     DISTANCES,
     check_demo_mode,
@@ -182,18 +184,6 @@ def _trajectory(
 
 
 # ---- figures -------------------------------------------------------------------------------------------------------
-def _figure(width: float):
-    from matplotlib.figure import Figure  # no pyplot: the Agg canvas renders PNGs without touching global state
-
-    return Figure(figsize=(width, 3.2), dpi=110, layout="constrained")
-
-
-def _save_png(fig, path: Path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    _write_atomic(path, buf.getvalue())
-
-
 def reward_label(novelty_weight: float = 0.0, demo_weight: float = 0.0) -> str:
     """The legend of the learned reward: Eq. (1), or Eq. (1) with the novelty and near-goal discounts (ours)."""
     label = "learned progress p (Eq. 1)" if not novelty_weight else f"learned p (Eq. 1) - {novelty_weight:g} x novelty"
@@ -216,7 +206,7 @@ def plot_success_vs_failure(
 ) -> None:
     """Fig. 4 of the paper: p along a successful (left) and a failed (right) trajectory."""
     panels = [(traj, title) for traj, title in ((success, "successful"), (failure, "failed")) if traj is not None]
-    fig = _figure(4.0 * max(len(panels), 1))
+    fig = new_figure(4.0 * max(len(panels), 1))
     axes = fig.subplots(1, max(len(panels), 1), sharey=True, squeeze=False)[0]
     for ax, (traj, title) in zip(axes, panels, strict=False):
         _plot_progress(ax, traj, f"{title} trajectory", label)
@@ -225,12 +215,12 @@ def plot_success_vs_failure(
         axes[-1].text(0.5, 0.05, f"no {missing} trajectory given", transform=axes[-1].transAxes, ha="center")
     axes[0].set_ylabel("progress")
     axes[0].legend(fontsize=7, loc="best")
-    _save_png(fig, path)
+    save_png(fig, path)
 
 
 def plot_vs_handcrafted(traj: Trajectory, path: Path, label: str = reward_label()) -> None:
     """Fig. 5 of the paper: learned p against the env's hand-crafted rewards along one demo."""
-    fig = _figure(6.0)
+    fig = new_figure(6.0)
     ax = fig.subplots()
     t = np.arange(len(traj.p))
     ax.plot(t, traj.p, color="tab:blue", lw=1.5, label=label)
@@ -244,7 +234,7 @@ def plot_vs_handcrafted(traj: Trajectory, path: Path, label: str = reward_label(
     ax.set_xlabel("step t")
     ax.set_ylabel("reward")
     ax.legend(fontsize=7, loc="best")
-    _save_png(fig, path)
+    save_png(fig, path)
 
 
 def _write_csv(trajectories: list[Trajectory], path: Path) -> None:
@@ -319,7 +309,7 @@ def evaluate(
         demo_modality: what that discount compares with the demos' frames: ``"images"`` (``None``) or ``"pose"``
             (ours; the checkpoint's ``anchors["demo_pose"]`` and the trajectories' ``pose``).
         rollouts: also roll out each off-demo policy this many times from the task's reset distribution
-            (:mod:`tvr_rl.rewards.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
+            (:mod:`tvr_rl.evaluation.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
             ``reward_landscape.png``; ``None`` skips them.
         rollout_horizon: steps per off-demo rollout (default: the task's in ``offdemo.DEFAULT_HORIZON``).
         progress: show progress bars (trajectories scored, off-demo rollouts) on stderr.
@@ -353,9 +343,7 @@ def evaluate(
     loaded = _load_checked(reward.net, demos, failures, allow_resize)
     task = checkpoint_task(ckpt["config"]) or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
-        from tvr_rl.rewards.offdemo import check_rollout_args
-
-        check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
+        offdemo.check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
 
     # ---- p of Eq. (1) along each trajectory, and the scores over them
     trajectories = _score_trajectories(reward, loaded, progress)
@@ -523,7 +511,6 @@ def _offdemo(
     reward: _LearnedReward, task, rollouts, horizon, env_options, out_dir: Path, progress: bool = False
 ) -> dict:
     """Off-demo rollouts, scored: the ``offdemo_*`` metrics, ``offdemo.csv`` and ``reward_landscape.png``."""
-    from tvr_rl.rewards import offdemo
 
     # The task's settings that change what the camera sees or the physics, as the demos were recorded.
     options = {
