@@ -82,6 +82,7 @@ nav:
       - tvr_rl.training: api/training.md
       - tvr_rl.rewards: api/rewards.md
       - tvr_rl.evaluation: api/evaluation.md
+      - tvr_rl.diagnostics: api/diagnostics.md
       - tvr_rl.rl: api/rl.md
       - tvr_rl.analysis: api/analysis.md
       - tvr_rl (logging, io, extras, cli): api/package.md

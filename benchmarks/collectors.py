@@ -19,12 +19,17 @@ import time
 
 import torch
 
+from tvr_rl.rewards import RewardSpec
 from tvr_rl.rl import environment_factory, make_collector, make_sac_agent
 
 
 def measure(backend: str, args: argparse.Namespace) -> dict[str, float]:
-    options = {"reward_model": args.reward_model, "reward_mode": "batched"} if args.reward == "dense" else {}
-    env_fn = environment_factory("lap_joint", args.reward, horizon=args.horizon, **options)
+    spec = (
+        RewardSpec(kind=args.reward, model=args.reward_model)
+        if args.reward == "dense"
+        else RewardSpec(kind=args.reward)
+    )
+    env_fn = environment_factory("lap_joint", spec, horizon=args.horizon, reward_mode="batched")
     probe = env_fn()
     actor, _ = make_sac_agent(probe.observation_spec["observation"].shape[-1], probe.action_spec)
     probe.close()

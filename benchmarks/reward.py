@@ -5,7 +5,7 @@ Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random ac
 (``tvr_rl.rl.make_environment``) three ways:
 
 - ``camera``: the env of ``reward=dense`` with its images and no reward at all (the baseline: rendering included);
-- ``step``: ``reward_mode="step"``, :class:`~tvr_rl.rewards.ProgressRewardTransform` inside the env (one image per
+- ``step``: ``reward_mode="step"``, :func:`~tvr_rl.rewards.make_reward_transform`'s transform inside the env (one image per
   encoder pass);
 - ``batched``: ``reward_mode="batched"``, :class:`~tvr_rl.rl.BatchedReward` labels each collected batch of
   ``--batch`` steps (the recipe's default);
@@ -38,8 +38,8 @@ from torchrl.collectors import Collector
 
 from tvr_rl.envs import make_env
 from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
-from tvr_rl.rewards import ProgressRewardTransform
-from tvr_rl.rl import BatchedReward, make_environment
+from tvr_rl.rewards import RewardSpec
+from tvr_rl.rl import make_batched_reward, make_environment
 from tvr_rl.training.checkpoint import FORMAT_VERSION, save_checkpoint
 
 DEMO_FRAMES = 133  # lap_joint_seated's: two demos of the seated goal
@@ -139,29 +139,16 @@ def main() -> None:
             batch = min(args.batch, frames)
             for size in args.sizes:
                 model = write_model(task, size, Path(tmp))
-                common = dict(
-                    reward_model=model,
-                    novelty_weight=args.novelty_weight,
-                    demo_weight=args.demo_weight,
-                    image_size=size,
-                    horizon=200,
-                    seed=0,
-                    device=args.device,
+                spec = dict(
+                    kind="dense", model=str(model), novelty_weight=args.novelty_weight, demo_weight=args.demo_weight
                 )
+                common = dict(image_size=size, horizon=200, seed=0, device=args.device)
 
-                def env(mode, common=common, task=task):
-                    return make_environment(task, "dense", reward_mode=mode, **common)
+                def env(mode, common=common, task=task, spec=spec):
+                    return make_environment(task, RewardSpec(**spec), reward_mode=mode, **common)
 
-                def labeller(precision, model=model):
-                    return BatchedReward(
-                        ProgressRewardTransform.from_checkpoint(
-                            model,
-                            device=args.device,
-                            novelty_weight=args.novelty_weight,
-                            demo_weight=args.demo_weight,
-                            precision=precision,
-                        )
-                    )
+                def labeller(precision, spec=spec, task=task):
+                    return make_batched_reward(task, RewardSpec(**spec, precision=precision), device=args.device)
 
                 # Each way --repeats times, alternated (the machine's speed drifts between rounds); the best of each.
                 best = dict.fromkeys(("camera", "step", "batched", "bf16"), 0.0)

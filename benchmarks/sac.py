@@ -31,6 +31,7 @@ RECIPE = ROOT / "recipes" / "sac" / "sac.py"
 
 def bare_loop(args: argparse.Namespace) -> dict[str, float]:
     """SAC with the recipe's components and nothing else (no logging, eval or checkpoints)."""
+    from tvr_rl.rewards import RewardSpec
     from tvr_rl.rl import (
         environment_factory,
         make_collector,
@@ -41,7 +42,7 @@ def bare_loop(args: argparse.Namespace) -> dict[str, float]:
     )
 
     torch.manual_seed(0)
-    env_fn = environment_factory("lap_joint", args.reward, horizon=args.horizon)
+    env_fn = environment_factory("lap_joint", RewardSpec(kind=args.reward), horizon=args.horizon)
     probe = env_fn()
     actor, qvalue = make_sac_agent(
         probe.observation_spec["observation"].shape[-1], probe.action_spec, hidden_sizes=args.hidden
@@ -85,8 +86,8 @@ def recipe_loop(args: argparse.Namespace, runs_dir: Path, repeat: int) -> dict[s
     overrides = [
         "preset=cpu",
         f"reward={args.reward}",
-        f"experiment=bench{repeat}",
-        f"runs_dir={runs_dir}",
+        f"logger.experiment=bench{repeat}",
+        f"logger.runs_dir={runs_dir}",
         f"env.horizon={args.horizon}",
         f"collector.frames_per_batch={args.frames_per_batch}",
         f"collector.total_frames={args.frames}",
@@ -97,7 +98,7 @@ def recipe_loop(args: argparse.Namespace, runs_dir: Path, repeat: int) -> dict[s
         f"eval.every={args.frames}",
         "eval.episodes=1",
         "eval.at_start=false",
-        f"log_every={args.frames_per_batch}",
+        f"logger.log_every={args.frames_per_batch}",
         "replay_buffer.save_in_checkpoint=false",
     ]
     env = dict(os.environ, OMP_NUM_THREADS="1")

@@ -29,8 +29,8 @@ def run(runs: Path, name: str, reward: str, frames: int, extra: list[str]) -> di
         "preset=cpu",
         "task=lap_joint",
         f"reward={reward}",
-        "experiment=bench",
-        f"runs_dir={runs}",
+        "logger.experiment=bench",
+        f"logger.runs_dir={runs}",
         f"collector.total_frames={frames}",
         f"eval.every={frames}",
         "eval.at_start=false",
@@ -52,17 +52,23 @@ def main() -> None:
     parser.add_argument("--demo-weight", type=float, default=None, help="v of the near-goal demo discount (ours)")
     args = parser.parse_args()
     model = Path(args.reward_model).resolve()
-    dense = [f"reward_model={model}"] + ([f"novelty={args.novelty}"] if args.novelty else [])
-    dense += [f"demo_weight={args.demo_weight}"] if args.demo_weight is not None else []
+    dense = [f"reward.model={model}"] + ([f"reward.novelty={args.novelty}"] if args.novelty else [])
+    dense += [f"reward.demo_weight={args.demo_weight}"] if args.demo_weight is not None else []
     with tempfile.TemporaryDirectory() as tmp:
         runs = Path(tmp)
         rows = {
             "distance": run(runs, "distance", "distance", args.frames, []),
-            "dense batched": run(runs, "dense batched", "dense", args.frames, [*dense, "reward_mode=batched"]),
-            "dense bf16": run(
-                runs, "dense bf16", "dense", args.frames, [*dense, "reward_mode=batched", "reward_precision=bfloat16"]
+            "dense batched": run(
+                runs, "dense batched", "dense", args.frames, [*dense, "collector.reward_mode=batched"]
             ),
-            "dense step": run(runs, "dense step", "dense", args.frames, [*dense, "reward_mode=step"]),
+            "dense bf16": run(
+                runs,
+                "dense bf16",
+                "dense",
+                args.frames,
+                [*dense, "collector.reward_mode=batched", "reward.precision=bfloat16"],
+            ),
+            "dense step": run(runs, "dense step", "dense", args.frames, [*dense, "collector.reward_mode=step"]),
         }
     base = rows["distance"]["loop_s"]
     print(f"{'run':<15}{'loop s':>9}{'collect s':>11}{'train s':>9}{'eval s':>8}{'/ distance':>12}")

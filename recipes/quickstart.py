@@ -27,6 +27,8 @@ import sys
 import time
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.evaluation.evaluate import evaluate
 from tvr_rl.sampling import load_pairs_meta, sample
@@ -37,7 +39,7 @@ TASK = "lap_joint"
 IMAGE_SIZE = 64
 REWARDS = ("dense", "distance", "sparse")
 SETTLE_STEPS = 5  # the training demos' goal frame is B seated, not the first frame that counts as success (ours)
-DEMO_WEIGHT = 2.0  # the near-goal demo discount of the headline dense reward (ours; docs/results/lap_joint_sac.md)
+DEMO_WEIGHT = float(OmegaConf.load(HERE / "sac" / "reward" / "dense.yaml").demo_weight)  # the SAC reward's, evaluated
 COMMITTED_MODEL = HERE.parent / "docs" / "results" / "models" / "lap_joint_seated"
 """The reward model of the SAC comparison: the same two seated demos (seeds 0, 1), the ``default`` training preset."""
 
@@ -124,13 +126,13 @@ def sac_done(run_dir: Path, frames: int, reward_model: Path) -> bool:
     from omegaconf import OmegaConf
 
     cfg = OmegaConf.load(run_dir / "config.yaml")
-    same = cfg.collector.total_frames == frames and (
-        cfg.reward != "dense" or Path(cfg.reward_model).resolve() == reward_model
-    )
+    reward = cfg.get("reward")
+    model = reward.get("model") if OmegaConf.is_dict(reward) else cfg.get("reward_model")  # older runs: flat keys
+    same = cfg.collector.total_frames == frames and (model is None or Path(model).resolve() == reward_model)
     if not same:
         raise SystemExit(
             f"{run_dir} was run with collector.total_frames={cfg.collector.total_frames}, "
-            f"reward_model={cfg.reward_model}, not --sac-frames {frames} and {reward_model}; pass a new --out"
+            f"reward.model={model}, not --sac-frames {frames} and {reward_model}; pass a new --out"
         )
     return True
 
@@ -228,13 +230,13 @@ def main() -> int:
                 f"task={TASK}",
                 f"reward={reward}",
                 f"seed={seed}",
-                "experiment=quickstart",
-                f"runs_dir={runs}",
+                "logger.experiment=quickstart",
+                f"logger.runs_dir={runs}",
                 f"collector.total_frames={args.sac_frames}",
-                "progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines instead
+                "logger.progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines
             ]
-            if reward == "dense":
-                cmd += [f"reward_model={sac_model}", f"demo_weight={DEMO_WEIGHT:g}"]
+            if reward == "dense":  # the documented method (reward/dense.yaml), on the chosen model
+                cmd += [f"reward.model={sac_model}"]
             jobs.append((cmd, run_dir))
     run_parallel(jobs, args.jobs)
 

@@ -2,7 +2,7 @@
 
     python tools/episode_frames.py <run dir> --frames 100000 [--episode 0] --out figure.png
 
-The run's evaluation env and deterministic actor (``tools/reeval_checkpoint.py``'s ``load_run``: the recipe's code
+The run's evaluation env and deterministic actor (``tvr_rl.rl.reevaluate.load_run``: the recipe's code
 path) play evaluation episode ``--episode`` (seed ``eval.seed_offset + episode``, as the run's evaluation does). The
 figure shows the camera image the learned reward sees at six steps (titled with the step, the learned progress p
 when the run's reward is ``dense``, and the ground-truth ``progress_gt``) above p and ``progress_gt`` against the
@@ -15,7 +15,8 @@ import argparse
 from pathlib import Path
 
 import torch
-from reeval_checkpoint import load_run
+
+from tvr_rl.rl.reevaluate import load_run
 
 
 def main() -> None:
@@ -33,19 +34,24 @@ def main() -> None:
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     cfg, env, actor, relabel, _ = load_run(args.run, args.frames)
-    if not 0 <= args.episode < cfg.eval.episodes:
-        raise SystemExit(f"--episode {args.episode} is not an evaluation episode: pick 0 .. {cfg.eval.episodes - 1}")
-    env.set_seed(int(cfg.eval.seed_offset + args.episode))
+    run_reward = cfg["reward"]["name"] if isinstance(cfg["reward"], dict) else cfg["reward"]
+    if not 0 <= args.episode < cfg["eval"]["episodes"]:
+        raise SystemExit(
+            f"--episode {args.episode} is not an evaluation episode: pick 0 .. {cfg['eval']['episodes'] - 1}"
+        )
+    env.set_seed(int(cfg["eval"]["seed_offset"] + args.episode))
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
-        td = env.rollout(cfg.env.horizon, actor, break_when_any_done=True, auto_reset=True)
+        td = env.rollout(cfg["env"]["horizon"], actor, break_when_any_done=True, auto_reset=True)
     nxt = td["next"]
     pixels = nxt["pixels"] if "pixels" in nxt.keys() else None
     labelled = relabel(td.clone()) if relabel is not None else td
     p = labelled["next", "progress"][:, 0] if "progress" in labelled["next"].keys() else None
-    views = {}  # a reward the cameras must agree on (reward_views): each camera's own p beside the minimum
-    if relabel is not None and hasattr(relabel, "members_progress"):
-        each = relabel.members_progress(nxt)[:, 0]
-        views = {m.camera or "main-camera": each[:, k] for k, m in enumerate(relabel.members)}
+    # a reward of several views: each camera's own p (progress_<camera>) beside the combined one
+    views = {
+        key.removeprefix("progress_"): labelled["next", key][:, 0]
+        for key in labelled["next"].keys()
+        if isinstance(key, str) and key.startswith("progress_") and not key.startswith("progress_eq1")
+    }
     gt = nxt["progress_gt"][:, 0]
     env.close()
 
@@ -71,7 +77,7 @@ def main() -> None:
     ax.set_ylim(min(-0.1, low - 0.05), 1.1)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
-        f"{cfg.task}, reward={cfg.reward}, seed {cfg.seed}, checkpoint {args.frames:,} env steps, "
+        f"{cfg['task']}, reward={run_reward}, seed {cfg['seed']}, checkpoint {args.frames:,} env steps, "
         f"evaluation episode {args.episode}: success={bool(nxt['success'].any())}",
         fontsize=9,
     )

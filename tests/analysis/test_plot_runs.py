@@ -85,8 +85,8 @@ def test_real_runs(tmp_path):
         "seed=0,1",
         "collector.total_frames=200",
         "eval.every=100",
-        "log_every=100",
-        f"runs_dir={tmp_path / 'runs'}",
+        "logger.log_every=100",
+        f"logger.runs_dir={tmp_path / 'runs'}",
         cwd=tmp_path,
     )
     assert result.returncode == 0, result.stderr[-2000:]

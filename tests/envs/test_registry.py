@@ -59,8 +59,8 @@ def test_builtin_tasks_carry_their_facts():
     assert lap.fork_safe and not door.fork_safe
     assert (lap.gym_id, door.gym_id) == ("tvr_rl/LapJoint-v0", "tvr_rl/Door-v0")
     assert default_action_groups("door", 7) == [[0, 1, 2], [3, 4, 5]]
-    assert make_reward_transform("distance", task="door").gamma == 2.0
-    assert make_reward_transform("distance").gamma == 10.0  # no task: the transform's own default
+    assert make_reward_transform("distance", task="door")[0].gamma == 2.0
+    assert make_reward_transform("distance")[0].gamma == 10.0  # no task: the transform's own default
     with pytest.raises(TypeError):
         TASKS["mine"] = lap  # a read-only view: register_task is the only way in
 
@@ -73,7 +73,7 @@ def test_registered_task_gets_env_reward_groups_and_gym(task_registry):
     env = make_env(NAME, camera=False, horizon=5, seed=0)
     assert type(env) is SimEnv and isinstance(env.sim, RotationFreeLapJointSim) and env.task == NAME
     reward = make_reward_transform("distance", task=NAME)
-    assert reward.gamma == 4.0
+    assert reward[0].gamma == 4.0
     td = TransformedEnv(env, reward).rollout(3)
     distance = (td["next", "position"] - td["next", "goal_position"]).norm(dim=-1, keepdim=True)
     torch.testing.assert_close(td["next", "reward"], -4.0 * distance)

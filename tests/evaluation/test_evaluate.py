@@ -122,18 +122,18 @@ def test_the_near_goal_demo_discount_is_the_transforms(smoke_checkpoint, lap_joi
     from tensordict import TensorDict
 
     from tvr_rl.evaluation.metrics import demo_observations, progress_along_demo
-    from tvr_rl.rewards import ProgressRewardTransform
+    from tvr_rl.rewards import RewardSpec, make_reward_transform
     from tvr_rl.training import load_model
 
     model, anchors = load_model(smoke_checkpoint)
     for modality in ("images", "pose"):  # pose: the demo distance on B's pose (ours)
         options = dict(novelty_weight=2.0, demo_weight=2.0, demo_tolerance=0.5, demo_modality=modality)
-        transform = ProgressRewardTransform.from_checkpoint(smoke_checkpoint, **options)
+        transform = make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint), **options))
         for policy in ("expert", "failing"):
             demo = load_demos(lap_joint_demos[policy])[0]
             p = progress_along_demo(model, anchors, demo, **options)
             obs = demo_observations(demo, [*model.static_keys, "pose"])
-            expected = transform.progress_of(TensorDict(obs, batch_size=[p.shape[0]]))[:, 0]
+            expected = transform.label_states(TensorDict(obs, batch_size=[p.shape[0]]))["progress"][:, 0]
             torch.testing.assert_close(p, expected, atol=1e-3, rtol=1e-3)  # cdist's round-off is the CPU's
             plain = progress_along_demo(model, anchors, demo, novelty_weight=2.0)
             if policy == "expert":  # the training demo: its frames are the demo frames, the discount is 0

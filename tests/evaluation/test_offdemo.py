@@ -21,8 +21,8 @@ from tvr_rl.evaluation.offdemo import (
     offdemo_seed,
     score_rollouts,
 )
-from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
-from tvr_rl.rewards import ProgressRewardTransform
+from tvr_rl.models import TemporalVariantModel
+from tvr_rl.rewards import NoveltyDiscount, RewardSpec, make_reward_transform
 from tvr_rl.rewards.progress import DEFAULT_NOVELTY_WEIGHT, novelty, progress
 from tvr_rl.training import load_model
 from tvr_rl.training.checkpoint import reference_recon_error
@@ -116,9 +116,11 @@ def test_checkpoint_carries_the_reference_error_of_its_training_pairs(smoke_chec
 def test_transform_applies_the_novelty_discount(smoke_checkpoint):
     model, anchors = load_model(smoke_checkpoint)
     env = TransformedEnv(
-        make_env("lap_joint", image_size=64), ProgressRewardTransform.from_checkpoint(smoke_checkpoint)
+        make_env("lap_joint", image_size=64),
+        make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint))),
     )
-    assert env.transform.novelty_weight == DEFAULT_NOVELTY_WEIGHT == 2.0  # the default for checkpoints with recon_ref
+    novelty = next(t for t in env.transform.transforms if isinstance(t, NoveltyDiscount))
+    assert novelty.weight == DEFAULT_NOVELTY_WEIGHT == 2.0  # the default for checkpoints with recon_ref
     assert env.transform.task == "lap_joint"  # read from the TVFS dataset's record in a real checkpoint
     td = env.rollout(4)
     h, err = model.embed_with_recon_error(pixels=td["next", "pixels"], depth=td["next", "depth"])
@@ -128,7 +130,7 @@ def test_transform_applies_the_novelty_discount(smoke_checkpoint):
     torch.testing.assert_close(td["next", "reward"][:, 0], expected, rtol=1e-4, atol=1e-5)
     plain = TransformedEnv(
         make_env("lap_joint", image_size=64),
-        ProgressRewardTransform.from_checkpoint(smoke_checkpoint, novelty_weight=0),
+        make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint), novelty_weight=0)),
     )
     plain.set_seed(0)
     td0 = plain.rollout(4)
@@ -138,15 +140,8 @@ def test_transform_applies_the_novelty_discount(smoke_checkpoint):
         rtol=1e-4,
         atol=1e-5,
     )
-    # A module without the reconstruction error cannot discount.
-    with pytest.raises(ValueError, match="make_novelty_module"):
-        ProgressRewardTransform(
-            make_embedding_module(model), anchors["h_0"], anchors["h_g"], novelty_weight=1.0, recon_ref=0.1
-        )
-    with pytest.raises(ValueError, match="novelty_weight must be a finite number >= 0"):
-        ProgressRewardTransform(
-            make_novelty_module(model), anchors["h_0"], anchors["h_g"], novelty_weight=-1.0, recon_ref=0.1
-        )
+    with pytest.raises(ValueError, match="novelty_weight=-1.0 must be a finite number >= 0"):
+        RewardSpec(kind="dense", model=str(smoke_checkpoint), novelty_weight=-1.0)
 
 
 def test_a_checkpoint_without_reference_refuses_the_discount(smoke_checkpoint, tmp_path):
@@ -154,9 +149,10 @@ def test_a_checkpoint_without_reference_refuses_the_discount(smoke_checkpoint, t
     del ckpt["anchors"]["recon_ref"]
     old = tmp_path / "old.pt"
     torch.save(ckpt, old)
-    assert ProgressRewardTransform.from_checkpoint(old).novelty_weight == 0.0  # default: Eq. (1) alone
+    plain = make_reward_transform(RewardSpec(kind="dense", model=str(old)))
+    assert not any(isinstance(t, NoveltyDiscount) for t in plain.transforms)  # default: Eq. (1) alone
     with pytest.raises(ValueError, match="has no anchors\\['recon_ref'\\]"):
-        ProgressRewardTransform.from_checkpoint(old, novelty_weight=1.0)
+        make_reward_transform(RewardSpec(kind="dense", model=str(old), novelty_weight=1.0))
 
 
 def test_evaluate_with_rollouts_writes_offdemo_metrics_and_landscape(smoke_checkpoint, lap_joint_demos, tmp_path):

@@ -43,6 +43,10 @@ def compose_config(*overrides: str):
     """The recipe's config for ``overrides`` as Hydra composes it for the script (no run, no files)."""
     from hydra import compose, initialize_config_dir
 
+    from tvr_rl.rl.config import register_config
+
+    register_config()
+
     with initialize_config_dir(config_dir=str(RECIPE.parent), version_base="1.3"):
         return compose(config_name="config", overrides=list(overrides))
 

@@ -134,11 +134,11 @@ def test_ray_actors_act_with_the_learners_current_weights(ray_cluster, monkeypat
 def test_sac_on_ray_resumes_and_tracks_single(tmp_path, ray_cluster):
     """The smoke preset on 2 Ray actors: killed after a checkpoint and rerun, it completes every row once; its
     numbers track ``collector.backend=single`` of the same seed."""
-    common = ("preset=smoke", "reward=distance", "eval.every=100", f"runs_dir={tmp_path / 'runs'}")
-    single = _recipe(*common, "experiment=single", cwd=tmp_path, env=ray_cluster)
+    common = ("preset=smoke", "reward=distance", "eval.every=100", f"logger.runs_dir={tmp_path / 'runs'}")
+    single = _recipe(*common, "logger.experiment=single", cwd=tmp_path, env=ray_cluster)
     assert "done:" in single.stdout
 
-    args = (*common, "experiment=ray", "collector.backend=ray", "collector.num_workers=2")
+    args = (*common, "logger.experiment=ray", "collector.backend=ray", "collector.num_workers=2")
     run_dir = tmp_path / "runs" / "ray" / "lap_joint" / "distance" / "seed_0"
     proc = subprocess.Popen([sys.executable, str(RECIPE), *args], cwd=tmp_path, env=ray_cluster,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
@@ -190,7 +190,7 @@ def test_a_sweep_on_ray_writes_its_runs_as_joblib_does(tmp_path, ray_cluster):
     pytest.importorskip("hydra_plugins.hydra_ray_launcher", reason=RAY_SKIP_REASON)
     runs = tmp_path / "runs"  # absolute: the Ray workers' cwd is where `ray start` ran, not here
     result = _recipe("-m", "hydra/launcher=ray", "preset=smoke", "reward=distance,sparse", "collector.total_frames=100",
-                     "eval.every=100", f"runs_dir={runs}", cwd=tmp_path, env=ray_cluster)  # fmt: skip
+                     "eval.every=100", f"logger.runs_dir={runs}", cwd=tmp_path, env=ray_cluster)  # fmt: skip
     assert "Ray Launcher is launching 2 jobs" in result.stdout + result.stderr
     assert (runs / "smoke" / "multirun.yaml").is_file()  # Hydra's sweep record, as with any launcher
     for reward in ("distance", "sparse"):

@@ -47,7 +47,7 @@ def test_open_run_writes_the_config_and_refuses_a_changed_one(tmp_path):
         open_run(
             run, {**CONFIG, "optim": {"lr": 1.0, "tau": 0.005}}, resume=True, resumable=RESUMABLE, total_frames=400
         )
-    with pytest.raises(FileExistsError, match="pass resume=true"):
+    with pytest.raises(FileExistsError, match="pass checkpoint.resume=true"):
         open_run(run, CONFIG, resume=False, resumable=RESUMABLE, total_frames=400)
 
 
@@ -67,7 +67,7 @@ def test_a_run_directory_takes_one_launch_at_a_time_and_a_killed_one_leaves_no_l
     try:
         assert holder.stdout.readline().strip() == "open"
         config_before = (run / "config.yaml").read_text()
-        with pytest.raises(RuntimeError, match=rf"is in use by pid {holder.pid} .*another seed= or experiment="):
+        with pytest.raises(RuntimeError, match=rf"is in use by pid {holder.pid} .*another seed= or logger.experiment="):
             open_run(run, CONFIG, resume=True, resumable=RESUMABLE, total_frames=400)
         assert (run / "config.yaml").read_text() == config_before  # refused before writing anything
     finally:

@@ -6,6 +6,7 @@ import pytest
 import torch
 from torchrl.envs import ExplorationType
 
+from tvr_rl.rewards import RewardSpec
 from tvr_rl.rl import (
     evaluate,
     evaluation_seeds,
@@ -30,11 +31,11 @@ def _agent(env):
 
 
 def test_dense_env_drops_images_after_the_reward(smoke_checkpoint):
-    env = make_environment("lap_joint", "dense", reward_model=smoke_checkpoint, horizon=5, seed=0)
+    env = make_environment("lap_joint", RewardSpec(kind="dense", model=str(smoke_checkpoint)), horizon=5, seed=0)
     td = env.rollout(3)
     keys = set(td["next"].keys())
     assert {"observation", "reward", "env_reward", "progress", "progress_gt", "success", "episode_reward"} <= keys
-    assert not {"pixels", "depth", "force_torque"} & keys
+    assert not {"pixels", "depth", "force_torque", "embedding", "recon_error", "progress_eq1"} & keys
     assert "pixels" not in env.observation_spec.keys()
 
 
@@ -131,6 +132,7 @@ def test_the_dense_env_renders_as_the_reward_models_demos_did(tmp_path):
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, ckpt)
     for model, quality in ((committed, "fast"), (path, "full")):
-        env = make_environment("door", "dense", reward_model=model, reward_mode="batched", horizon=2, seed=0)
+        spec = RewardSpec(kind="dense", model=str(model))
+        env = make_environment("door", spec, reward_mode="batched", horizon=2, seed=0)
         assert env.base_env.sim.camera_quality == quality
         env.close()

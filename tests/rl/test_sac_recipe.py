@@ -32,11 +32,11 @@ def _check_run(run_dir, total=400, every=200):
 def _check_baseline_run(run_dir, reward):
     _check_run(run_dir)
     config = yaml.safe_load((run_dir / "config.yaml").read_text())
-    assert config["preset"] == "smoke" and config["reward"] == reward and config["env"]["horizon"] == 50
+    assert config["preset"] == "smoke" and config["reward"]["name"] == reward and config["env"]["horizon"] == 50
 
 
 def test_smoke_sparse(tmp_path):
-    result = run_recipe("preset=smoke", "reward=sparse", f"runs_dir={tmp_path / 'runs'}", cwd=tmp_path)
+    result = run_recipe("preset=smoke", "reward=sparse", f"logger.runs_dir={tmp_path / 'runs'}", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     _check_baseline_run(tmp_path / "runs" / "smoke" / "lap_joint" / "sparse" / "seed_0", "sparse")
 
@@ -44,7 +44,7 @@ def test_smoke_sparse(tmp_path):
 def test_smoke_dense(tmp_path, smoke_checkpoint):
     # runs_dir relative: resolved against the directory the command ran in (no hydra.job.chdir)
     result = run_recipe(
-        "preset=smoke", "reward=dense", f"reward_model={smoke_checkpoint}", "runs_dir=rel_runs", cwd=tmp_path
+        "preset=smoke", "reward=dense", f"reward.model={smoke_checkpoint}", "logger.runs_dir=rel_runs", cwd=tmp_path
     )
     assert result.returncode == 0, result.stderr[-3000:]
     run = tmp_path / "rel_runs" / "smoke" / "lap_joint" / "dense" / "seed_0"
@@ -55,39 +55,47 @@ def test_smoke_dense(tmp_path, smoke_checkpoint):
 
 def test_unknown_key_fails(tmp_path):
     # the script, as users run it: refused before anything runs, the error on stderr
-    result = run_recipe("preset=smoke", "+optim.learning_rate=0.1", f"runs_dir={tmp_path}", cwd=tmp_path)
+    result = run_recipe("preset=smoke", "+optim.learning_rate=0.1", f"logger.runs_dir={tmp_path}", cwd=tmp_path)
     assert result.returncode != 0 and "unknown config keys ['optim.learning_rate']" in result.stderr
     assert not (tmp_path / "smoke" / "lap_joint" / "distance" / "seed_0" / "config.yaml").exists()
-    # without '+', Hydra itself refuses a key config.yaml does not declare
-    with pytest.raises(ConfigCompositionException, match="learning_rate"):
-        compose_config("preset=smoke", "optim.learning_rate=1e-3")
+    for override, says in (
+        ("optim.learning_rate=1e-3", "learning_rate"),
+        ("reward.demo_wieght=2", "demo_wieght"),
+        ("reward.demo_weight=abc", "Value 'abc' of type 'str' could not be converted to Float"),
+        ("seed=abc", "Value 'abc' of type 'str' could not be converted to Integer"),
+        ("reward=shaped", "Could not find 'reward/shaped'"),
+    ):
+        with pytest.raises(ConfigCompositionException) as error:
+            compose_config("preset=smoke", override)
+        assert says in str(error.value) + str(error.value.__cause__), override
 
 
 BAD_VALUES = [  # (overrides, what the one-line error says); each checked before anything runs
-    (["reward=dense"], "reward=dense needs reward_model="),
-    (["reward=dense", "reward_model=missing/model"], "reward_model=missing/model does not exist"),
-    (["reward=distance", "reward_views=[{model:missing/model}]"], "reward_views go with reward=dense"),
-    (
-        ["reward=dense", "reward_model=.", "reward_views=[x]"],
-        "reward_views entries are {model: <checkpoint>, novelty_weight: ...}, got x",
-    ),
-    (["reward_views_reduce=max"], "reward_views_reduce='max' must be null/min or mean"),
-    (["reward_views_weights=0.5"], "reward_views_weights=0.5 must be a list, one weight per model"),
-    (["reward_views_weights=[0.1,0.9]"], "view weights [0.1, 0.9] weight a mean; pass reduce='mean'"),
-    (["reward=shaped"], "reward='shaped'"),
+    (["reward=dense", "reward.model=missing/model"], "reward model "),
+    (["reward=distance", "reward.views=[{model:missing/model}]"], "views=[{'model': 'missing/model'"),
+    (["reward=dense", "reward.reduce=max"], "reward.reduce='max' is not one of ['min', 'mean']"),
+    (["reward=dense_door", "reward.weights=[0.1]"], "reward.weights=[0.1] needs one weight per view"),
+    (["reward=dense", "reward.weights=[0.1,0.9]"], "reward.weights=[0.1, 0.9] weight a mean; set reduce=mean too"),
+    (["reward.kind=shaped"], "reward.kind='shaped' is not one of"),
     (["eval.every=75"], "eval.every=75 must be a positive multiple of collector.frames_per_batch=50"),
-    (["progress_mode=potential"], "progress_mode='potential' must be null/progress"),
-    (["reward_precision=float16"], "reward_precision='float16' must be null (float32) or one of"),
-    (["success_bonus=-1"], "success_bonus must be >= 0"),
-    (["oracle_lateral=-1"], "oracle_lateral must be >= 0"),
-    (["reward=distance", "oracle_lateral=10"], "oracle_lateral=10 is a diagnostic of the lap joint's learned reward"),
-    (["reward=sparse", "oracle_rotation=0.5"], "oracle_rotation=0.5 is a diagnostic of the lap joint's learned reward"),
-    (["reward=distance", "oracle_progress=true"], "oracle_progress=true is a diagnostic of the lap joint's learned"),
-    (["reward=sparse", "oracle_pose_error=10"], "oracle_pose_error=10 is a diagnostic of the lap joint's learned"),
-    (["oracle_progress=1.5"], "oracle_progress=1.5 must be true or false"),
-    (["eval.learned_return=2"], "eval.learned_return=2 must be true or false"),
-    (["progress_bar=sometimes"], "progress_bar='sometimes' must be auto"),
+    (["reward=dense", "reward.mode=potential"], "reward.mode='potential' is not one of ['progress', 'delta']"),
+    (["reward=dense", "reward.precision=float16"], "reward.precision='float16' is not one of"),
+    (["reward.success_bonus=-1"], "reward.success_bonus=-1.0 must be a finite number >= 0"),
+    (["reward=dense", "reward.demo_weight=-2"], "reward.demo_weight=-2.0 must be a finite number >= 0"),
+    (["reward=dense", "reward.novelty=pose"], "reward.novelty='pose' is not one of ['recon', 'demo']"),
+    (["reward=dense", "reward.demo_tolerance=0"], "reward.demo_tolerance=0.0 must be a finite number > 0"),
+    (["reward=distance", "reward.demo_weight=2"], "reward.demo_weight=2.0 is an option of the learned reward"),
+    (["reward=sparse", "reward.gamma=3"], "reward.gamma=3.0 is the distance baseline's scale"),
+    (["reward=dense", "reward.scale=0"], "reward.scale=0.0 must be a finite number > 0"),
+    (["+diagnostic=oracle_lateral", "diagnostic.weight=-1"], "diagnostic oracle_lateral weight=-1.0 must be"),
+    (["reward=distance", "+diagnostic=oracle_lateral"], "diagnostic oracle_lateral acts on the learned reward"),
+    (["reward=dense", "+diagnostic=oracle_progress", "task=door"], "reads the lap joint's privileged state"),
+    (["collector.reward_mode=later"], "collector.reward_mode='later' is not one of ['batched', 'step']"),
+    (["logger.progress_bar=sometimes"], "logger.progress_bar='sometimes' must be auto"),
+    (["task=kitchen"], "task='kitchen' is not a task"),
+    (["seed=10000"], "seed=10000 must be in [0, eval.seed_offset - 1)"),
     (["+optim.learning_rate=0.1"], "unknown config keys ['optim.learning_rate']"),
+    (["+reward.demo_wieght=2"], "unknown config keys ['reward.demo_wieght']"),
 ]
 
 
@@ -95,23 +103,40 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
 def test_bad_values_fail(overrides, message):
     cfg = compose_config("preset=smoke", *overrides)
     with pytest.raises((ValueError, FileNotFoundError)) as error:
-        recipe_module().check_config(cfg)
+        recipe_module().validate(cfg)
     assert message in str(error.value) and "\n" not in str(error.value)
 
 
-def test_good_config_passes():
-    recipe_module().check_config(compose_config("preset=smoke", "reward=distance", "seed=3"))
+def test_good_configs_pass():
+    for overrides in (
+        ["reward=distance", "seed=3"],
+        ["reward=dense"],
+        ["reward=dense_paper"],
+        ["reward=dense", "reward.demo_weight=0", "+diagnostic=oracle_progress"],
+        ["+diagnostic=pose_error"],
+        ["reward=env", "task=door"],
+    ):
+        reward, diagnostic = recipe_module().validate(compose_config("preset=smoke", *overrides))
+        assert reward.name == ("pose_error" if "+diagnostic=pose_error" in overrides else overrides[0][7:])
+
+
+def test_reward_dense_is_the_documented_method_and_dense_paper_eq_1_alone():
+    dense, _ = recipe_module().validate(compose_config("reward=dense"))
+    assert dense.model.endswith("docs/results/models/lap_joint_seated") and dense.demo_weight == 2.0
+    assert dense.novelty_weight is None and dense.novelty == "recon"  # the checkpoint's default: 2
+    paper, _ = recipe_module().validate(compose_config("reward=dense_paper"))
+    assert paper.model == dense.model and paper.novelty_weight == 0 and paper.demo_weight == 0
 
 
 def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):
     """Run b also evaluates the stochastic policy (eval.stochastic=true): its own columns, and the run unchanged."""
     runs = []
-    for name, stochastic in (("a", "null"), ("b", "true")):
+    for name, stochastic in (("a", "false"), ("b", "true")):
         result = run_recipe(
             "preset=smoke",
             "reward=distance",
             f"eval.stochastic={stochastic}",
-            f"runs_dir={tmp_path / name}",
+            f"logger.runs_dir={tmp_path / name}",
             cwd=tmp_path,
         )
         assert result.returncode == 0, result.stderr[-3000:]
@@ -135,8 +160,9 @@ def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):
 
 
 def test_progress_bar_shows_fps_success_and_eta(tmp_path):
-    args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100", f"runs_dir={tmp_path}")
-    result = run_recipe(*args, "progress_bar=true", cwd=tmp_path)
+    args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100")
+    args += (f"logger.runs_dir={tmp_path}",)
+    result = run_recipe(*args, "logger.progress_bar=true", cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     last = result.stderr.replace("\r", "\n").strip().splitlines()[-1]
     # e.g. "sac: 100%|██████████| 200/200 [00:02<00:00, 88.1frame/s, success=0.00, fps=82]": elapsed<ETA, rate
@@ -144,5 +170,5 @@ def test_progress_bar_shows_fps_success_and_eta(tmp_path):
     assert "success=" in last and "fps=" in last, last
     assert "[eval] env_steps=200 success_rate=" in result.stdout  # evaluation lines stay on stdout
     # auto (the default): no bar when stderr is not a terminal, as in a sweep's log files
-    result = run_recipe(*args, "experiment=auto", cwd=tmp_path)
+    result = run_recipe(*args, "logger.experiment=auto", cwd=tmp_path)
     assert result.returncode == 0 and "frame/s" not in result.stderr

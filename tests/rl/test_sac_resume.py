@@ -25,7 +25,7 @@ def test_kill_and_resume(tmp_path):
         "reward=distance",
         "collector.total_frames=1000",
         "eval.every=200",
-        f"runs_dir={tmp_path / 'runs'}",
+        f"logger.runs_dir={tmp_path / 'runs'}",
     )
     run_dir = tmp_path / "runs" / "smoke" / "lap_joint" / "distance" / "seed_0"
     proc = start_recipe(*args, cwd=tmp_path)
@@ -66,12 +66,18 @@ def test_kill_and_resume(tmp_path):
 def test_changed_config_refuses_to_resume_and_a_finished_run_without_checkpoints_is_kept(tmp_path):
     import shutil
 
-    args = ("preset=smoke", "reward=sparse", "collector.total_frames=200", "eval.every=100", f"runs_dir={tmp_path}")
+    args = (
+        "preset=smoke",
+        "reward=sparse",
+        "collector.total_frames=200",
+        "eval.every=100",
+        f"logger.runs_dir={tmp_path}",
+    )
     assert run_recipe(*args, cwd=tmp_path).returncode == 0
     result = run_recipe(*args, "optim.lr=1e-3", cwd=tmp_path)
     assert result.returncode != 0 and "optim.lr" in result.stderr
-    result = run_recipe(*args, "resume=false", cwd=tmp_path)
-    assert result.returncode != 0 and "resume=true" in result.stderr
+    result = run_recipe(*args, "checkpoint.resume=false", cwd=tmp_path)
+    assert result.returncode != 0 and "checkpoint.resume=true" in result.stderr
 
     # committed run metrics in a fresh clone (no checkpoints): rerunning the sweep's command keeps them
     (run_dir,) = list(tmp_path.glob("*/*/sparse/seed_0"))

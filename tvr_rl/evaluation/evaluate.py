@@ -41,7 +41,7 @@ from tvr_rl.evaluation.metrics import (
 )
 from tvr_rl.io import atomic_write
 from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.demo_distance import check_demo_modality, demo_discount
+from tvr_rl.models.demo_distance import check_demo_modality, demo_discount
 from tvr_rl.rewards.progress import (
     DISTANCES,
     check_demo_mode,
@@ -299,7 +299,7 @@ def evaluate(
         tolerance: a drop of p by at most this much still counts as monotone (``monotonicity``).
         allow_resize: evaluate on demos whose images differ in size from the model's (it resizes them).
         novelty: the novelty measure (ours): ``"recon"`` (reconstruction error) or ``"demo"`` (image distance to
-            the nearest demo frame, :mod:`tvr_rl.rewards.demo_distance`).
+            the nearest demo frame, :mod:`tvr_rl.models.demo_distance`).
         novelty_weight: w of the novelty-discounted progress (ours; :func:`tvr_rl.rewards.progress.progress`);
             ``None`` takes :data:`~tvr_rl.rewards.progress.DEFAULT_NOVELTY_WEIGHT` for checkpoints that carry
             ``recon_ref`` and 0 (Eq. (1) alone) for older ones; 0 scores the paper's reward.

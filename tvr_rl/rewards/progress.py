@@ -7,14 +7,15 @@ from typing import Any
 
 import torch
 
-DISTANCES = ("l2", "cosine")
+from tvr_rl.models.latent import DISTANCES, latent_distance  # noqa: F401  (Eq. (1)'s distances)
+
 DEFAULT_NOVELTY_WEIGHT = 2.0
 """w of the novelty-discounted progress for checkpoints that carry ``recon_ref`` (ours; measured in
 ``docs/results/reward_quality.md``); 0 is the paper's Eq. (1) alone."""
 NOVELTIES = ("recon", "demo")
 """How novelty is measured (ours): ``recon``, the autoencoder's reconstruction error (reference
 ``anchors["recon_ref"]``); ``demo``, the image distance to the nearest demo frame (``anchors["demo_ref"]``,
-:mod:`tvr_rl.rewards.demo_distance`)."""
+:mod:`tvr_rl.models.demo_distance`)."""
 NOVELTY_REF_KEY = {"recon": "recon_ref", "demo": "demo_ref"}
 DEFAULT_WEIGHTS = {"recon": DEFAULT_NOVELTY_WEIGHT, "demo": 1.0}
 
@@ -106,7 +107,7 @@ def resolve_novelty_weight(
     novelty_weight = check_novelty_weight(novelty_weight)
     if novelty_weight > 0 and not has_ref:
         fix = (
-            "add it with tvr_rl.rewards.demo_distance.demo_anchors or retrain with `tvr-rl train`"
+            "add it with tvr_rl.models.demo_distance.demo_anchors or retrain with `tvr-rl train`"
             if novelty == "demo"
             else "retrain it with `tvr-rl train`"
         )
@@ -115,15 +116,6 @@ def resolve_novelty_weight(
             f"applied; {fix}, or pass novelty_weight=0"
         )
     return float(novelty_weight)
-
-
-def latent_distance(a: torch.Tensor, b: torch.Tensor, distance: str = "l2") -> torch.Tensor:
-    """Distance between embeddings ``a [..., Z]`` and ``b [..., Z]`` (broadcast), shape ``[...]``."""
-    if distance == "l2":
-        return (a - b).norm(dim=-1)
-    if distance == "cosine":
-        return 1.0 - torch.nn.functional.cosine_similarity(a, b, dim=-1)
-    raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
 
 
 def novelty(recon_error: torch.Tensor, recon_ref: torch.Tensor | float) -> torch.Tensor:
@@ -151,7 +143,6 @@ def progress(
     demo_ref: torch.Tensor | float | None = None,
     demo_weight: float = 0.0,
     demo_mode: str = "subtract",
-    base: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """p = 1 - d(h, h_g) / d(h_0, h_g)  (Eq. (1)); 0 at the start anchor, 1 at the goal anchor.
 
@@ -169,20 +160,18 @@ def progress(
         novelty_weight: w (0: Eq. (1) alone, the paper's reward).
         demo_error, demo_ref, demo_weight: the near-goal demo discount (ours): with ``demo_weight`` v > 0, also
             ``- v * clip(p, 0, 1) * novelty(demo_error, demo_ref)``, the image distance to the nearest demo frame
-            (:mod:`tvr_rl.rewards.demo_distance`) weighted by Eq. (1) itself: near the goal, where Eq. (1) pays
+            (:mod:`tvr_rl.models.demo_distance`) weighted by Eq. (1) itself: near the goal, where Eq. (1) pays
             for an off-centre or turned part as much as for the aligned one, the states unlike the demos' frames
             lose their progress; far from the goal (p ~ 0), where every image is unlike them, it is silent.
         demo_mode: ``"subtract"`` (above) or ``"scale"`` (ours): Eq. (1)'s positive part is multiplied by
             ``exp(-v * novelty_demo)`` instead, ``p - clip(p_Eq1, 0) * (1 - exp(-v * novelty_demo))``: an
             off-path state gains less by approaching the goal than an on-path one, but still gains (the
             subtracted form can make approaching off the path cost, and a policy then stays away).
-        base: ``[...]``, a progress that takes Eq. (1)'s place under the discounts (``h`` is then unused for it): the
-            diagnostic ``oracle_progress`` of the SAC recipe (:class:`tvr_rl.rl.BatchedReward`), **not a method**.
 
     Returns:
         progress ``[...]`` (not clipped: states farther from the goal than the start give p < 0).
     """
-    p = p_eq1 = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance) if base is None else base
+    p = p_eq1 = 1.0 - latent_distance(h, h_g, distance) / latent_distance(h_0, h_g, distance)
     if novelty_weight:
         if recon_error is None or recon_ref is None:
             raise ValueError(

@@ -126,7 +126,7 @@ def lock_run(run_dir: Path) -> None:
         handle.close()
         raise RuntimeError(
             f"{run_dir} is in use by {holder}: one run directory takes one launch at a time; wait for it to end, "
-            "or give this launch another seed= or experiment="
+            "or give this launch another seed= or logger.experiment="
         ) from None
     handle.seek(0)
     handle.truncate()
@@ -173,13 +173,13 @@ def open_run(
     if (run_dir / "config.yaml").is_file():
         if not resume:
             raise FileExistsError(
-                f"{run_dir} already holds a run; pass resume=true to continue it, or another experiment="
+                f"{run_dir} already holds a run; pass checkpoint.resume=true to continue it, or another logger.experiment="
             )
         old = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml"))
         changed = [k for k in config_changes(old, config) if k not in resumable and k.split(".")[0] not in resumable]
         if changed:
             raise ValueError(
-                f"{run_dir} was started with other values of {changed}; rerun with the same values or another experiment="
+                f"{run_dir} was started with other values of {changed}; rerun with the same values or another logger.experiment="
             )
         finished = run_dir / "metrics" / "timing.json"
         if checkpoint is None and finished.is_file():

@@ -28,8 +28,8 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
+import tvr_rl.sampling.dataset as ds
 from tvr_rl.extras import missing_extra
-from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import (
     SeedState,
     branch_generator,

@@ -43,8 +43,8 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+import tvr_rl.sampling.dataset as ds
 from tvr_rl.envs import TASKS, recorded_render_options
-from tvr_rl.sampling import dataset as ds
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
 from tvr_rl.sampling.collect import (
     DemoInfo,

@@ -22,15 +22,16 @@ from tensordict import TensorDictBase
 from tvr_rl.analysis.training import LOSS_CURVE, plot_loss_curve
 from tvr_rl.logging import MetricLogger, progress_bar
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
+from tvr_rl.models.demo_distance import demo_anchors
+from tvr_rl.models.latent import latent_distance
 from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
-from tvr_rl.rewards.demo_distance import demo_anchors
-from tvr_rl.rewards.progress import progress
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
     demo_endpoints,
     load_checkpoint,
     reference_recon_error,
+    resume_state,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -232,23 +233,23 @@ def progress_spearman(
     anchors: dict[str, torch.Tensor],
     distance: str = "l2",
 ) -> float:
-    """VOC (:func:`tvr_rl.rewards.metrics.value_order_correlation`) of the progress of Eq. (1)
-    (:func:`tvr_rl.rewards.progress.progress`) along the demos' stored observations: the mean over demos of
-    Spearman's rank correlation between p and time.
+    """VOC (:func:`tvr_rl.analysis.ranks.value_order_correlation`) of the progress of Eq. (1) along the demos'
+    stored observations: the mean over demos of Spearman's rank correlation between p and time. Eq. (1),
+    ``p = 1 - d(h, h_g) / d(h_0, h_g)``, falls as ``d(h, h_g)`` rises, so its ranks are those of ``-d(h, h_g)``.
 
     1.0 means the learned progress rises monotonically along every demo; NaN if it is constant along each.
     """
-    from tvr_rl.rewards.metrics import value_order_correlation  # lazy: scipy
+    from tvr_rl.analysis.ranks import value_order_correlation  # lazy: scipy
 
     device = next(model.parameters()).device
-    h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
+    h_g = anchors["h_g"].to(device)
     was_training = model.training
     model.eval()
     ps = []
     for demo in demos:
         frames = demo.select(*model.static_keys)
         h = torch.cat([model.embed(**{k: v.to(device) for k, v in chunk.items()}) for chunk in frames.split(64)])
-        ps.append(progress(h, h_0, h_g, distance).cpu())  # Eq. (1)
+        ps.append(-latent_distance(h, h_g, distance).cpu())  # Eq. (1)'s ranks
     model.train(was_training)
     return value_order_correlation(ps)
 
@@ -344,8 +345,9 @@ def _resume_or_start_over(run: _Run, resume: bool, data_dir, demos) -> bool:
     ckpt = load_checkpoint(run.checkpoint_path, map_location=run.device)
     _check_resumable(ckpt, run.checkpoint_path, run.config, data_dir, demos)
     run.model.load_state_dict(ckpt["model"])
-    run.optimizer.load_state_dict(ckpt["optimizer"])
-    set_rng_state(ckpt["rng"])
+    optimizer_state, rng = resume_state(ckpt, run.checkpoint_path)
+    run.optimizer.load_state_dict(optimizer_state)
+    set_rng_state(rng)
     run.step, run.elapsed, run.metrics = ckpt["step"], ckpt.get("elapsed_s", 0.0), ckpt.get("metrics", {})
     return True
 

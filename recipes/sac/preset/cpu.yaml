@@ -3,10 +3,7 @@
 # slower: it renders 64 px images and runs the encoder every step). Smaller networks than the paper's to fit the
 # time; the nine runs (3 rewards x 3 seeds) take ~55 min with hydra/launcher=local (2 at a time).
 preset: cpu
-experiment: cpu_lap_joint
 task: lap_joint
-epoch_frames: 1000
-log_every: 1000
 collector:
   frames_per_batch: 1000
   total_frames: 50000
@@ -20,3 +17,7 @@ network:
 eval:
   every: 5000
   episodes: 10
+logger:
+  experiment: cpu_lap_joint
+  epoch_frames: 1000
+  log_every: 1000

@@ -3,10 +3,7 @@
 # epoch; here an epoch is 1000 env steps followed by 1000 gradient updates (utd_ratio 1, the rlkit convention
 # robosuite's SAC benchmarks use), so 500 epochs = 500k env steps. Needs hours; run it on a cluster or a GPU.
 preset: paper
-experiment: paper_door
 task: door
-epoch_frames: 1000
-log_every: 1000
 env:
   image_size: 128
   horizon: 300
@@ -23,3 +20,7 @@ network:
 eval:
   every: 10000
   episodes: 10
+logger:
+  experiment: paper_door
+  epoch_frames: 1000
+  log_every: 1000

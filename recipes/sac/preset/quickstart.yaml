@@ -2,9 +2,6 @@
 # Short SAC runs to check the whole loop: about half a minute each on a CPU (a dense run about a minute). Far too
 # short to learn the task. recipes/quickstart.py runs the first steps of preset=cpu instead (the comparison's).
 preset: quickstart
-experiment: quickstart
-epoch_frames: 500
-log_every: 500
 env:
   horizon: 100
 collector:
@@ -21,3 +18,7 @@ network:
 eval:
   every: 1000
   episodes: 3
+logger:
+  experiment: quickstart
+  epoch_frames: 500
+  log_every: 500

@@ -1,9 +1,6 @@
 # @package _global_
 # Seconds on a CPU: exercises every part of the loop (collection, updates, eval, checkpoints); used by the tests.
 preset: smoke
-experiment: smoke
-epoch_frames: 100
-log_every: 100
 env:
   horizon: 50
 collector:
@@ -19,3 +16,7 @@ network:
 eval:
   every: 200
   episodes: 2
+logger:
+  experiment: smoke
+  epoch_frames: 100
+  log_every: 100

@@ -11,8 +11,8 @@ from torchrl.envs import TransformedEnv
 
 from tvr_rl.demos import load_demos
 from tvr_rl.envs import make_env
-from tvr_rl.rewards import ProgressRewardTransform, progress
-from tvr_rl.rewards.demo_distance import DemoDistance, PoseDistance, demo_anchors, demo_frames, frames_from_anchors
+from tvr_rl.models.demo_distance import DemoDistance, PoseDistance, demo_anchors, demo_frames, frames_from_anchors
+from tvr_rl.rewards import DemoDiscount, LatentEmbedding, NoveltyDiscount, RewardSpec, make_reward_transform, progress
 from tvr_rl.sampling import load_pairs
 from tvr_rl.training import load_checkpoint, load_model
 from tvr_rl.training.checkpoint import save_checkpoint
@@ -20,6 +20,19 @@ from tvr_rl.training.checkpoint import save_checkpoint
 ROUND_OFF = 1e-3
 """The demo distance is cdist's matrix-product form: its round-off depends on the CPU's kernels and the batch size
 (one image per env step against four at once here), up to ~5e-4 in the reward on an AMD EPYC (AVX2)."""
+
+
+def learned(checkpoint, **options):
+    """The learned reward of a checkpoint, built as every caller builds it: a spec and the builder."""
+    return make_reward_transform(RewardSpec(kind="dense", model=str(checkpoint), **options), task="lap_joint")
+
+
+def part(reward, kind):
+    return next((t for t in reward.transforms if isinstance(t, kind)), None)
+
+
+def progress_of(reward, td):
+    return reward.label_states(td.clone())["progress"]
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +74,9 @@ def test_anchors_and_the_reward_they_give(demo_checkpoint, lap_joint_pairs):
     anchors = load_checkpoint(demo_checkpoint)["anchors"]
     assert {"demo_pixels", "demo_depth", "demo_ref"} <= set(anchors) and anchors["demo_ref"] > 0
     assert set(frames_from_anchors(anchors)) == {"pixels", "depth"}
-    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty="demo")
-    assert reward.novelty == "demo" and reward.novelty_weight == 1.0 and reward.error_key == "demo_error"
+    reward = learned(demo_checkpoint, novelty="demo")
+    novelty = part(reward, NoveltyDiscount)
+    assert novelty.weight == 1.0 and novelty.in_keys[1] == "demo_error" and part(reward, DemoDiscount) is None
     env = TransformedEnv(make_env("lap_joint", image_size=64), reward)
     env.set_seed(0)
     td = env.rollout(4)
@@ -79,18 +93,19 @@ def test_anchors_and_the_reward_they_give(demo_checkpoint, lap_joint_pairs):
 def test_a_checkpoint_without_demo_anchors_is_explained(checkpoint_without_demo_anchors):
     old = checkpoint_without_demo_anchors
     with pytest.raises(ValueError, match=r"no anchors\['demo_ref'\].*demo_anchors"):
-        ProgressRewardTransform.from_checkpoint(old, novelty="demo")
-    with pytest.raises(ValueError, match="novelty must be one of"):
-        ProgressRewardTransform.from_checkpoint(old, novelty="pixels")
-    plain = ProgressRewardTransform.from_checkpoint(old, novelty="demo", novelty_weight=0)
-    assert plain.novelty_weight == 0.0  # the paper's Eq. (1): no frames needed
+        learned(old, novelty="demo")
+    with pytest.raises(ValueError, match="novelty='pixels' is not one of"):
+        learned(old, novelty="pixels")
+    plain = learned(old, novelty="demo", novelty_weight=0)
+    assert part(plain, NoveltyDiscount) is None  # the paper's Eq. (1): no frames needed
 
 
 def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
     """demo_weight v (ours): p - w * recon novelty - v * clip(Eq. (1), 0, 1) * demo novelty, on real rendered states."""
     anchors = load_checkpoint(demo_checkpoint)["anchors"]
-    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0)
-    assert reward.demo_weight == 2.0 and reward.novelty_weight == 2.0 and reward.error_key == "recon_error"
+    reward = learned(demo_checkpoint, demo_weight=2.0)
+    novelty, demo = part(reward, NoveltyDiscount), part(reward, DemoDiscount)
+    assert demo.weight == 2.0 and novelty.weight == 2.0 and novelty.in_keys[1] == "recon_error"
     env = TransformedEnv(make_env("lap_joint", image_size=64), reward)
     env.set_seed(1)
     nxt = env.rollout(4)["next"]
@@ -113,23 +128,23 @@ def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
 
 
 def test_the_near_goal_demo_discount_refuses_what_it_cannot_do(checkpoint_without_demo_anchors, demo_checkpoint):
-    with pytest.raises(ValueError, match=r"no anchors\['demo_ref'\], so demo_weight=1.0"):
-        ProgressRewardTransform.from_checkpoint(checkpoint_without_demo_anchors, demo_weight=1)
-    with pytest.raises(ValueError, match="demo_weight > 0 goes with novelty='recon'"):
-        ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty="demo", demo_weight=1)
-    with pytest.raises(ValueError, match="demo_weight must be a finite number >= 0.*got -1"):
-        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=-1)
-    alone = ProgressRewardTransform.from_checkpoint(demo_checkpoint, novelty_weight=0, demo_weight=1)
-    assert alone.novelty_weight == 0.0 and alone.demo_weight == 1.0  # Eq. (1) with the near-goal discount only
+    with pytest.raises(ValueError, match=r"no anchors\['demo_ref'\], so demo_weight=1 cannot be applied"):
+        learned(checkpoint_without_demo_anchors, demo_weight=1)
+    with pytest.raises(ValueError, match="demo_weight=1 goes with novelty='recon'"):
+        learned(demo_checkpoint, novelty="demo", demo_weight=1)
+    with pytest.raises(ValueError, match="demo_weight=-1 must be a finite number >= 0"):
+        learned(demo_checkpoint, demo_weight=-1)
+    alone = learned(demo_checkpoint, novelty_weight=0, demo_weight=1)
+    assert part(alone, NoveltyDiscount) is None and part(alone, DemoDiscount).weight == 1.0  # Eq. (1) + near-goal
 
 
 def test_the_demo_tolerance_tightens_the_near_goal_discount(demo_checkpoint):
     """demo_tolerance kappa (ours): the demo distance is free up to kappa * demo_ref; smaller kappa, earlier discount."""
     anchors = load_checkpoint(demo_checkpoint)["anchors"]
-    loose = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0)
-    tight = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0.2)
-    torch.testing.assert_close(loose.demo_ref, anchors["demo_ref"].float())
-    torch.testing.assert_close(tight.demo_ref, 0.2 * anchors["demo_ref"].float())
+    loose = learned(demo_checkpoint, demo_weight=2.0)
+    tight = learned(demo_checkpoint, demo_weight=2.0, demo_tolerance=0.2)
+    torch.testing.assert_close(part(loose, DemoDiscount).ref, anchors["demo_ref"].float())
+    torch.testing.assert_close(part(tight, DemoDiscount).ref, 0.2 * anchors["demo_ref"].float())
     # the demo's own seated frame (distance 0) pays the same; a state beside the demos' frames pays less
     demo_pixels, demo_depth = anchors["demo_pixels"], anchors["demo_depth"]
     shifted = torch.roll(demo_pixels[-1], shifts=2, dims=1)  # the goal image moved by 2 pixels
@@ -137,11 +152,11 @@ def test_the_demo_tolerance_tightens_the_near_goal_discount(demo_checkpoint):
         {"pixels": torch.stack([demo_pixels[-1], shifted]), "depth": demo_depth[-1].expand(2, *demo_depth.shape[1:])},
         [2],
     )
-    p_loose, p_tight = loose.progress_of(td).squeeze(-1), tight.progress_of(td).squeeze(-1)
+    p_loose, p_tight = progress_of(loose, td).squeeze(-1), progress_of(tight, td).squeeze(-1)
     torch.testing.assert_close(p_tight[0], p_loose[0])
     assert p_tight[1] < p_loose[1]
-    with pytest.raises(ValueError, match="demo_tolerance must be a finite number > 0.*got 0"):
-        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_tolerance=0)
+    with pytest.raises(ValueError, match="demo_tolerance=0 must be a finite number > 0"):
+        learned(demo_checkpoint, demo_weight=2.0, demo_tolerance=0)
 
 
 def test_the_scaled_demo_discount_multiplies_eq1(demo_checkpoint):
@@ -151,10 +166,10 @@ def test_the_scaled_demo_discount_multiplies_eq1(demo_checkpoint):
     h = torch.stack([torch.tensor([-0.5, 0.0]), torch.tensor([0.5, 0.0]), h_g])  # p = -0.5, 0.5, 1
     scaled = progress(h, h_0, h_g, demo_error=err, demo_ref=ref, demo_weight=1.0, demo_mode="scale")
     torch.testing.assert_close(scaled, torch.tensor([-0.5, 0.5 / 4.0, 1.0 / 4.0]))  # exp(-ln 4) = 1/4
-    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="scale")
-    assert reward.demo_mode == "scale"
-    with pytest.raises(ValueError, match="demo_mode must be one of.*got 'times'"):
-        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=1.0, demo_mode="times")
+    reward = learned(demo_checkpoint, demo_weight=1.0, demo_mode="scale")
+    assert part(reward, DemoDiscount).mode == "scale"
+    with pytest.raises(ValueError, match="demo_mode='times' is not one of"):
+        learned(demo_checkpoint, demo_weight=1.0, demo_mode="times")
 
 
 def test_the_pose_demo_discount_sees_a_twist_the_images_do_not(demo_checkpoint, checkpoint_without_demo_anchors):
@@ -162,8 +177,9 @@ def test_the_pose_demo_discount_sees_a_twist_the_images_do_not(demo_checkpoint, 
     anchors = load_checkpoint(demo_checkpoint)["anchors"]
     poses = anchors["demo_pose"]
     assert poses.shape == (anchors["demo_pixels"].shape[0], 6) and anchors["demo_pose_ref"] > 0
-    reward = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_modality="pose")
-    assert "pose" in reward.in_keys and isinstance(reward.embedding.module.distance, PoseDistance)
+    reward = learned(demo_checkpoint, demo_weight=2.0, demo_modality="pose")
+    embedding = part(reward, LatentEmbedding)
+    assert "pose" in embedding.in_keys and isinstance(embedding.module.module.distance, PoseDistance)
     env = TransformedEnv(make_env("lap_joint", image_size=64), reward)
     env.set_seed(2)
     nxt = env.rollout(4)["next"]
@@ -188,15 +204,15 @@ def test_the_pose_demo_discount_sees_a_twist_the_images_do_not(demo_checkpoint, 
         },
         [2],
     )
-    by_images = ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0).progress_of(goal)
-    by_pose = reward.progress_of(goal)
+    by_images = progress_of(learned(demo_checkpoint, demo_weight=2.0), goal)
+    by_pose = progress_of(reward, goal)
     torch.testing.assert_close(by_images[0], by_images[1])  # the images' discount cannot see it
     torch.testing.assert_close(by_pose[0], by_images[0])  # on the demos' own pose: no discount
     assert by_pose[1] < by_pose[0] - 0.1
     with pytest.raises(ValueError, match=r"no anchors\['demo_pose'\].*retrain"):
-        ProgressRewardTransform.from_checkpoint(checkpoint_without_demo_anchors, demo_weight=2, demo_modality="pose")
-    with pytest.raises(ValueError, match="demo_modality must be one of.*got 'force'"):
-        ProgressRewardTransform.from_checkpoint(demo_checkpoint, demo_weight=2.0, demo_modality="force")
+        learned(checkpoint_without_demo_anchors, demo_weight=2, demo_modality="pose")
+    with pytest.raises(ValueError, match="demo_modality='force' is not one of"):
+        learned(demo_checkpoint, demo_weight=2.0, demo_modality="force")
 
 
 @pytest.mark.parametrize("frames_n, rows", [(133, 1), (133, 64), (133, 300), (20, 7), (20, 40), (26, 3)])

@@ -234,8 +234,7 @@ def pose_anchors(anchors: dict[str, torch.Tensor], where) -> tuple[torch.Tensor,
     if "demo_pose" not in anchors or "demo_pose_ref" not in anchors:
         raise ValueError(
             f"{where} has no anchors['demo_pose'] / ['demo_pose_ref'], so demo_modality='pose' cannot be applied; "
-            "retrain it with `tvr-rl train` on demos that carry 'pose' (the lap joint's), or add them with "
-            "`python tools/add_demo_anchors.py`"
+            "retrain it with `tvr-rl train` on demos that carry 'pose' (the lap joint's)"
         )
     return anchors["demo_pose"], anchors["demo_pose_ref"]
 
@@ -260,6 +259,6 @@ def demo_discount(
     if "demo_ref" not in anchors or not frames:
         raise ValueError(
             f"demo_weight={demo_weight} needs the demo frames and anchors['demo_ref'] in the checkpoint; retrain it "
-            "with `tvr-rl train` (or add them with tvr_rl.rewards.demo_distance.demo_anchors)"
+            "with `tvr-rl train` (or add them with tvr_rl.models.demo_distance.demo_anchors)"
         )
     return DemoDistance(model.static_encoder, frames).to(device), anchors["demo_ref"].to(device) * demo_tolerance
