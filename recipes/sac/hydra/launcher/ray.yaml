@@ -1,7 +1,7 @@
 # Ray (pip install -e ".[ray]"): one Ray task per run, on the cluster that RAY_ADDRESS names, else the cluster
 # `ray start --head` started on this machine, else a new local Ray instance (docs/scale-out.md):
-#   python recipes/sac/sac.py -m hydra/launcher=ray reward=dense,distance,sparse seed=0,1,2 runs_dir=/shared/runs
-# Each run uses one core (num_threads=1, collector.backend=single), as with hydra/launcher=local.
+#   python recipes/sac/sac.py -m hydra/launcher=ray reward=dense,distance,sparse seed=0,1,2 logger.runs_dir=/shared/runs
+# Each run uses one core (optim.num_threads=1, collector.backend=single), as with hydra/launcher=local.
 # Written out in full (not `defaults: [ray]`): this file shadows hydra-ray-launcher's own `ray` config.
 _target_: hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher
 

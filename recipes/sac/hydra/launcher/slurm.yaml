@@ -1,6 +1,6 @@
 # SLURM through submitit (pip install -e ".[cluster]"); one job per run:
-#   python recipes/sac/sac.py -m hydra/launcher=slurm preset=paper reward=dense,distance,sparse seed=0,1,2 \
-#       reward_model=/abs/path/models/door hydra.launcher.partition=<yours>
+#   python recipes/sac/sac.py -m hydra/launcher=slurm preset=paper reward=dense_door,distance,sparse seed=0,1,2 \
+#       logger.runs_dir=/abs/path/runs hydra.launcher.partition=<yours>
 # Runs resume from their checkpoints, so a requeued (preempted) job continues where it stopped.
 defaults:
   - submitit_slurm
