@@ -139,24 +139,9 @@ def plot_runs(
         task_rows, finals = _plot_task(
             ax, task_curves, rng, thresholds=thresholds, final_window=final_window, min_seeds=min_seeds, **stats
         )
-        improvement[task] = {}
-        if reference in finals:
-            for other in finals:
-                if other != reference:
-                    improvement[task][other] = probability_of_improvement_ci(
-                        finals[reference], finals[other], n_boot=n_boot, confidence=confidence, rng=rng
-                    )
-        for row in task_rows:
-            p = improvement[task].get(row["reward"])
-            row[f"p_{reference}_better"], row["p_ci_low"], row["p_ci_high"] = p if p else (None, None, None)
+        improvement[task] = _compare_with_reference(task_rows, finals, reference, rng, n_boot, confidence)
         rows += task_rows
-        ax.set_title(task)
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(f"{metric} ({aggregate}, {round(100 * confidence)}% CI)")
-        if metric == "success_rate":
-            ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        _label_panel(ax, task, metric, aggregate, confidence)
     fig.tight_layout()
     png = out / "curves.png"
     fig.savefig(png, dpi=120)
@@ -237,6 +222,41 @@ def _plot_task(
             row[f"median_seed_steps_to_{round(100 * t)}"] = seed_steps_to_reach(group, t)
         rows.append(row)
     return rows, finals
+
+
+def _compare_with_reference(
+    task_rows: list[dict],
+    finals: dict[str, np.ndarray],
+    reference: str,
+    rng: np.random.Generator,
+    n_boot: int,
+    confidence: float,
+) -> dict[str, tuple[float, float, float]]:
+    """P(``reference`` > other) on one task's final values, with its bootstrap CI, for every other reward of
+    ``finals`` (none without ``reference`` runs), drawn from ``rng`` in ``finals``' order; writes it into the
+    ``p_<reference>_better``, ``p_ci_low`` and ``p_ci_high`` columns of ``task_rows`` (None where not compared)."""
+    improvement: dict[str, tuple[float, float, float]] = {}
+    if reference in finals:
+        for other in finals:
+            if other != reference:
+                improvement[other] = probability_of_improvement_ci(
+                    finals[reference], finals[other], n_boot=n_boot, confidence=confidence, rng=rng
+                )
+    for row in task_rows:
+        p = improvement.get(row["reward"])
+        row[f"p_{reference}_better"], row["p_ci_low"], row["p_ci_high"] = p if p else (None, None, None)
+    return improvement
+
+
+def _label_panel(ax, task: str, metric: str, aggregate: str, confidence: float) -> None:
+    """Title, axis labels, grid and legend of one task's panel (y from -0.02 to 1.02 for ``success_rate``)."""
+    ax.set_title(task)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(f"{metric} ({aggregate}, {round(100 * confidence)}% CI)")
+    if metric == "success_rate":
+        ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
 
 
 def _per_run_markdown(curves: list[Curve], metric: str) -> str:

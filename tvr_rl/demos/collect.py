@@ -103,16 +103,22 @@ def record_demos(
             "seconds": round(time.perf_counter() - start, 2),
         }
         write_json_atomic(staging / "summary.json", summary)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.rename(out, old)
-            os.rename(staging, out)
-            shutil.rmtree(old)
-        else:
-            os.rename(staging, out)
+        _move_into_place(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     finally:
         env.close()
     return summary
+
+
+def _move_into_place(staging: Path, out: Path) -> None:
+    """Rename the finished ``staging`` directory to ``out``; an ``out`` already there is first moved aside
+    (``.<name>.old-<pid>`` beside it) and removed once ``staging`` has taken its place."""
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.rename(out, old)
+        os.rename(staging, out)
+        shutil.rmtree(old)
+    else:
+        os.rename(staging, out)

@@ -73,6 +73,22 @@ def make_collector(
         schemes = {"policy": SharedMemWeightSyncScheme(atomic=True)}
         kind = MultiSyncCollector if backend == "multisync" else MultiAsyncCollector
         return kind(fns, policy, weight_sync_schemes=schemes, **common)
+    return _ray_collector(
+        fns, policy, frames_per_batch=frames_per_batch, total_frames=total_frames, init_random_frames=init_random_frames
+    )
+
+
+def _ray_collector(
+    fns: list[Callable[[], EnvBase]],
+    policy,
+    *,
+    frames_per_batch: int,
+    total_frames: int,
+    init_random_frames: int,
+) -> BaseCollector:
+    """``backend="ray"``: a :class:`~tvr_rl.rl.ray_collector.LearnerRayCollector` of one Ray actor per env
+    constructor of ``fns``, each collecting an equal share of every batch on its CPU."""
+    num_workers = len(fns)
     try:
         import ray  # noqa: F401
     except ModuleNotFoundError as err:

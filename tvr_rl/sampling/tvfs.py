@@ -35,9 +35,10 @@ import math
 import os
 import shutil
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -306,56 +307,132 @@ def sample(
         FileExistsError: ``out_dir`` holds a complete dataset and ``overwrite`` is false.
     """
     t0 = time.perf_counter()
+    with _one_intra_op_thread():
+        counts = _check_counts(interval, branches, steps_per_branch, workers)
+        variance_args = {"kernel": kernel, "theta_min": theta_min, "theta_max": theta_max, "points": points}
+        variance = _check_options(variance_args, seed, image_size, backend, address, start_method)
+        task, demos = _load_demos(demos_dir, task, counts.steps_per_branch, image_size)
+        groups = _action_groups(task, demos, action_groups, norm)
+        options = _sampling_options(task, groups, norm, variance_args, counts, seed, start_method, backend, address)
+        config = _run_config(options, variance, image_size, demos)
+        return _write_dataset(out_dir, options, config, demos, overwrite, progress, t0)
+
+
+@contextmanager
+def _one_intra_op_thread() -> Iterator[None]:
+    """Run the block with one torch intra-op thread, then give torch back its thread count."""
     threads = torch.get_num_threads()
     # One intra-op thread: the tensors are small, the env steps dominate, and OpenMP threads
     # competing with the env workers for the same cores slow every copy down many times over.
     torch.set_num_threads(1)
     try:
-        interval = _check_count("interval", interval, "--interval 50")
-        branches = _check_count("branches", branches, "--branches 5")
-        steps_per_branch = _check_count("steps_per_branch", steps_per_branch, "--steps 10")
-        workers = _check_count("workers", workers, "--workers 2")
-        check_backend(backend, address, start_method)
-        check_theta_range(theta_min, theta_max)
-        _check_seed_and_image_size(seed, image_size)
-        variance = TemporalVariance(kernel, theta_min, theta_max, points=points)
-        task, demos = _load_demos(demos_dir, task, steps_per_branch, image_size)
-        action_dim = int(demos[0].td.get("action").shape[-1])
-        if action_groups is None:
-            groups = default_action_groups(task, action_dim)
-        else:
-            groups = normalize_groups(action_groups, action_dim)
-        cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
-        options = SamplingOptions(
-            task=task,
-            variance={"kernel": kernel, "theta_min": theta_min, "theta_max": theta_max, "points": points},
-            groups=groups,
-            norm=norm,
-            interval=interval,
-            branches=branches,
-            steps_per_branch=steps_per_branch,
-            rng_seed=int(seed),
-            workers=workers,
-            start_method=resolve_start_method(task, start_method),
-            backend=backend,
-            address=address,
-        )
-        config = _run_config(options, variance, image_size, demos)
-        if backend == "ray":
-            check_ray(address)  # the last checks: nothing is written if they fail
-        out_dir = Path(out_dir)
-        resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
-        try:
-            summary = _run(out_dir, options, config, demos, resumed, progress, t0)
-        except BaseException:
-            _undo(out_dir, backup, resumed)
-            raise
-        for stale in [backup, *out_dir.glob(".old-*")]:  # this run's, and any a killed --overwrite run left
-            if stale is not None:
-                shutil.rmtree(stale, ignore_errors=True)
-        return summary
+        yield
     finally:
         torch.set_num_threads(threads)
+
+
+class _Counts(NamedTuple):
+    """The checked counts of a run (:func:`_check_counts`)."""
+
+    interval: int
+    branches: int
+    steps_per_branch: int
+    workers: int
+
+
+def _check_counts(interval: Any, branches: Any, steps_per_branch: Any, workers: Any) -> _Counts:
+    """``interval``, ``branches``, ``steps_per_branch`` and ``workers`` checked (integers >= 1), in this order."""
+    return _Counts(
+        _check_count("interval", interval, "--interval 50"),
+        _check_count("branches", branches, "--branches 5"),
+        _check_count("steps_per_branch", steps_per_branch, "--steps 10"),
+        _check_count("workers", workers, "--workers 2"),
+    )
+
+
+def _check_options(
+    variance_args: dict[str, Any],
+    seed: Any,
+    image_size: Any,
+    backend: str,
+    address: str | None,
+    start_method: str,
+) -> TemporalVariance:
+    """Check the options that need no demos (the counts are checked first), in the order their errors are
+    reported: backend, cone angles, seed and image size; then build the :class:`TemporalVariance` of
+    ``variance_args`` (``kernel``, ``theta_min``, ``theta_max``, ``points``), which checks the kernel."""
+    check_backend(backend, address, start_method)
+    check_theta_range(variance_args["theta_min"], variance_args["theta_max"])
+    _check_seed_and_image_size(seed, image_size)
+    return TemporalVariance(**variance_args)
+
+
+def _action_groups(
+    task: str, demos: list[DemoInfo], action_groups: Sequence[Sequence[int]] | None, norm: str | tuple[float, float]
+) -> list[list[int]]:
+    """The action dimension groups with their own cone: ``action_groups``, else the task's
+    (:func:`default_action_groups`), over the demos' action size; ``norm`` is checked against them."""
+    action_dim = int(demos[0].td.get("action").shape[-1])
+    if action_groups is None:
+        groups = default_action_groups(task, action_dim)
+    else:
+        groups = normalize_groups(action_groups, action_dim)
+    cone_options(groups, norm, -1.0, 1.0, action_dim)  # checks norm before anything is written
+    return groups
+
+
+def _sampling_options(
+    task: str,
+    groups: list[list[int]],
+    norm: str | tuple[float, float],
+    variance_args: dict[str, Any],
+    counts: _Counts,
+    seed: int,
+    start_method: str,
+    backend: str,
+    address: str | None,
+) -> SamplingOptions:
+    """What every part of the run shares, with the start method resolved for ``task``."""
+    return SamplingOptions(
+        task=task,
+        variance=variance_args,
+        groups=groups,
+        norm=norm,
+        interval=counts.interval,
+        branches=counts.branches,
+        steps_per_branch=counts.steps_per_branch,
+        rng_seed=int(seed),
+        workers=counts.workers,
+        start_method=resolve_start_method(task, start_method),
+        backend=backend,
+        address=address,
+    )
+
+
+def _write_dataset(
+    out_dir: str | os.PathLike,
+    options: SamplingOptions,
+    config: dict[str, Any],
+    demos: list[DemoInfo],
+    overwrite: bool,
+    progress: bool,
+    t0: float,
+) -> dict[str, Any]:
+    """Sample the run into ``out_dir`` (made ready by :func:`_prepare_out_dir`) and return its summary; a failed run
+    is undone (:func:`_undo`), a finished one removes the datasets that overwrites moved aside."""
+    if options.backend == "ray":
+        check_ray(options.address)  # the last checks: nothing is written if they fail
+    out_dir = Path(out_dir)
+    resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
+    try:
+        summary = _run(out_dir, options, config, demos, resumed, progress, t0)
+    except BaseException:
+        _undo(out_dir, backup, resumed)
+        raise
+    for stale in [backup, *out_dir.glob(".old-*")]:  # this run's, and any a killed --overwrite run left
+        if stale is not None:
+            shutil.rmtree(stale, ignore_errors=True)
+    return summary
 
 
 def _run_config(

@@ -492,6 +492,15 @@ def train(
         checkpoint_every=checkpoint_every,
         log_every=log_every,
     )
+    run = _new_run(config, data_dir, demos, out_dir)
+    log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
+    _optimize_and_finish(run, log, progress, on_step)
+    return TrainResult(checkpoint=run.checkpoint_path, step=run.step, metrics=run.metrics)
+
+
+def _new_run(config: dict[str, Any], data_dir, demos, out_dir: str | os.PathLike) -> _Run:
+    """The run of ``config`` on its device: model, loss, optimizer, then the inputs, checked against the model;
+    ``out_dir`` is created only once every input is checked (nothing is written before)."""
     dev = resolve_device(config["device"])
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
@@ -502,14 +511,28 @@ def train(
     pairs, demo_list = _load_inputs(data_dir, demos, model, config)
     run = _Run(config, dev, model, loss_fn, optimizer, pairs, demo_list, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
+    return run
 
+
+def _resume_and_open_log(
+    run: _Run, resume: bool, data_dir, demos, logger: str, wandb_options: dict[str, Any] | None
+) -> MetricLogger:
+    """Resume from ``out_dir/checkpoint.pt`` or start over (:func:`_resume_or_start_over`), write ``config.json``
+    and open the log (:func:`_training_logger`), kept up to the checkpoint's step."""
     # ---- resume from out_dir/checkpoint.pt, or start over; the log from the checkpoint's step on
     resumed = _resume_or_start_over(run, resume, data_dir, demos)
-    (out_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
-    log = _training_logger(out_dir, logger, wandb_options, config)
+    (run.out_dir / "config.json").write_text(json.dumps(run.config, indent=2, default=str) + "\n")
+    log = _training_logger(run.out_dir, logger, wandb_options, run.config)
     if resumed:
         log.truncate(run.step)  # rows logged after the checkpoint: the resumed run logs those steps again
+    return log
 
+
+def _optimize_and_finish(
+    run: _Run, log: MetricLogger, progress: bool, on_step: Callable[[int, dict[str, float]], None] | None
+) -> None:
+    """The training loop (:func:`_optimize`), closing ``log`` however it ends; then the checkpoint and the loss
+    curve of a resumed run that had nothing left to do, if they are missing."""
     # ---- the loop: batch (a function of seed and step) -> loss -> step -> log / evaluate / checkpoint
     try:
         _optimize(run, log, progress, on_step)
@@ -519,7 +542,6 @@ def train(
         _save_checkpoint(run)
     elif not run.curve_path.is_file():  # resumed with nothing left to do, from a run of before the curve
         plot_loss_curve(run.csv_path, run.curve_path)
-    return TrainResult(checkpoint=run.checkpoint_path, step=run.step, metrics=run.metrics)
 
 
 def _training_logger(out_dir: Path, backend: str, wandb_options: dict[str, Any] | None, config: dict[str, Any]):
