@@ -31,6 +31,7 @@ from omegaconf import OmegaConf
 
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.evaluation.evaluate import evaluate
+from tvr_rl.rewards import RewardSpec
 from tvr_rl.sampling import load_pairs_meta, sample
 from tvr_rl.training import train
 
@@ -39,9 +40,14 @@ TASK = "lap_joint"
 IMAGE_SIZE = 64
 REWARDS = ("dense", "distance", "sparse")
 SETTLE_STEPS = 5  # the training demos' goal frame is B seated, not the first frame that counts as success (ours)
-DEMO_WEIGHT = float(OmegaConf.load(HERE / "sac" / "reward" / "dense.yaml").demo_weight)  # the SAC reward's, evaluated
+SAC_REWARD = HERE / "sac" / "reward" / "dense.yaml"  # the documented method: what SAC uses, and what is evaluated
 COMMITTED_MODEL = HERE.parent / "docs" / "results" / "models" / "lap_joint_seated"
 """The reward model of the SAC comparison: the same two seated demos (seeds 0, 1), the ``default`` training preset."""
+
+
+def sac_reward(model: Path) -> RewardSpec:
+    """The reward SAC uses (reward/dense.yaml) on ``model``."""
+    return RewardSpec(**{**OmegaConf.to_container(OmegaConf.load(SAC_REWARD)), "model": str(model)})
 
 
 def stage(name: str, done: bool) -> bool:
@@ -146,6 +152,52 @@ def dataset_done(path: Path) -> bool:
     return (path / "summary.json").exists()
 
 
+def evaluate_stage(reports: Path, model: Path, sac_model: Path, demos: dict[str, Path]) -> None:
+    """``tvr-rl evaluate`` of the trained model, and of the reward SAC uses (with off-demo rollouts)."""
+    keys = ("voc", "corr_progress_gt", "auroc", "final_p_failure", "offdemo_spearman", "offdemo_far_high")
+    if sac_model != model.resolve() and stage(
+        "evaluate: the trained model, held-out experts vs failing", evaluated(reports / "reward_trained", model)
+    ):
+        metrics = evaluate(model, demos["eval"], reports / "reward_trained", failures=demos["failing"])
+        print(json.dumps({k: metrics[k] for k in keys[:4]}))
+    if stage(
+        "evaluate: the SAC reward, held-out experts vs failing, and off-demo rollouts",
+        evaluated(reports / "reward", sac_model, offdemo=True),
+    ):
+        metrics = evaluate(
+            sac_reward(sac_model), demos["eval"], reports / "reward", failures=demos["failing"], rollouts=3
+        )
+        print(json.dumps({k: metrics[k] for k in keys}))
+    if stage("evaluate: the inexpert demo", evaluated(reports / "reward_inexpert", sac_model)):
+        evaluate(sac_reward(sac_model), demos["inexpert"], reports / "reward_inexpert", failures=demos["failing"])
+
+
+def sac_jobs(runs: Path, sac_model: Path, seeds: int, frames: int) -> list[tuple[list[str], Path]]:
+    """The SAC runs still to do: the first ``frames`` env steps of the cpu preset, each reward, each seed."""
+    jobs = []
+    for reward in REWARDS:
+        for seed in range(seeds):
+            run_dir = runs / "quickstart" / TASK / reward / f"seed_{seed}"
+            if not stage(f"sac: reward={reward} seed={seed}", sac_done(run_dir, frames, sac_model)):
+                continue
+            cmd = [
+                sys.executable,
+                str(HERE / "sac" / "sac.py"),
+                "preset=cpu",
+                f"task={TASK}",
+                f"reward={reward}",
+                f"seed={seed}",
+                "logger.experiment=quickstart",
+                f"logger.runs_dir={runs}",
+                f"collector.total_frames={frames}",
+                "logger.progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines
+            ]
+            if reward == "dense":  # the documented method (reward/dense.yaml), on the chosen model
+                cmd += [f"reward.model={sac_model}"]
+            jobs.append((cmd, run_dir))
+    return jobs
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="quickstart", help="where everything goes")
@@ -193,52 +245,9 @@ def main() -> int:
         (model / "done").write_text(f"{result.step}\n")
 
     reports = out / "report"
-    keys = ("voc", "corr_progress_gt", "auroc", "final_p_failure", "offdemo_spearman", "offdemo_far_high")
-    if sac_model != model.resolve() and stage(
-        "evaluate: the trained model, held-out experts vs failing", evaluated(reports / "reward_trained", model)
-    ):
-        metrics = evaluate(model, demos["eval"], reports / "reward_trained", failures=demos["failing"])
-        print(json.dumps({k: metrics[k] for k in keys[:4]}))
-    if stage(
-        "evaluate: the SAC reward, held-out experts vs failing, and off-demo rollouts",
-        evaluated(reports / "reward", sac_model, offdemo=True),
-    ):
-        metrics = evaluate(
-            sac_model, demos["eval"], reports / "reward", failures=demos["failing"], rollouts=3, demo_weight=DEMO_WEIGHT
-        )
-        print(json.dumps({k: metrics[k] for k in keys}))
-    if stage("evaluate: the inexpert demo", evaluated(reports / "reward_inexpert", sac_model)):
-        evaluate(
-            sac_model,
-            demos["inexpert"],
-            reports / "reward_inexpert",
-            failures=demos["failing"],
-            demo_weight=DEMO_WEIGHT,
-        )
-
+    evaluate_stage(reports, model, sac_model, demos)
     runs = out / "runs"
-    jobs = []
-    for reward in REWARDS:
-        for seed in range(args.seeds):
-            run_dir = runs / "quickstart" / TASK / reward / f"seed_{seed}"
-            if not stage(f"sac: reward={reward} seed={seed}", sac_done(run_dir, args.sac_frames, sac_model)):
-                continue
-            cmd = [
-                sys.executable,
-                str(HERE / "sac" / "sac.py"),
-                "preset=cpu",
-                f"task={TASK}",
-                f"reward={reward}",
-                f"seed={seed}",
-                "logger.experiment=quickstart",
-                f"logger.runs_dir={runs}",
-                f"collector.total_frames={args.sac_frames}",
-                "logger.progress_bar=false",  # runs share the terminal's stderr, --jobs at a time: "sac done" lines
-            ]
-            if reward == "dense":  # the documented method (reward/dense.yaml), on the chosen model
-                cmd += [f"reward.model={sac_model}"]
-            jobs.append((cmd, run_dir))
-    run_parallel(jobs, args.jobs)
+    run_parallel(sac_jobs(runs, sac_model, args.seeds, args.sac_frames), args.jobs)
 
     if stage("plot: success rate and final ground-truth progress vs env steps", False):
         from tvr_rl.analysis import plot_runs
@@ -287,8 +296,8 @@ def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, 
         *trained_lines,
         f"## The reward SAC uses: {which}",
         "",
-        f"Eq. (1) with the novelty discount (weight {metrics['novelty_weight']:g}) and the near-goal demo discount "
-        f"(weight {metrics['demo_weight']:g}), both ours; held-out expert demos vs failing ones:",
+        f"the documented reward, p = Eq. (1) - {metrics['discounts']} (both discounts ours); held-out expert demos "
+        "vs failing ones:",
         "",
         f"- VOC (Spearman of learned progress with time, experts): {metrics['voc']:.3f}",
         f"- correlation with ground-truth progress: {metrics['corr_progress_gt']:.3f}",
@@ -312,6 +321,14 @@ def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, 
         "",
         "![the learned reward against ground-truth progress on off-demo states](reward/reward_landscape.png)",
         "",
+        *_sac_section(reports, sac_frames),
+    ]
+    (reports / "index.md").write_text("\n".join(lines) + "\n")
+
+
+def _sac_section(reports: Path, sac_frames: int) -> list[str]:
+    """The report's SAC section: the three curves of ``tvr-rl plot`` and their tables."""
+    return [
         "## SAC: dense vs distance vs sparse rewards",
         "",
         f"The first {sac_frames:,} env steps of the lap-joint comparison (`preset=cpu`: 5,000 random steps, then SAC; "
@@ -332,7 +349,6 @@ def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, 
         "",
         _embedded_summary(reports / "sac" / "summary.md"),
     ]
-    (reports / "index.md").write_text("\n".join(lines) + "\n")
 
 
 def _embedded_summary(path: Path) -> str:

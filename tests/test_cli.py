@@ -162,7 +162,7 @@ def test_choices_come_from_the_registries(capsys):
     from tvr_rl.envs import TASKS
     from tvr_rl.logging import LOGGERS
     from tvr_rl.models.encoders import IMAGE_SIZES, MODALITIES
-    from tvr_rl.rewards.progress import DISTANCES, NOVELTIES
+    from tvr_rl.rewards.spec import DISTANCES, NOVELTIES
     from tvr_rl.sampling.variance import KERNELS
     from tvr_rl.training.trainer import PRESETS
 

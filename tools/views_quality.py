@@ -24,12 +24,10 @@ import torch
 
 def _scores(model: str, novelty_weight: float | None, paired: list) -> list[np.ndarray]:
     from tvr_rl.evaluation.metrics import progress_along_demo
-    from tvr_rl.rewards.progress import resolve_novelty_weight
-    from tvr_rl.training import load_model
+    from tvr_rl.rewards import RewardSpec, make_reward_transform
 
-    net, anchors = load_model(model)
-    weight = resolve_novelty_weight(novelty_weight, anchors, model, "recon")
-    return [progress_along_demo(net, anchors, demo, novelty_weight=weight).double().numpy() for demo in paired]
+    reward = make_reward_transform(RewardSpec(kind="dense", model=str(model), novelty_weight=novelty_weight))
+    return [progress_along_demo(reward, demo).double().numpy() for demo in paired]
 
 
 def _trace(demo, p: dict[str, np.ndarray], every: int = 3) -> None:

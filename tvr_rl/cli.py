@@ -471,24 +471,18 @@ def _evaluate(args: argparse.Namespace) -> int:
     from tvr_rl.training import resolve_device
 
     resolve_device(args.device)
+    spec = _reward_spec(args)
     out = _check_out(args.out)
     _refuse_existing(out, args.overwrite)
     metrics, _ = _write_staged(
         out,
         lambda staging: evaluate(
-            args.model,
+            spec,
             args.demos,
             staging,
             failures=args.failures,
             device=args.device,
-            distance=args.distance,
             allow_resize=args.allow_resize,
-            novelty_weight=args.novelty_weight,
-            novelty=args.novelty,
-            demo_weight=args.demo_weight,
-            demo_tolerance=args.demo_tolerance,
-            demo_mode=args.demo_mode,
-            demo_modality=args.demo_modality,
             rollouts=args.rollouts,
             rollout_horizon=args.rollout_horizon,
             progress=not args.quiet,
@@ -516,9 +510,40 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+REWARD_FLAGS = ("distance", "novelty_weight", "novelty", "demo_weight", "demo_tolerance", "demo_mode", "demo_modality")
+
+
+def _reward_spec(args: argparse.Namespace):
+    """The learned reward to evaluate: ``--reward`` (a reward config, e.g. recipes/sac/reward/dense.yaml), then the
+    model and the flags given; one line naming the bad value otherwise."""
+    from tvr_rl.rewards import RewardSpec
+
+    fields = {}
+    if args.reward:
+        import yaml
+
+        try:
+            fields = dict(yaml.safe_load(Path(args.reward).read_text()) or {})
+        except (OSError, yaml.YAMLError, TypeError, ValueError) as err:
+            raise ValueError(f"--reward {args.reward}: not a reward config ({str(err).splitlines()[0]})") from None
+    fields.update({key: getattr(args, key) for key in REWARD_FLAGS if getattr(args, key) is not None})
+    fields.update({"kind": fields.get("kind", "dense"), "model": args.model or fields.get("model")})
+    if not fields["model"]:
+        raise ValueError("pass --model <tvr-rl train output>, or --reward <a reward config with a model>")
+    try:
+        return RewardSpec(**fields)
+    except TypeError as err:
+        raise ValueError(f"--reward {args.reward}: {err}") from None
+
+
 def _add_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="measure reward quality (VOC, AUROC) and draw the paper's progress figures")
-    p.add_argument("--model", required=True, help="a tvr-rl train output (directory or checkpoint.pt)")
+    p.add_argument("--model", help="a tvr-rl train output (directory or checkpoint.pt); default: --reward's model")
+    p.add_argument(
+        "--reward",
+        help="a reward config to evaluate, e.g. recipes/sac/reward/dense.yaml (the documented method); the flags "
+        "below override its fields",
+    )
     p.add_argument("--demos", required=True, help="demos to score (held-out experts, inexpert)")
     p.add_argument("--failures", help="failed trajectories (e.g. tvr-rl demo --policy failing)")
     p.add_argument(
@@ -529,10 +554,9 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--device", default="cpu", help="where the model runs: cpu (default), cuda, cuda:1, auto")
     p.add_argument(
         "--distance",
-        default="l2",
         choices=DISTANCES,
         metavar="DISTANCE",
-        help="the latent distance d of Eq. (1): %(choices)s (default: %(default)s)",
+        help="the latent distance d of Eq. (1): %(choices)s (default: l2)",
     )
     p.add_argument("--allow-resize", action="store_true", help="score demos whose image size differs from the model's")
     p.add_argument(
@@ -543,7 +567,6 @@ def _add_evaluate(sub) -> None:
     )
     p.add_argument(
         "--novelty",
-        default="recon",
         choices=NOVELTIES,
         metavar="NOVELTY",
         help="how novelty e is measured (ours): recon = the autoencoder's reconstruction error, demo = the image "
@@ -554,7 +577,7 @@ def _add_evaluate(sub) -> None:
         type=float,
         default=None,
         help="v of the near-goal demo discount p - v*clip(p,0,1)*max(0, ln(e_demo/e_ref)) (ours; the SAC recipe's "
-        "demo_weight; default 0: off)",
+        "reward.demo_weight; default 0: off)",
     )
     p.add_argument("--demo-tolerance", type=float, default=None, help="kappa of that discount (ours; default 1)")
     p.add_argument("--demo-mode", default=None, choices=("subtract", "scale"), help="how that discount applies (ours)")

@@ -1,14 +1,15 @@
 """SAC with one of the three rewards of the paper's comparison (Sec. IV-B), TorchRL sota style.
 
-    python recipes/sac/sac.py preset=smoke reward=distance runs_dir=/tmp/runs
-    python recipes/sac/sac.py reward=dense reward_model=models/lap_joint          # preset=cpu
+    python recipes/sac/sac.py preset=smoke reward=distance logger.runs_dir=/tmp/runs
+    python recipes/sac/sac.py reward=dense                       # the documented learned reward, preset=cpu
+    python recipes/sac/sac.py reward=dense reward.demo_weight=0  # one field changed
     python recipes/sac/sac.py -m task=lap_joint reward=dense,distance,sparse seed=0,1,2
 
-The script reads top to bottom: config checks, run directory, seeding, env, agent, loss, buffer,
+The script reads top to bottom: config checks, run directory, seeding, envs, agent, loss, buffer,
 logger, resume, what the loop records, collector, then the loop (collect -> store -> update -> log ->
 evaluate -> checkpoint). The factories live in ``tvr_rl.rl`` and take explicit arguments; only this
-script reads the config. Killing the run and rerunning the same command continues from the last
-checkpoint (``resume=true``; ``tvr_rl.rl.resume``); the statistics of ``train.csv`` rows, the
+script reads the config (its keys: ``tvr_rl.rl.config.SACConfig``). Killing the run and rerunning the same
+command continues from the last checkpoint (``checkpoint.resume=true``; ``tvr_rl.rl.resume``); the statistics of ``train.csv`` rows, the
 phase timers and the progress bar are in ``tvr_rl.rl.statistics``; ``tvr_rl.rl.RunRecorder`` runs
 the evaluations and writes the metric rows, the checkpoints and ``metrics/timing.json``. See
 docs/recipes.md.
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import random
 import sys
+from functools import partial
 
 import hydra
 import numpy as np
@@ -48,7 +50,7 @@ from tvr_rl.rl import (
     sac_update,
     training_env_seed,
 )
-from tvr_rl.rl.config import register_config, validate
+from tvr_rl.rl.config import register_config, upgrade_config, validate
 
 PHASES = ("collect", "train", "eval", "checkpoint")
 TRAIN_COLUMNS = (
@@ -67,32 +69,12 @@ RESUMABLE_CHANGES = set(
 register_config()
 
 
-@hydra.main(config_path=".", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    reward, diagnostic = validate(cfg, to_absolute_path)  # every check before anything is written
-    torch.set_num_threads(cfg.optim.num_threads)
-    device = torch.device(cfg.device)
-
-    # ---- run directory <runs_dir>/<experiment>/<task>/<reward.name>/seed_<k>/; rerunning the command continues it
-    run_dir = run_directory(
-        to_absolute_path(cfg.logger.runs_dir), cfg.logger.experiment, cfg.task, reward.name, cfg.seed
-    )
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    total_frames = cfg.collector.total_frames
-    start = open_run(
-        run_dir, resolved, resume=cfg.checkpoint.resume, resumable=RESUMABLE_CHANGES, total_frames=total_frames
-    )
-    if start.complete:  # a finished run whose checkpoints are gone (a fresh clone of committed run metrics): keep it
-        return
-
-    # ---- seeding, once: python, numpy, torch here; the training env's resets via the collector below
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    torch.manual_seed(cfg.seed)
-
-    # ---- envs: the training env is built by the collector (in this process or in workers)
+def make_envs(cfg: DictConfig, reward: RewardSpec, diagnostic):
+    """The training env's factory, the evaluation env, the batched reward (``collector.reward_mode=batched``: the
+    envs keep the model's images, the learned reward labels each collected batch; else None), and whether the
+    evaluation scores the learned return."""
     batched = reward.kind == "dense" and cfg.collector.reward_mode == "batched"
-    hook = None if diagnostic is None else _diagnostic_hook(diagnostic, cfg.task)
+    hook = None if diagnostic is None else partial(apply_diagnostic, spec=diagnostic, task=cfg.task)
     settings = dict(
         image_size=cfg.env.image_size, horizon=cfg.env.horizon, terminate_on_success=cfg.env.terminate_on_success
     )
@@ -111,10 +93,12 @@ def main(cfg: DictConfig) -> None:
     eval_reward = reward if learned_return else RewardSpec(kind="env")  # its return is not recorded
     eval_options = {**train_env_fn.keywords, "num_envs": 1} if learned_return else settings
     eval_env = make_environment(cfg.task, eval_reward, **eval_options)
-    # collector.reward_mode=batched: the envs keep the model's images, the learned reward labels each collected batch
     batched_reward = make_batched_reward(cfg.task, reward, device=cfg.device, hook=hook) if batched else None
+    return train_env_fn, eval_env, batched_reward, learned_return
 
-    # ---- agent, loss, target updates, optimizers
+
+def make_agent(cfg: DictConfig, eval_env, device: torch.device):
+    """The actor, the SAC loss with its target updater, and the optimizers, from the config's network and optim."""
     actor, qvalue = make_sac_agent(
         eval_env.observation_spec["observation"].shape[-1],
         eval_env.action_spec,
@@ -136,6 +120,40 @@ def main(cfg: DictConfig) -> None:
         hard_update_interval=cfg.optim.hard_update_interval,
     )
     optimizers = make_optimizers(loss_module, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    return actor, loss_module, target_updater, optimizers
+
+
+@hydra.main(config_path=".", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    reward, diagnostic = validate(cfg, to_absolute_path)  # every check before anything is written
+    torch.set_num_threads(cfg.optim.num_threads)
+    device = torch.device(cfg.device)
+
+    # ---- run directory <runs_dir>/<experiment>/<task>/<reward.name>/seed_<k>/; rerunning the command continues it
+    run_dir = run_directory(
+        to_absolute_path(cfg.logger.runs_dir), cfg.logger.experiment, cfg.task, reward.name, cfg.seed
+    )
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    total_frames = cfg.collector.total_frames
+    start = open_run(
+        run_dir,
+        resolved,
+        resume=cfg.checkpoint.resume,
+        resumable=RESUMABLE_CHANGES,
+        total_frames=total_frames,
+        upgrade=upgrade_config,  # runs recorded with the older, flat reward keys
+    )
+    if start.complete:  # a finished run whose checkpoints are gone (a fresh clone of committed run metrics): keep it
+        return
+
+    # ---- seeding, once: python, numpy, torch here; the training env's resets via the collector below
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+
+    # ---- envs (the training env is built by the collector, in this process or in workers), agent, loss, optimizers
+    train_env_fn, eval_env, batched_reward, learned_return = make_envs(cfg, reward, diagnostic)
+    actor, loss_module, target_updater, optimizers = make_agent(cfg, eval_env, device)
 
     # ---- replay buffer (observation-only transitions: images were dropped inside the env)
     replay_buffer = make_replay_buffer(
@@ -239,13 +257,6 @@ def main(cfg: DictConfig) -> None:
     collector.shutdown()
     eval_env.close()
     recorder.finish()  # closes the bar and the logger; metrics/timing.json; "done: ..."
-
-
-def _diagnostic_hook(diagnostic, task):
-    """The reward transform with the diagnostic added (:func:`tvr_rl.diagnostics.apply_diagnostic`), picklable."""
-    from functools import partial
-
-    return partial(apply_diagnostic, spec=diagnostic, task=task)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ import torch
 from tvr_rl.demos.storage import load_demos
 from tvr_rl.evaluation.evaluate import FIGURES, check_demo_matches_model, evaluate
 from tvr_rl.models import TemporalVariantModel
+from tvr_rl.rewards import RewardSpec
 from tvr_rl.training import train
 from tvr_rl.training.checkpoint import FORMAT_VERSION, compute_anchors, save_checkpoint
 from tvr_rl.training.synthetic import write_square_pairs
@@ -45,9 +46,8 @@ def trained(lap_joint_demos, tmp_path_factory):
 def test_evaluate_writes_metrics_figures_and_csv(trained, lap_joint_demos, tmp_path):
     out = tmp_path / "report"
     # Eq. (1) alone: the model was trained on synthetic squares, so the lap joint's images are novel to it.
-    metrics = evaluate(
-        trained.checkpoint.parent, lap_joint_demos["expert"], out, failures=lap_joint_demos["failing"], novelty_weight=0
-    )
+    eq1 = RewardSpec(kind="dense", model=str(trained.checkpoint.parent), novelty_weight=0)
+    metrics = evaluate(eq1, lap_joint_demos["expert"], out, failures=lap_joint_demos["failing"])
 
     on_disk = json.loads((out / "metrics.json").read_text())
     assert on_disk == metrics
@@ -90,8 +90,10 @@ def test_missing_model_says_how_to_make_one(lap_joint_demos, tmp_path):
 
 
 def test_bad_distance(trained, lap_joint_demos, tmp_path):
-    with pytest.raises(ValueError, match="distance must be one of"):
-        evaluate(trained.checkpoint, lap_joint_demos["expert"], tmp_path / "r", distance="manhattan")
+    with pytest.raises(ValueError, match="distance='manhattan' is not one of"):
+        evaluate(RewardSpec(kind="dense", model=str(trained.checkpoint), distance="manhattan"), "d", tmp_path / "r")
+    with pytest.raises(ValueError, match="evaluate scores one learned model"):
+        evaluate(RewardSpec(kind="distance"), lap_joint_demos["expert"], tmp_path / "r")
 
 
 def test_model_of_another_image_size_is_refused(lap_joint_demos, tmp_path):
@@ -117,37 +119,33 @@ def test_model_of_other_modalities_is_refused(lap_joint_demos):
 
 
 def test_the_near_goal_demo_discount_is_the_transforms(smoke_checkpoint, lap_joint_demos, tmp_path):
-    """``demo_weight`` in the evaluator (ours) gives the p of ``ProgressRewardTransform`` on the same observations; on
+    """The evaluator scores with the reward's own transforms (the near-goal demo discount included, ours); on
     the training demo itself (every frame a demo frame) it changes nothing; metrics.json records it."""
     from tensordict import TensorDict
 
     from tvr_rl.evaluation.metrics import demo_observations, progress_along_demo
-    from tvr_rl.rewards import RewardSpec, make_reward_transform
+    from tvr_rl.rewards import make_reward_transform
     from tvr_rl.training import load_model
 
-    model, anchors = load_model(smoke_checkpoint)
+    model, _ = load_model(smoke_checkpoint)
     for modality in ("images", "pose"):  # pose: the demo distance on B's pose (ours)
-        options = dict(novelty_weight=2.0, demo_weight=2.0, demo_tolerance=0.5, demo_modality=modality)
-        transform = make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint), **options))
+        spec = RewardSpec(
+            kind="dense", model=str(smoke_checkpoint), demo_weight=2.0, demo_tolerance=0.5, demo_modality=modality
+        )
+        transform = make_reward_transform(spec)
+        plain_reward = make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint)))
         for policy in ("expert", "failing"):
             demo = load_demos(lap_joint_demos[policy])[0]
-            p = progress_along_demo(model, anchors, demo, **options)
+            p = progress_along_demo(transform, demo)
             obs = demo_observations(demo, [*model.static_keys, "pose"])
             expected = transform.label_states(TensorDict(obs, batch_size=[p.shape[0]]))["progress"][:, 0]
-            torch.testing.assert_close(p, expected, atol=1e-3, rtol=1e-3)  # cdist's round-off is the CPU's
-            plain = progress_along_demo(model, anchors, demo, novelty_weight=2.0)
+            assert torch.equal(p, expected)  # the same transform, the same chunks
+            plain = progress_along_demo(plain_reward, demo)
             if policy == "expert":  # the training demo: its frames are the demo frames, the discount is 0
                 torch.testing.assert_close(p, plain, atol=1e-5, rtol=0)
             else:
                 assert (p <= plain + 1e-6).all() and (p < plain - 1e-3).any()
-    metrics = evaluate(
-        smoke_checkpoint,
-        lap_joint_demos["expert"],
-        tmp_path / "r",
-        progress=False,
-        demo_weight=2.0,
-        demo_tolerance=0.5,
-        demo_modality="pose",
-    )
+    metrics = evaluate(spec, lap_joint_demos["expert"], tmp_path / "r", progress=False)
     assert metrics["demo_weight"] == 2.0 and metrics["demo_tolerance"] == 0.5 and metrics["demo_mode"] == "subtract"
+    assert metrics["discounts"] == "2 * novelty - 2 * clip(p) * demo novelty"
     assert metrics["demo_modality"] == "pose"

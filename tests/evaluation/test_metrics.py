@@ -100,20 +100,25 @@ def test_metrics_stay_in_range(p):
 
 
 def test_progress_along_demo_is_0_at_start_and_1_at_goal():
+    from tensordict.nn import TensorDictModule  # noqa: F401
+
+    from tvr_rl.models import make_embedding_module
+    from tvr_rl.rewards import LatentEmbedding, LearnedReward, ProgressRewardTransform, RewardInputs, RewardShaping
+
     torch.manual_seed(0)
     model = TemporalVariantModel("rgbd", latent_dim=8, image_size=64)
     demo = square_episode(length=10, image_size=64, row=20)
     anchors = compute_anchors(model, [demo])  # h_0 = h(demo[0]), h_g = h(demo[-1]["next"])
-    model.train()
-    p = progress_along_demo(model, anchors, demo, batch_size=4)
-    assert p.shape == (11,)  # T + 1 observations
-    # batched vs one-at-a-time convolutions differ in the last bits, hence the tolerance
-    assert p[0] == pytest.approx(0.0, abs=1e-3) and p[-1] == pytest.approx(1.0, abs=1e-3)
-    assert model.training  # the mode is restored
-    assert not p.requires_grad
-    assert progress_along_demo(model, anchors, demo, distance="cosine").shape == (11,)
-    with pytest.raises(ValueError, match="batch_size must be >= 1"):
-        progress_along_demo(model, anchors, demo, batch_size=0)
+    for distance in ("l2",):  # (this random model's anchors point alike: cosine's d(h_0, h_g) is ~0)
+        states = [
+            LatentEmbedding(make_embedding_module(model), chunk_size=4),
+            ProgressRewardTransform(anchors["h_0"], anchors["h_g"], distance=distance),
+        ]
+        reward = LearnedReward(states, RewardShaping(), task=None, inputs=RewardInputs(list(model.static_keys)))
+        p = progress_along_demo(reward, demo)
+        assert p.shape == (11,) and not p.requires_grad  # T + 1 observations
+        # batched vs one-at-a-time convolutions differ in the last bits, hence the tolerance
+        assert p[0] == pytest.approx(0.0, abs=1e-3) and p[-1] == pytest.approx(1.0, abs=1e-3)
 
 
 def test_demo_observations_appends_the_final_next_obs():

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
 from tvr_rl.cli import main
@@ -91,11 +92,12 @@ def test_novelty_discount_formula():
     h = torch.tensor([[1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     err = torch.tensor([0.5, 5.0, 0.1])
     torch.testing.assert_close(novelty(err, 1.0), torch.tensor([0.0, math.log(5.0), 0.0]))
-    p = progress(h, h_0, h_g, recon_error=err, recon_ref=1.0, novelty_weight=2.0)
+    td = TensorDict(progress=progress(h, h_0, h_g)[:, None], recon_error=err[:, None], batch_size=[3])
+    p = NoveltyDiscount(2.0, 1.0)(td)["progress"][:, 0]
     torch.testing.assert_close(p, torch.tensor([0.5, 0.5 - 2 * math.log(5.0), 1.0]))
     torch.testing.assert_close(progress(h, h_0, h_g), torch.tensor([0.5, 0.5, 1.0]))
-    with pytest.raises(ValueError, match="needs recon_error and recon_ref"):
-        progress(h, h_0, h_g, novelty_weight=1.0)
+    with pytest.raises(ValueError, match="weight=0 must be > 0"):
+        NoveltyDiscount(0, 1.0)
 
 
 def test_checkpoint_carries_the_reference_error_of_its_training_pairs(smoke_checkpoint, lap_joint_pairs):
@@ -119,14 +121,12 @@ def test_transform_applies_the_novelty_discount(smoke_checkpoint):
         make_env("lap_joint", image_size=64),
         make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint))),
     )
-    novelty = next(t for t in env.transform.transforms if isinstance(t, NoveltyDiscount))
-    assert novelty.weight == DEFAULT_NOVELTY_WEIGHT == 2.0  # the default for checkpoints with recon_ref
+    discount = next(t for t in env.transform.transforms if isinstance(t, NoveltyDiscount))
+    assert discount.weight == DEFAULT_NOVELTY_WEIGHT == 2.0  # the default for checkpoints with recon_ref
     assert env.transform.task == "lap_joint"  # read from the TVFS dataset's record in a real checkpoint
     td = env.rollout(4)
     h, err = model.embed_with_recon_error(pixels=td["next", "pixels"], depth=td["next", "depth"])
-    expected = progress(
-        h, anchors["h_0"], anchors["h_g"], recon_error=err, recon_ref=anchors["recon_ref"], novelty_weight=2.0
-    )
+    expected = progress(h, anchors["h_0"], anchors["h_g"]) - 2.0 * novelty(err, anchors["recon_ref"])
     torch.testing.assert_close(td["next", "reward"][:, 0], expected, rtol=1e-4, atol=1e-5)
     plain = TransformedEnv(
         make_env("lap_joint", image_size=64),
@@ -169,9 +169,8 @@ def test_evaluate_with_rollouts_writes_offdemo_metrics_and_landscape(smoke_check
     on_disk = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert on_disk["offdemo_seeds"] == metrics["offdemo_seeds"]
     # The scores are those of the model on the same rollouts.
-    model, anchors = load_model(smoke_checkpoint)
     runs = offdemo_rollouts("lap_joint", 1, image_size=64, horizon=8, env_options={"clearance": 0.002})
-    scores = score_rollouts(model, anchors, runs, novelty_weight=DEFAULT_NOVELTY_WEIGHT)
+    scores = score_rollouts(make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint))), runs)
     assert metrics["offdemo_spearman"] == pytest.approx(offdemo_metrics(scores)["offdemo_spearman"], nan_ok=True)
 
 

@@ -123,7 +123,9 @@ def test_the_near_goal_demo_discount_is_weighted_by_eq1(demo_checkpoint):
     # at p <= 0 the discount is silent, at p = 1 it is the full demo novelty
     err, ref = torch.tensor([4.0, 4.0]), torch.tensor(1.0)
     h_0, h_g = torch.zeros(2), torch.tensor([1.0, 0.0])
-    at = progress(torch.stack([h_0, h_g]), h_0, h_g, demo_error=err, demo_ref=ref, demo_weight=1.0)
+    eq1 = progress(torch.stack([h_0, h_g]), h_0, h_g)[:, None]
+    td = TensorDict(progress_eq1=eq1, progress=eq1, demo_error=err[:, None], batch_size=[2])
+    at = DemoDiscount(1.0, ref)(td)["progress"][:, 0]
     torch.testing.assert_close(at, torch.tensor([0.0, 1.0 - float(torch.log(torch.tensor(4.0)))]))
 
 
@@ -164,7 +166,9 @@ def test_the_scaled_demo_discount_multiplies_eq1(demo_checkpoint):
     err, ref = torch.tensor([4.0, 4.0, 4.0]), torch.tensor(1.0)
     h_0, h_g = torch.zeros(2), torch.tensor([1.0, 0.0])
     h = torch.stack([torch.tensor([-0.5, 0.0]), torch.tensor([0.5, 0.0]), h_g])  # p = -0.5, 0.5, 1
-    scaled = progress(h, h_0, h_g, demo_error=err, demo_ref=ref, demo_weight=1.0, demo_mode="scale")
+    eq1 = progress(h, h_0, h_g)[:, None]
+    td = TensorDict(progress_eq1=eq1, progress=eq1, demo_error=err[:, None], batch_size=[3])
+    scaled = DemoDiscount(1.0, ref, mode="scale")(td)["progress"][:, 0]
     torch.testing.assert_close(scaled, torch.tensor([-0.5, 0.5 / 4.0, 1.0 / 4.0]))  # exp(-ln 4) = 1/4
     reward = learned(demo_checkpoint, demo_weight=1.0, demo_mode="scale")
     assert part(reward, DemoDiscount).mode == "scale"

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.evaluation.evaluate import evaluate
+from tvr_rl.rewards import RewardSpec
 
 MODEL = Path(__file__).parents[2] / "docs" / "results" / "models" / "lap_joint"
 
@@ -43,5 +44,10 @@ def test_committed_model_ranks_off_demo_states_like_the_distance_reward(tmp_path
     used = evaluate(MODEL, tmp_path / "expert", tmp_path / "used", rollouts=2)
     assert used["novelty_weight"] == 2.0 and used["offdemo_n_states"] == 808
     assert used["offdemo_spearman"] >= 0.8 and used["offdemo_far_high"] <= 0.05
-    paper = evaluate(MODEL, tmp_path / "expert", tmp_path / "paper", rollouts=2, novelty_weight=0)
+    paper = evaluate(
+        RewardSpec(kind="dense", model=str(MODEL), novelty_weight=0),
+        tmp_path / "expert",
+        tmp_path / "paper",
+        rollouts=2,
+    )
     assert paper["offdemo_spearman"] < 0.0 and paper["offdemo_far_high"] > 0.3

@@ -71,11 +71,7 @@ def test_the_learned_reward_is_the_composition_of_the_method():
         DemoDiscount(1.0, 1.0, mode="scale", in_key="progress_eq1"),
     )
     torch.testing.assert_close(scaled(td.clone())["progress"], eq1 * math.exp(-1.0))
-    # the functional form agrees
-    torch.testing.assert_close(
-        progress(td["embedding"], h_0, h_g, recon_error=td["recon_error"][:, 0], recon_ref=1.0, novelty_weight=2.0),
-        (eq1 - 2.0 * torch.tensor([[0.0], [1.0], [2.0]]))[:, 0],
-    )
+    torch.testing.assert_close(progress(td["embedding"], h_0, h_g), eq1[:, 0])  # the functional form agrees
 
 
 def test_views_combine_by_minimum_or_weighted_mean():

@@ -17,6 +17,7 @@ Examples:
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -41,15 +42,16 @@ from tvr_rl.evaluation.metrics import (
 )
 from tvr_rl.io import atomic_write
 from tvr_rl.logging import progress_bar
-from tvr_rl.models.demo_distance import check_demo_modality, demo_discount
-from tvr_rl.rewards.progress import (
-    DISTANCES,
-    check_demo_mode,
-    check_demo_tolerance,
-    check_demo_weight,
-    latent_distance,
-    resolve_novelty_weight,
+from tvr_rl.models.latent import latent_distance
+from tvr_rl.rewards import (
+    DemoDiscount,
+    LearnedReward,
+    NoveltyDiscount,
+    RewardSpec,
+    load_reward_model,
+    make_learned_reward,
 )
+from tvr_rl.rewards.builder import RewardModel
 
 FIGURES = ("progress_success_vs_failure.png", "progress_vs_handcrafted.png")
 CSV_COLUMNS = ("trajectory", "source", "policy", "success", "t", "p", "progress_gt", "env_reward", "distance_reward")
@@ -72,29 +74,32 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class _LearnedReward:
-    """The reward under evaluation: the model, its mean anchors ``h_0``, ``h_g``, and how p is computed from them."""
+    """The reward under evaluation: its spec, the composed transform, and the checkpoint's model and anchors."""
 
-    net: torch.nn.Module
-    anchors: dict[str, torch.Tensor]
-    distance: str  # d of Eq. (1)
-    novelty_weight: float  # w of the novelty discount (ours; 0: Eq. (1) alone)
-    novelty: str  # "recon" or "demo"
-    demo_weight: float = 0.0  # v of the near-goal demo discount (ours; 0: off)
-    demo_tolerance: float = 1.0  # kappa of it
-    demo_mode: str = "subtract"
-    demo_modality: str = "images"  # what it compares with the demos' frames (ours)
+    spec: RewardSpec
+    transform: LearnedReward
+    loaded: RewardModel  # the checkpoint: model (eval mode), anchors, task, step
+
+    @property
+    def net(self) -> torch.nn.Module:
+        return self.loaded.model
+
+    @property
+    def anchors(self) -> dict[str, torch.Tensor]:
+        return self.loaded.anchors
+
+    def discounts(self) -> str | None:
+        """The discounts the reward applies to Eq. (1), named with their weights (``None``: Eq. (1) alone)."""
+        novelty, demo = self.transform.part(NoveltyDiscount), self.transform.part(DemoDiscount)
+        terms = [f"{novelty.weight:g} * novelty"] if novelty else []
+        terms += [f"{demo.weight:g} * clip(p) * demo novelty"] if demo else []
+        return " - ".join(terms) or None
 
     def options(self) -> dict[str, Any]:
-        """The keyword options of :func:`progress_along_demo` / ``offdemo.score_rollouts`` for this reward."""
-        return dict(
-            distance=self.distance,
-            novelty_weight=self.novelty_weight,
-            novelty=self.novelty,
-            demo_weight=self.demo_weight,
-            demo_tolerance=self.demo_tolerance,
-            demo_mode=self.demo_mode,
-            demo_modality=self.demo_modality,
-        )
+        """What ``metrics.json`` records of the reward: the spec's fields, the novelty weight as resolved."""
+        novelty = self.transform.part(NoveltyDiscount)
+        options = {k: v for k, v in dataclasses.asdict(self.spec).items() if k not in ("model", "views", "weights")}
+        return {**options, "novelty_weight": novelty.weight if novelty else 0.0}
 
 
 # ---- files ---------------------------------------------------------------------------------------------------------
@@ -160,7 +165,7 @@ def _trajectory(
     reward: _LearnedReward, name: str, demo: TensorDictBase, meta: dict[str, Any], source: str
 ) -> Trajectory:
     """p of Eq. (1) on the ``T + 1`` observations of ``demo``, the env's yardsticks beside it, and the scores."""
-    p = progress_along_demo(reward.net, reward.anchors, demo, **reward.options()).double().numpy()
+    p = progress_along_demo(reward.transform, demo).double().numpy()
     n = len(p)
     keys = set(demo.keys())
     traj = Trajectory(name, source, str(meta.get("policy", "?")), bool(meta.get("success", False)), p)
@@ -184,10 +189,9 @@ def _trajectory(
 
 
 # ---- figures -------------------------------------------------------------------------------------------------------
-def reward_label(novelty_weight: float = 0.0, demo_weight: float = 0.0) -> str:
-    """The legend of the learned reward: Eq. (1), or Eq. (1) with the novelty and near-goal discounts (ours)."""
-    label = "learned progress p (Eq. 1)" if not novelty_weight else f"learned p (Eq. 1) - {novelty_weight:g} x novelty"
-    return label if not demo_weight else f"{label} - {demo_weight:g} x near-goal demo discount"
+def reward_label(discounts: str | None = None) -> str:
+    """The legend of the learned reward: Eq. (1), or Eq. (1) less its discounts (ours)."""
+    return "learned progress p (Eq. 1)" if not discounts else f"learned p (Eq. 1) - {discounts}"
 
 
 def _plot_progress(ax, traj: Trajectory, title: str, label: str = reward_label()) -> None:
@@ -264,21 +268,14 @@ def _write_csv(trajectories: list[Trajectory], path: Path) -> None:
 
 # ---- the command ---------------------------------------------------------------------------------------------------
 def evaluate(
-    model: str | os.PathLike,
+    reward: RewardSpec | str | os.PathLike,
     demos: str | os.PathLike,
     out_dir: str | os.PathLike,
     *,
     failures: str | os.PathLike | None = None,
     device: str | torch.device = "cpu",
-    distance: str = "l2",
     tolerance: float = 0.0,
     allow_resize: bool = False,
-    novelty_weight: float | None = None,
-    novelty: str = "recon",
-    demo_weight: float | None = None,
-    demo_tolerance: float | None = None,
-    demo_mode: str | None = None,
-    demo_modality: str | None = None,
     rollouts: int | None = None,
     rollout_horizon: int | None = None,
     progress: bool = True,
@@ -290,24 +287,15 @@ def evaluate(
     each demo (``[0..T-1]`` and the final next observation).
 
     Args:
-        model: a ``checkpoint.pt`` or the ``tvr-rl train`` output folder holding one.
+        reward: the learned reward: a :class:`~tvr_rl.rewards.RewardSpec` of ``kind="dense"`` and one view (its
+            model, discounts, distance, precision), or a ``checkpoint.pt`` / ``tvr-rl train`` folder (that model's
+            defaults: Eq. (1) and the novelty discount where the checkpoint carries ``recon_ref``).
         demos: a demo folder (``demo_*/``, see :mod:`tvr_rl.demos.storage`) or one demo.
         out_dir: where the report goes (created).
         failures: an optional folder of failed trajectories (e.g. ``tvr-rl demo --policy failing``).
         device: where the model runs.
-        distance: ``d`` of Eq. (1), ``"l2"`` or ``"cosine"``.
         tolerance: a drop of p by at most this much still counts as monotone (``monotonicity``).
         allow_resize: evaluate on demos whose images differ in size from the model's (it resizes them).
-        novelty: the novelty measure (ours): ``"recon"`` (reconstruction error) or ``"demo"`` (image distance to
-            the nearest demo frame, :mod:`tvr_rl.models.demo_distance`).
-        novelty_weight: w of the novelty-discounted progress (ours; :func:`tvr_rl.rewards.progress.progress`);
-            ``None`` takes :data:`~tvr_rl.rewards.progress.DEFAULT_NOVELTY_WEIGHT` for checkpoints that carry
-            ``recon_ref`` and 0 (Eq. (1) alone) for older ones; 0 scores the paper's reward.
-        demo_weight, demo_tolerance, demo_mode: the near-goal demo discount (ours; v, kappa, ``"subtract"`` or
-            ``"scale"``; :func:`tvr_rl.rewards.progress.progress`), as ``ProgressRewardTransform.from_checkpoint``
-            and the SAC recipe take them; ``None``: off, kappa 1, ``"subtract"``.
-        demo_modality: what that discount compares with the demos' frames: ``"images"`` (``None``) or ``"pose"``
-            (ours; the checkpoint's ``anchors["demo_pose"]`` and the trajectories' ``pose``).
         rollouts: also roll out each off-demo policy this many times from the task's reset distribution
             (:mod:`tvr_rl.evaluation.offdemo`) and add ``offdemo_*`` to the metrics, ``offdemo.csv`` and
             ``reward_landscape.png``; ``None`` skips them.
@@ -322,7 +310,8 @@ def evaluate(
         missing), ``monotonicity`` (mean over the successful demos of ``demos``), ``final_p_success``,
         ``final_p_failure``, ``n_demos``, ``n_failures`` (trajectories in the two folders), ``n_success``,
         ``n_failed`` (by label), ``trajectories`` (per-trajectory scores), ``model``, ``step``, ``model_config``,
-        ``distance``, ``tolerance``, ``novelty_weight``, ``demos``, ``failures``, ``figures``, ``csv``; with
+        ``tolerance``, the reward's spec fields (``distance``, ``novelty_weight`` as resolved, ...), ``demos``,
+        ``failures``, ``figures``, ``csv``; with
         ``rollouts``: ``offdemo_spearman``, ``offdemo_spearman_distance``, ``offdemo_far_high``,
         ``offdemo_spearman_raw``, ``offdemo_away_rewarded`` (each with the distance reward's), ``offdemo_per_policy``, ``offdemo_far_latent`` / ``offdemo_near_latent`` (median latent
         distances to the anchors in units of ``d(h_0, h_g)``, norms, reconstruction errors), ``offdemo_rollouts``,
@@ -333,15 +322,12 @@ def evaluate(
         ValueError: a bad ``distance``, ``rollouts`` < 1, a task without a reset distribution, or demos without the
             model's modalities / at another image size.
     """
-    from tvr_rl.training.checkpoint import checkpoint_task
 
-    ckpt_path, ckpt, reward = _load_reward(
-        model, device, distance, novelty_weight, novelty, demo_weight, demo_tolerance, demo_mode, demo_modality
-    )
+    ckpt_path, reward = _load_reward(reward, device)
 
     # ---- the trajectories, checked against the model before anything is computed or written
     loaded = _load_checked(reward.net, demos, failures, allow_resize)
-    task = checkpoint_task(ckpt["config"]) or (loaded[0][2].get("task") if loaded else None)
+    task = reward.loaded.task or (loaded[0][2].get("task") if loaded else None)
     if rollouts is not None:
         offdemo.check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
 
@@ -352,58 +338,30 @@ def evaluate(
     # ---- the report: figures, progress.csv, the off-demo rollouts, metrics.json
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = _write_figures(trajectories, out_dir, reward_label(reward.novelty_weight, reward.demo_weight))
+    figures = _write_figures(trajectories, out_dir, reward_label(reward.discounts()))
     _write_csv(trajectories, out_dir / "progress.csv")
     if rollouts is not None:
         env_options = loaded[0][2].get("env_options", {})
         metrics.update(_offdemo(reward, task, int(rollouts), rollout_horizon, env_options, out_dir, progress))
-    metrics.update(_what_was_evaluated(reward, ckpt_path, ckpt, demos, failures, tolerance, figures))
+    metrics.update(_what_was_evaluated(reward, ckpt_path, demos, failures, tolerance, figures))
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
 
 
-def _load_reward(
-    model,
-    device,
-    distance: str,
-    novelty_weight: float | None,
-    novelty: str,
-    demo_weight: float | None = None,
-    demo_tolerance: float | None = None,
-    demo_mode: str | None = None,
-    demo_modality: str | None = None,
-):
-    """The checkpoint at ``model`` and the reward it defines: ``(checkpoint path, checkpoint, _LearnedReward)``;
-    ``novelty_weight=None`` resolved for this checkpoint (:func:`~tvr_rl.rewards.progress.resolve_novelty_weight`)."""
-    from tvr_rl.training.checkpoint import load_checkpoint, load_model
-
-    if distance not in DISTANCES:
-        raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
-    ckpt_path = resolve_checkpoint(model)
-    ckpt = load_checkpoint(ckpt_path, map_location="cpu")
-    net, anchors = load_model(ckpt_path, device=device)
-    novelty_weight = resolve_novelty_weight(novelty_weight, anchors, ckpt_path, novelty)
-    demo_weight = check_demo_weight(demo_weight)
-    if demo_weight and novelty_weight and novelty == "demo":
+def _load_reward(reward: RewardSpec | str | os.PathLike, device) -> tuple[Path, _LearnedReward]:
+    """The checkpoint of ``reward`` (read once) and the reward it defines, built by the reward's one builder."""
+    spec = reward if isinstance(reward, RewardSpec) else RewardSpec(kind="dense", model=str(reward))
+    if spec.kind != "dense" or spec.views:
         raise ValueError(
-            "demo_weight > 0 goes with novelty='recon' (novelty='demo' already discounts by the demo distance "
-            "everywhere); pass one of them"
+            f"evaluate scores one learned model: a spec of kind=dense without views, got kind={spec.kind!r} with "
+            f"{len(spec.views)} views"
         )
-    reward = _LearnedReward(
-        net,
-        anchors,
-        distance,
-        novelty_weight,
-        novelty,
-        demo_weight=demo_weight,
-        demo_tolerance=check_demo_tolerance(demo_tolerance),
-        demo_mode=check_demo_mode(demo_mode),
-        demo_modality=check_demo_modality(demo_modality),
-    )
-    # refuses a checkpoint without the demo frames (or poses) the discount compares with
-    demo_discount(net, anchors, reward.demo_weight, reward.demo_tolerance, reward.demo_modality)
-    return ckpt_path, ckpt, reward
+    ckpt_path = resolve_checkpoint(spec.model)
+    spec = dataclasses.replace(spec, model=str(ckpt_path))
+    loaded = load_reward_model(ckpt_path, device)
+    transform = make_learned_reward(spec, device=device, models=[loaded])
+    return ckpt_path, _LearnedReward(spec, transform, loaded)
 
 
 def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[Trajectory]:
@@ -416,20 +374,15 @@ def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[
     return trajectories
 
 
-def _what_was_evaluated(reward: _LearnedReward, ckpt_path, ckpt, demos, failures, tolerance, figures) -> dict[str, Any]:
+def _what_was_evaluated(reward: _LearnedReward, ckpt_path, demos, failures, tolerance, figures) -> dict[str, Any]:
     """The keys of ``metrics.json`` that say what was evaluated, how, and which files the report holds."""
     return {
         "model": str(ckpt_path),
-        "step": int(ckpt.get("step", 0)),
+        "step": reward.loaded.step,
         "model_config": reward.net.config,
-        "distance": reward.distance,
         "tolerance": tolerance,
-        "novelty_weight": reward.novelty_weight,
-        "novelty": reward.novelty,
-        "demo_weight": reward.demo_weight,
-        "demo_tolerance": reward.demo_tolerance,
-        "demo_mode": reward.demo_mode,
-        "demo_modality": reward.demo_modality,
+        **reward.options(),
+        "discounts": reward.discounts(),  # what the reward subtracts from Eq. (1), with the weights; None: none
         "demos": str(demos),
         "failures": None if failures is None else str(failures),
         "figures": figures,
@@ -516,7 +469,7 @@ def _offdemo(
     options = {
         k: v for k, v in env_options.items() if k in ("clearance", "camera_quality", "reflections", "camera_name")
     }
-    net, anchors, novelty_weight = reward.net, reward.anchors, reward.novelty_weight
+    net, anchors = reward.net, reward.anchors
     runs = offdemo.offdemo_rollouts(
         task,
         rollouts,
@@ -525,8 +478,8 @@ def _offdemo(
         env_options=options,
         progress=progress,
     )
-    scores = offdemo.score_rollouts(net, anchors, runs, **reward.options())
-    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], reward.distance))
+    scores = offdemo.score_rollouts(reward.transform, runs, model=net)
+    scale = float(latent_distance(anchors["h_0"], anchors["h_g"], reward.spec.distance))
     result = offdemo.offdemo_metrics(scores, scale)
     result.update(
         offdemo_rollouts=rollouts,
@@ -539,8 +492,7 @@ def _offdemo(
         scores,
         out_dir / "reward_landscape.png",
         title=f"{task}: {len(runs)} off-demo rollouts from the reset distribution",
-        novelty_weight=novelty_weight,
-        demo_weight=reward.demo_weight,
+        discounts=reward.discounts(),
     )
     buf = io.StringIO()
     writer = csv.writer(buf)

@@ -41,9 +41,9 @@ import torch
 from tensordict import TensorDict
 
 from tvr_rl.evaluation.figures import new_figure, save_png
-from tvr_rl.evaluation.metrics import demo_input_keys, score_frames, spearman
+from tvr_rl.evaluation.metrics import spearman
 from tvr_rl.logging import progress_bar
-from tvr_rl.rewards.progress import latent_distance, progress
+from tvr_rl.models.latent import latent_distance
 
 OFFDEMO_POLICIES = ("random", "noisy_expert", "away_back", "drift")
 OFFDEMO_SEED_OFFSET = 2_000_000_000
@@ -204,74 +204,44 @@ def offdemo_rollouts(
 
 @torch.no_grad()
 def score_rollouts(
-    model: torch.nn.Module,
-    anchors: dict[str, torch.Tensor],
-    rollouts: Sequence[Rollout],
-    *,
-    distance: str = "l2",
-    novelty_weight: float = 0.0,
-    novelty: str = "recon",
-    batch_size: int = 64,
-    demo_weight: float = 0.0,
-    demo_tolerance: float = 1.0,
-    demo_mode: str = "subtract",
-    demo_modality: str = "images",
+    reward, rollouts: Sequence[Rollout], *, model: torch.nn.Module | None = None
 ) -> dict[str, np.ndarray]:
-    """Every visited state of ``rollouts`` scored: one flat array per column, ``[sum of T_i + 1]``.
+    """Every visited state of ``rollouts`` scored by ``reward`` (a :class:`~tvr_rl.rewards.LearnedReward`): one flat
+    array per column, ``[sum of T_i + 1]``.
 
-    Columns: ``rollout`` (index), ``policy`` (index in :data:`OFFDEMO_POLICIES`), ``t``, ``p`` (the reward as
-    scored: Eq. (1), minus ``novelty_weight`` times the novelty, and the near-goal demo discount with
-    ``demo_weight`` > 0), ``p_eq1`` (Eq. (1) alone), ``progress_gt``,
-    ``progress_raw`` (unclipped),
+    Columns: ``rollout`` (index), ``policy`` (index in :data:`OFFDEMO_POLICIES`), ``t``, ``p`` (the reward's
+    progress: Eq. (1) and its discounts), ``p_eq1`` (Eq. (1) alone), ``progress_gt``, ``progress_raw`` (unclipped),
     ``distance_reward`` (``1 - ||x_t - x_g|| / ||x_0 - x_g||`` with ``x_0`` the rollout's start), ``d_goal`` /
     ``d_start`` (latent distance to ``h_g`` / ``h_0``), ``norm`` (``||h||``) and ``recon_error`` (the novelty
-    measure's error: with ``novelty="demo"`` the distance to the nearest demo frame, else
-    autoencoder's per-image MSE).
+    discount's error; without one, ``model``'s reconstruction error, NaN without a model).
     """
-    device = next(model.parameters()).device
-    h_0, h_g = anchors["h_0"].to(device), anchors["h_g"].to(device)
-    names = (
-        "rollout",
-        "policy",
-        "t",
-        "p",
-        "p_eq1",
-        "progress_gt",
-        "progress_raw",
-        "distance_reward",
-        "d_goal",
-        "d_start",
-        "norm",
-        "recon_error",
-    )
+    from tvr_rl.evaluation.metrics import label_states
+    from tvr_rl.rewards import NoveltyDiscount, ProgressRewardTransform
+
+    eq1, novelty = reward.part(ProgressRewardTransform), reward.part(NoveltyDiscount)
+    h_0, h_g, distance = eq1.h_0, eq1.h_g, eq1.distance
+    names = "rollout policy t p p_eq1 progress_gt progress_raw distance_reward d_goal d_start norm recon_error".split()
     cols: dict[str, list[np.ndarray]] = {k: [] for k in names}
-    keys = demo_input_keys(model, demo_weight, demo_modality)
     for index, ro in enumerate(rollouts):
         n = len(ro.obs["progress_gt"])
-        chunks = [
-            {k: torch.from_numpy(ro.obs[k][i : i + batch_size]).to(device) for k in keys}
-            for i in range(0, n, batch_size)
-        ]
-        p, h, err = score_frames(
-            model,
-            anchors,
-            chunks,
-            distance=distance,
-            novelty_weight=novelty_weight,
-            novelty=novelty if "demo_ref" in anchors else "recon",
-            demo_weight=demo_weight,
-            demo_tolerance=demo_tolerance,
-            demo_mode=demo_mode,
-            demo_modality=demo_modality,
-            with_error=True,
-        )
+        states = TensorDict({k: torch.from_numpy(ro.obs[k]) for k in reward.input_keys}, batch_size=[n])
+        out = label_states(reward, states)
+        h = out[eq1.in_keys[0]]
+        if novelty is not None:
+            err = out[novelty.in_keys[1]][:, 0]
+        elif model is not None:
+            device = next(model.parameters()).device
+            inputs = {k: v.to(device) for k, v in states.select(*model.static_keys).items()}
+            err = torch.cat([model.embed_with_recon_error(**chunk)[1] for chunk in _chunks(inputs, 64)])
+        else:
+            err = torch.full((n,), math.nan)
         dist = np.linalg.norm(ro.obs["position"].astype(np.float64) - ro.obs["goal_position"], axis=-1)
         column = {
             "rollout": np.full(n, index),
             "policy": np.full(n, OFFDEMO_POLICIES.index(ro.policy)),
             "t": np.arange(n),
-            "p": p,
-            "p_eq1": progress(h, h_0, h_g, distance),
+            "p": out["progress"][:, 0],
+            "p_eq1": out[eq1.out_keys[0]][:, 0],
             "progress_gt": ro.obs["progress_gt"].reshape(-1),
             "progress_raw": ro.obs["progress_raw"].reshape(-1),
             "distance_reward": 1.0 - dist / max(float(dist[0]), 1e-8),
@@ -284,6 +254,12 @@ def score_rollouts(
             value = value.double().cpu().numpy() if isinstance(value, torch.Tensor) else np.asarray(value)
             cols[key].append(value.astype(np.float64) if key not in ("rollout", "policy", "t") else value)
     return {key: np.concatenate(value) for key, value in cols.items()}
+
+
+def _chunks(inputs: dict[str, torch.Tensor], size: int):
+    n = next(iter(inputs.values())).shape[0]
+    for i in range(0, n, size):
+        yield {k: v[i : i + size] for k, v in inputs.items()}
 
 
 def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -> dict[str, Any]:
@@ -356,17 +332,13 @@ def offdemo_metrics(scores: dict[str, np.ndarray], scale: float | None = None) -
     return out
 
 
-def plot_reward_landscape(
-    scores: dict[str, np.ndarray], path, title: str = "", novelty_weight: float = 0.0, demo_weight: float = 0.0
-) -> None:
+def plot_reward_landscape(scores: dict[str, np.ndarray], path, title: str = "", discounts: str | None = None) -> None:
     """``reward_landscape.png``: the learned reward against ``progress_gt`` (one colour per policy): Eq. (1), the
-    discounted reward as used when ``novelty_weight`` or ``demo_weight`` is on (its title names both discounts), and
+    discounted reward as used when the reward has discounts (``discounts`` names them, e.g. ``"2 * novelty"``), and
     the normalised distance reward beside them."""
     panels = [("p_eq1", "learned progress p, Eq. (1) alone")]
-    if novelty_weight or demo_weight:
-        terms = [f"{novelty_weight:g} * novelty"] if novelty_weight else []
-        terms += [f"{demo_weight:g} * clip(p) * demo novelty"] if demo_weight else []
-        panels.append(("p", f"p - {' - '.join(terms)} (the reward used)"))
+    if discounts:
+        panels.append(("p", f"p - {discounts} (the reward used)"))
     panels.append(("distance_reward", "1 - ||x - x_g|| / ||x_0 - x_g||"))
     fig = new_figure(4.0 * len(panels))
     axes = fig.subplots(1, len(panels), sharex=True, sharey=True, squeeze=False)[0]

@@ -31,9 +31,6 @@ from tensordict.nn import TensorDictModule
 
 from tvr_rl.models.encoders import CHANNELS, preprocess_static
 
-DEMO_MODALITIES = ("images", "pose")
-"""What the near-goal demo discount compares with the demos' frames (ours): ``images`` (the default), the normalised
-images (:class:`DemoDistance`); ``pose``, the pose (:class:`PoseDistance`; lap joint)."""
 POSE_UNITS = (1e-3, math.radians(1.0))
 """The pose distance's units: 1 mm of position counts as much as 1 degree of rotation (fixed before any SAC run,
 from the probe of ``docs/results/reward_quality.md``: the twists that stall runs are 3-8 degrees, the TVFS
@@ -202,33 +199,6 @@ def frames_from_anchors(anchors: dict[str, torch.Tensor]) -> dict[str, torch.Ten
     return {key[len("demo_") :]: value for key, value in anchors.items() if key in ("demo_pixels", "demo_depth")}
 
 
-def novelty_embedder(model: torch.nn.Module, anchors: dict[str, torch.Tensor], novelty: str = "recon"):
-    """``(embed, e_ref)``: ``embed(**static) -> (h, e)`` with the novelty measure's error ``e`` (``"recon"``: the
-    autoencoder's reconstruction error, ``"demo"``: the distance to the nearest demo frame), and its reference
-    from ``anchors`` (``None`` when the checkpoint lacks it)."""
-    if novelty == "recon":
-        return model.embed_with_recon_error, anchors.get("recon_ref")
-    if novelty != "demo":
-        raise ValueError(f"novelty must be 'recon' or 'demo', got {novelty!r}")
-    frames = frames_from_anchors(anchors)
-    if not frames:
-        return (lambda **static: (model.embed(**static), None)), None
-    device = next(model.parameters()).device
-    distance = DemoDistance(model.static_encoder, frames).to(device)
-    return (lambda **static: (model.embed(**static), distance(**static))), anchors.get("demo_ref")
-
-
-def check_demo_modality(demo_modality: str | None) -> str:
-    """``demo_modality`` of the near-goal demo discount; ``None`` is ``"images"``. One-line error otherwise."""
-    demo_modality = "images" if demo_modality is None else demo_modality
-    if demo_modality not in DEMO_MODALITIES:
-        raise ValueError(
-            f"demo_modality must be one of {list(DEMO_MODALITIES)} (what the near-goal demo discount compares with "
-            f"the demos' frames), got {demo_modality!r}"
-        )
-    return demo_modality
-
-
 def pose_anchors(anchors: dict[str, torch.Tensor], where) -> tuple[torch.Tensor, torch.Tensor]:
     """``(anchors["demo_pose"], anchors["demo_pose_ref"])``, or a one-line error naming the checkpoint."""
     if "demo_pose" not in anchors or "demo_pose_ref" not in anchors:
@@ -237,28 +207,3 @@ def pose_anchors(anchors: dict[str, torch.Tensor], where) -> tuple[torch.Tensor,
             "retrain it with `tvr-rl train` on demos that carry 'pose' (the lap joint's)"
         )
     return anchors["demo_pose"], anchors["demo_pose_ref"]
-
-
-def demo_discount(
-    model: torch.nn.Module,
-    anchors: dict[str, torch.Tensor],
-    demo_weight: float,
-    demo_tolerance: float,
-    demo_modality: str = "images",
-):
-    """``(distance, demo_ref)`` of the near-goal demo discount (``demo_weight`` v > 0; ours): a :class:`DemoDistance`
-    over the checkpoint's demo frames and ``kappa * anchors["demo_ref"]`` (kappa: ``demo_tolerance``), on the model's
-    device; ``(None, None)`` when ``demo_weight`` is 0. A checkpoint without the demo frames is refused."""
-    if not demo_weight:
-        return None, None
-    device = next(model.parameters()).device
-    if check_demo_modality(demo_modality) == "pose":
-        poses, ref = pose_anchors(anchors, "the checkpoint")
-        return PoseDistance(poses).to(device), ref.to(device) * demo_tolerance
-    frames = frames_from_anchors(anchors)
-    if "demo_ref" not in anchors or not frames:
-        raise ValueError(
-            f"demo_weight={demo_weight} needs the demo frames and anchors['demo_ref'] in the checkpoint; retrain it "
-            "with `tvr-rl train` (or add them with tvr_rl.models.demo_distance.demo_anchors)"
-        )
-    return DemoDistance(model.static_encoder, frames).to(device), anchors["demo_ref"].to(device) * demo_tolerance

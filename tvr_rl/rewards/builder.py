@@ -3,7 +3,7 @@
 :func:`make_reward_transform` reads each checkpoint once. For ``kind="dense"`` it returns a
 :class:`LearnedReward`: a ``Compose`` of, per view, :class:`LatentEmbedding` -> :class:`ProgressRewardTransform`
 (Eq. (1)) -> :class:`NoveltyDiscount` -> :class:`DemoDiscount`, then :class:`MultiViewProgress` for several views,
-then :class:`RewardShaping`. What an env must render for it (its image keys, the camera settings its model's demos
+then :class:`RewardShaping`. What an env must render for it (the keys it reads, the camera settings its model's demos
 were recorded with, the extra cameras of more views) is :attr:`LearnedReward.inputs`; :func:`reward_inputs` gives
 the same without building the model.
 
@@ -49,9 +49,9 @@ VALUE_KEY = "progress"
 
 @dataclass
 class RewardInputs:
-    """What an env must emit for a reward: the image keys it reads, and how to render them."""
+    """What an env must emit for a reward: the observation keys it reads, and how to render the images."""
 
-    image_keys: list[str] = field(default_factory=list)
+    keys: list[str] = field(default_factory=list)
     render: dict[str, Any] = field(default_factory=dict)  # make_env options: camera settings, extra_cameras
 
 
@@ -64,6 +64,7 @@ class RewardModel:
     anchors: dict[str, torch.Tensor]
     task: str | None
     render: dict[str, Any]
+    step: int = 0  # the training step the checkpoint was written at
 
 
 def load_reward_model(path: str | os.PathLike, device: str | torch.device = "cpu", *, weights: bool = True):
@@ -80,7 +81,8 @@ def load_reward_model(path: str | os.PathLike, device: str | torch.device = "cpu
     model = model.to(device).eval()
     anchors = {key: value.to(device) for key, value in ckpt["anchors"].items()}
     config = ckpt.get("config") or {}
-    return RewardModel(str(path), model, anchors, checkpoint_task(config), checkpoint_render_options(config))
+    task, render = checkpoint_task(config), checkpoint_render_options(config)
+    return RewardModel(str(path), model, anchors, task, render, int(ckpt.get("step", 0)))
 
 
 class LearnedReward(Compose):
@@ -114,8 +116,14 @@ class LearnedReward(Compose):
         return td
 
     @property
-    def image_keys(self) -> list[str]:
-        return self.inputs.image_keys
+    def input_keys(self) -> list:
+        """Every observation key the reward reads (the images, and ``pose`` for the pose demo distance)."""
+        keys = [key for t in self._split()[0] if isinstance(t, LatentEmbedding) for key in t.in_keys]
+        return list(dict.fromkeys(keys))
+
+    def part(self, kind: type) -> Transform | None:
+        """The first transform of type ``kind`` in the chain (e.g. ``reward.part(NoveltyDiscount)``), or None."""
+        return next((t for t in self.transforms if isinstance(t, kind)), None)
 
     @property
     def intermediate_keys(self) -> list:
@@ -150,11 +158,17 @@ def make_reward_transform(spec: RewardSpec | str, *, task: str | None = None, de
     return Compose(RewardShaping("reward", **shaping))  # env: the task's own reward
 
 
-def make_learned_reward(spec: RewardSpec, *, task: str | None = None, device=None) -> LearnedReward:
+def make_learned_reward(
+    spec: RewardSpec, *, task: str | None = None, device=None, models: list[RewardModel] | None = None
+) -> LearnedReward:
+    """The learned reward of a ``dense`` spec; ``models``: its views' checkpoints already read
+    (:func:`load_reward_model`), else each is read here, once."""
     device = torch.device(device or "cpu")
     views = spec.learned_views()
-    loaded = [load_reward_model(view.model, device) for view in views]
-    inputs = _inputs(loaded, task)
+    loaded = models if models is not None else [load_reward_model(view.model, device) for view in views]
+    if len(loaded) != len(views):
+        raise ValueError(f"one loaded model per view: {len(views)} views, {len(loaded)} models")
+    inputs = _inputs(loaded, task, views)
     cameras = [None, *inputs.render.get("extra_cameras", [])]
     tags = [""] if len(views) == 1 else [loaded[0].render.get("camera_name", "main"), *cameras[1:]]
     states: list[StateTransform] = []
@@ -231,7 +245,13 @@ def _view_chain(view: ViewSpec, loaded: RewardModel, spec: RewardSpec, *, camera
     return chain
 
 
-def _inputs(loaded: list[RewardModel], task: str | None) -> RewardInputs:
+def _reads(view: ViewSpec, model: torch.nn.Module) -> list[str]:
+    """The observation keys one view reads: its model's, and ``pose`` for the pose demo distance."""
+    keys = list(model.static_keys)
+    return keys + ["pose"] if view.demo_weight and view.demo_modality == "pose" and "pose" not in keys else keys
+
+
+def _inputs(loaded: list[RewardModel], task: str | None, views: list[ViewSpec]) -> RewardInputs:
     """The image keys and the camera settings of the views' models; each extra view needs its own camera."""
     from tvr_rl.envs import task_option_defaults, task_options
 
@@ -241,7 +261,7 @@ def _inputs(loaded: list[RewardModel], task: str | None) -> RewardInputs:
     if task is not None and tasks and tasks != {task}:
         raise ValueError(f"reward model {loaded[0].path} was trained on task {next(iter(tasks))!r}, not {task!r}")
     main = dict(loaded[0].render)
-    keys = list(loaded[0].model.static_keys)
+    keys = _reads(views[0], loaded[0].model)
     if len(loaded) == 1:
         return RewardInputs(keys, main)
     task = task or next(iter(tasks), None)
@@ -265,7 +285,7 @@ def _inputs(loaded: list[RewardModel], task: str | None) -> RewardInputs:
                 "every camera alike; use models whose demos share those settings"
             )
         cameras.append(camera)
-        keys += [f"{key}_{camera}" for key in view.model.static_keys]
+        keys += [f"{key}_{camera}" for key in view.model.static_keys]  # pose: one, not per camera
     return RewardInputs(keys, {**main, "extra_cameras": cameras[1:]})
 
 
@@ -274,7 +294,8 @@ def reward_inputs(spec: RewardSpec, task: str | None = None) -> RewardInputs:
     spec = as_spec(spec)
     if spec.kind != "dense":
         return RewardInputs()
-    return _inputs([load_reward_model(view.model, weights=False) for view in spec.learned_views()], task)
+    views = spec.learned_views()
+    return _inputs([load_reward_model(view.model, weights=False) for view in views], task, views)
 
 
 def resolve_model_paths(spec: RewardSpec, resolve) -> RewardSpec:

@@ -44,8 +44,6 @@ rewards move by ~0.03)."""
 REDUCES = ("min", "mean")
 """How several views' progress combine: ``min`` (every view must see progress) or ``mean`` (weighted by
 ``weights``)."""
-DEFAULT_NOVELTY_WEIGHTS = {"recon": 2.0, "demo": 1.0}
-"""The novelty weight of ``novelty_weight=None`` for a checkpoint that carries the measure's reference."""
 
 
 def _number(name: str, value: Any, *, low: float = 0.0, strict: bool = False, hint: str = "") -> float:

@@ -121,7 +121,7 @@ class LatentEmbedding(StateTransform):
         self.module_keys = list(module.out_keys)
         tail = f"_{suffix}" if suffix else ""
         super().__init__(
-            in_keys=self.model_keys if camera is None else [f"{key}_{camera}" for key in self.model_keys],
+            in_keys=[f"{key}_{camera}" if camera and key in ("pixels", "depth") else key for key in self.model_keys],
             out_keys=[f"{key}{tail}" for key in self.module_keys],
         )
         self.module = module.eval()

@@ -13,6 +13,7 @@ from typing import Any
 
 from tvr_rl.diagnostics import DiagnosticSpec
 from tvr_rl.rewards import RewardSpec
+from tvr_rl.rewards.spec import LEARNED_FIELDS
 
 
 @dataclass
@@ -228,12 +229,6 @@ def to_specs(cfg) -> tuple[RewardSpec, DiagnosticSpec | None]:
 
 LEGACY_REWARD_KEYS = {
     "reward_model": "model",
-    "novelty_weight": "novelty_weight",
-    "novelty": "novelty",
-    "demo_weight": "demo_weight",
-    "demo_tolerance": "demo_tolerance",
-    "demo_mode": "demo_mode",
-    "demo_modality": "demo_modality",
     "reward_views": "views",
     "reward_views_reduce": "reduce",
     "reward_views_weights": "weights",
@@ -241,6 +236,7 @@ LEGACY_REWARD_KEYS = {
     "progress_mode": "mode",
     "reward_scale": "scale",
     "success_bonus": "success_bonus",
+    **{key: key for key in LEARNED_FIELDS if key != "model"},  # the view's options kept their names
 }
 """Flat keys of runs recorded before the reward section -> :class:`~tvr_rl.rewards.RewardSpec` fields."""
 LEGACY_DIAGNOSTICS = ("oracle_lateral", "oracle_rotation", "oracle_pose_error", "oracle_progress")
@@ -253,6 +249,11 @@ def translate_legacy(config: dict) -> tuple[RewardSpec, DiagnosticSpec | None]:
         diag = config.get("diagnostic")
         return spec, None if diag is None else DiagnosticSpec(**diag)
     name = config["reward"]
+    if name == "progress_gt":
+        raise ValueError(
+            "reward=progress_gt, a diagnostic replaced by pose_error before the reward spec existed: its runs are "
+            "kept for plotting, not rebuilt"
+        )
     fields_ = {new: config[old] for old, new in LEGACY_REWARD_KEYS.items() if config.get(old) is not None}
     if "views" in fields_:
         fields_["views"] = [{"model" if k == "model" else k: v for k, v in view.items()} for view in fields_["views"]]
@@ -345,3 +346,42 @@ def check_config(cfg) -> None:
         raise ValueError(
             f"seed={cfg.seed} must be in [0, eval.seed_offset - {envs}) so training resets never use eval seeds"
         )
+
+
+LEGACY_MOVES = {
+    "experiment": ("logger", "experiment"),
+    "runs_dir": ("logger", "runs_dir"),
+    "logger": ("logger", "backend"),
+    "wandb": ("logger", "wandb"),
+    "progress_bar": ("logger", "progress_bar"),
+    "log_every": ("logger", "log_every"),
+    "epoch_frames": ("logger", "epoch_frames"),
+    "resume": ("checkpoint", "resume"),
+    "num_threads": ("optim", "num_threads"),
+    "reward_mode": ("collector", "reward_mode"),
+}
+"""Top-level keys of runs recorded before the config had sections for them -> (section, key)."""
+
+
+def upgrade_config(config: dict) -> dict:
+    """A run's recorded ``config.yaml`` (a plain dict) in today's layout: the reward and diagnostic as their specs'
+    fields (:func:`translate_legacy`), the moved keys in their sections (:data:`LEGACY_MOVES`), the eval flags that
+    were ``null`` as ``false``. A config of today's layout is returned unchanged."""
+    import copy
+    import dataclasses
+
+    if isinstance(config.get("reward"), dict):
+        return config
+    reward, diagnostic = translate_legacy(config)
+    flat = set(LEGACY_REWARD_KEYS) | set(LEGACY_DIAGNOSTICS)
+    out = {k: copy.deepcopy(v) for k, v in config.items() if k not in flat and k not in LEGACY_MOVES and k != "reward"}
+    out["reward"] = dataclasses.asdict(reward)
+    out["diagnostic"] = None if diagnostic is None else dataclasses.asdict(diagnostic)
+    for old, (section, key) in LEGACY_MOVES.items():
+        if old in config:
+            out.setdefault(section, {})[key] = copy.deepcopy(config[old])
+    for key in ("stochastic", "learned_return"):  # added later, off when unset
+        out.setdefault("eval", {})
+        if out["eval"].get(key) is None:
+            out["eval"][key] = False
+    return out

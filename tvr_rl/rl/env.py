@@ -56,7 +56,7 @@ class BatchedReward:
         if not isinstance(reward, LearnedReward):
             raise ValueError(f"BatchedReward labels batches with a learned reward, got {type(reward).__name__}")
         self.transform = reward
-        self.dropped = [*reward.image_keys, *reward.intermediate_keys]
+        self.dropped = [*reward.input_keys, *reward.intermediate_keys]
         self._return: torch.Tensor | None = None
 
     def __call__(self, data: TensorDictBase) -> TensorDictBase:
@@ -185,7 +185,7 @@ def make_environment(
     base: EnvBase = (
         make_env(task, **options) if num_envs == 1 else ParallelEnv(num_envs, partial(make_env, task, **options))
     )
-    keep = KEEP_KEYS + tuple(inputs.image_keys) if batched else KEEP_KEYS
+    keep = KEEP_KEYS + tuple(inputs.keys) if batched else KEEP_KEYS
     transforms = [] if batched else [transform]
     env = TransformedEnv(base, Compose(*transforms))
     dropped = [key for key in env.observation_spec.keys() if key not in keep]

@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -142,6 +142,7 @@ def open_run(
     resume: bool,
     resumable: Iterable[str],
     total_frames: int,
+    upgrade: Callable[[dict], dict] | None = None,
 ) -> RunStart:
     """Check that ``run_dir`` may (re)start with ``config``, then write ``run_dir/config.yaml`` and add this launch to
     ``run_dir/meta.json`` (:func:`tvr_rl.logging.write_meta`, with ``resumed_from``: the checkpoint relative to
@@ -154,6 +155,8 @@ def open_run(
         resumable: dotted keys (or top-level sections) whose change between launches is harmless, e.g.
             ``collector.total_frames`` (extending a run) or ``logger``.
         total_frames: the env steps this launch runs to.
+        upgrade: reads a recorded config of an older layout in today's (e.g.
+            :func:`tvr_rl.rl.config.upgrade_config`) before comparing.
 
     Returns:
         :class:`RunStart`: the latest readable checkpoint (or None); ``complete`` when the run already reached
@@ -176,6 +179,7 @@ def open_run(
                 f"{run_dir} already holds a run; pass checkpoint.resume=true to continue it, or another logger.experiment="
             )
         old = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml"))
+        old = upgrade(old) if upgrade is not None else old
         changed = [k for k in config_changes(old, config) if k not in resumable and k.split(".")[0] not in resumable]
         if changed:
             raise ValueError(
