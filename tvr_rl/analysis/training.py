@@ -8,14 +8,13 @@ Examples:
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 
 import numpy as np
 
 from tvr_rl.analysis.curves import read_csv_column
-from tvr_rl.io import atomic_write
+from tvr_rl.analysis.figures import new_figure, save_png
 
 LOSS_CURVE = "loss_curve.png"
 """The figure's name beside the checkpoint (``out_dir/loss_curve.png``)."""
@@ -42,12 +41,10 @@ def plot_loss_curve(csv_path: str | os.PathLike, png_path: str | os.PathLike) ->
     Raises:
         FileNotFoundError: there is no ``csv_path``.
     """
-    from matplotlib.figure import Figure  # no pyplot: the Agg canvas renders PNGs without touching global state
-
     csv_path, png_path = Path(csv_path), Path(png_path)
     if not csv_path.is_file():
         raise FileNotFoundError(f"no training log at {csv_path}; `tvr-rl train --out DIR` writes DIR/train.csv")
-    fig = Figure(figsize=(9.0, 3.2), dpi=110, layout="constrained")
+    fig = new_figure(9.0)
     ax_loss, ax_eval = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
     for column, label in LOSS_TERMS.items():
         steps, values = read_csv_column(csv_path, column, step_key="step")
@@ -70,7 +67,4 @@ def plot_loss_curve(csv_path: str | os.PathLike, png_path: str | os.PathLike) ->
     ax_eval.set_ylabel("eval_spearman")
     ax_eval.set_title("VOC of Eq. (1) along the training demos", fontsize=9)
     ax_eval.grid(alpha=0.3)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    atomic_write(png_path, buf.getvalue(), fsync=False)
-    return png_path
+    return save_png(fig, png_path)

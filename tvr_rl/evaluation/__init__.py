@@ -2,7 +2,7 @@
 off-demo rollouts scored against the simulator's ground truth, and ``tvr-rl evaluate`` (numbers and figures).
 
 Imports go one way: :mod:`~tvr_rl.evaluation.evaluate` uses :mod:`~tvr_rl.evaluation.offdemo`, which uses
-:mod:`~tvr_rl.evaluation.metrics` and :mod:`~tvr_rl.evaluation.figures`; all read the reward of
+:mod:`~tvr_rl.evaluation.metrics` and :mod:`~tvr_rl.analysis.figures`; all read the reward of
 :mod:`tvr_rl.rewards`.
 """
 

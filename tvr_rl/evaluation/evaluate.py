@@ -31,7 +31,7 @@ import torch
 from tensordict import TensorDictBase
 
 import tvr_rl.evaluation.offdemo as offdemo
-from tvr_rl.evaluation.figures import new_figure, save_png
+from tvr_rl.analysis.figures import new_figure, save_png
 from tvr_rl.evaluation.metrics import (
     auroc,
     correlation_with_ground_truth,

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from tvr_rl.evaluation.figures import new_figure, save_png
+from tvr_rl.analysis.figures import new_figure, save_png
 from tvr_rl.evaluation.metrics import spearman
 from tvr_rl.logging import progress_bar
 from tvr_rl.models.latent import latent_distance

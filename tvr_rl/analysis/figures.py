@@ -1,5 +1,6 @@
-"""The figure helpers the evaluation's PNGs share (``tvr-rl evaluate``'s progress figures, the off-demo reward
-landscape): a matplotlib ``Figure`` without pyplot, written atomically as a PNG."""
+"""The figure helpers every PNG of the package shares (the learning curves' neighbours: ``tvr-rl evaluate``'s
+progress figures, the off-demo reward landscape, the training loss curve): a matplotlib ``Figure`` without pyplot,
+written atomically as a PNG."""
 
 from __future__ import annotations
 
