@@ -7,7 +7,7 @@ camera's reward and of their minimum (and mean), on the same episodes recorded o
 
 The scripted policies act on the simulator's state, not on the images, so the same seeds give the same episodes
 from every camera: the tool checks that the paired episodes' observations are identical, then scores p along each
-(:func:`tvr_rl.evaluation.metrics.progress_along_demo`, each model with its options) and the elementwise minimum, with
+(:func:`tvr_rl.evaluation.views.paired_views_quality`: each model with its options) and the elementwise minimum, with
 the metrics of ``tvr-rl evaluate``: VOC over the successful held-out demos, AUROC of the final p (successful vs
 failed episodes).
 """
@@ -20,14 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
-
-def _scores(model: str, novelty_weight: float | None, paired: list) -> list[np.ndarray]:
-    from tvr_rl.evaluation.metrics import progress_along_demo
-    from tvr_rl.rewards import RewardSpec, make_reward_transform
-
-    reward = make_reward_transform(RewardSpec(kind="dense", model=str(model), novelty_weight=novelty_weight))
-    return [progress_along_demo(reward, demo).double().numpy() for demo in paired]
 
 
 def _trace(demo, p: dict[str, np.ndarray], every: int = 3) -> None:
@@ -65,7 +57,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from tvr_rl.demos import load_demos_with_meta
-    from tvr_rl.evaluation.metrics import auroc, value_order_correlation
+    from tvr_rl.evaluation.views import paired_views_quality
+    from tvr_rl.rewards import RewardSpec
 
     sets = {}
     for prefix, (demos, failures) in {
@@ -74,40 +67,19 @@ def main() -> None:
     }.items():
         sets[prefix] = [(d, m, "demos") for d, m in load_demos_with_meta(demos)]
         sets[prefix] += [(d, m, "failures") for d, m in load_demos_with_meta(failures)]
-    if len(sets["main"]) != len(sets["view"]):
-        raise SystemExit(f"{len(sets['main'])} episodes from the model's camera, {len(sets['view'])} from the view's")
-    for (a, _, _), (b, _, _) in zip(sets["main"], sets["view"], strict=True):
-        if not torch.equal(a["observation"], b["observation"]):
-            raise SystemExit("the paired episodes differ (record both cameras with the same policy, seeds, horizon)")
-    success = [bool(meta.get("success", False)) for _, meta, _ in sets["main"]]
-    source = [src for _, _, src in sets["main"]]
-    p = {
-        "main": _scores(args.model, args.novelty_weight, [d for d, _, _ in sets["main"]]),
-        "view": _scores(args.view_model, args.view_novelty_weight, [d for d, _, _ in sets["view"]]),
-    }
-    p["min"] = [np.minimum(a, b) for a, b in zip(p["main"], p["view"], strict=True)]
-    p["mean"] = [(a + b) / 2 for a, b in zip(p["main"], p["view"], strict=True)]  # reward_views_reduce=mean
-    if args.view_weight is not None:
-        if not 0 <= args.view_weight <= 1:
-            raise SystemExit(f"--view-weight {args.view_weight} must be in [0, 1] (the view's share of the mean)")
-        w = args.view_weight
-        p["weighted"] = [(1 - w) * a + w * b for a, b in zip(p["main"], p["view"], strict=True)]
+    main_spec = RewardSpec(kind="dense", model=str(args.model), novelty_weight=args.novelty_weight)
+    view_spec = RewardSpec(kind="dense", model=str(args.view_model), novelty_weight=args.view_novelty_weight)
+    try:
+        out, p = paired_views_quality(main_spec, view_spec, sets["main"], sets["view"], view_weight=args.view_weight)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
     if args.trace is not None:
         _trace(sets["main"][args.trace][0], {k: v[args.trace] for k, v in p.items() if k not in ("min", "mean")})
-    out = {"n_success": sum(success), "n_failed": len(success) - sum(success)}
-    for name, trajs in p.items():
-        good = [t for t, ok, src in zip(trajs, success, source, strict=True) if ok and src == "demos"]
-        finals_s = [float(t[-1]) for t, ok in zip(trajs, success, strict=True) if ok]
-        finals_f = [float(t[-1]) for t, ok in zip(trajs, success, strict=True) if not ok]
-        out[name] = {
-            "voc": value_order_correlation(good),
-            "auroc": auroc(finals_s, finals_f),
-            "final_p_success_min": min(finals_s),
-            "final_p_failure_max": max(finals_f),
-        }
+    for name in p:
+        m = out[name]
         print(
-            f"{name:8s}: VOC {out[name]['voc']:.3f}, AUROC {out[name]['auroc']:.3f} (final p: successes >= "
-            f"{min(finals_s):.3f}, failures <= {max(finals_f):.3f})"
+            f"{name:8s}: VOC {m['voc']:.3f}, AUROC {m['auroc']:.3f} (final p: successes >= "
+            f"{m['final_p_success_min']:.3f}, failures <= {m['final_p_failure_max']:.3f})"
         )
     out["config"] = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     if args.out is not None:
