@@ -20,6 +20,7 @@ from __future__ import annotations
 import random
 import sys
 from functools import partial
+from pathlib import Path
 
 import hydra
 import numpy as np
@@ -125,7 +126,10 @@ def make_agent(cfg: DictConfig, eval_env, device: torch.device):
 
 @hydra.main(config_path=".", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    reward, diagnostic = validate(cfg, to_absolute_path)  # every check before anything is written
+    try:
+        reward, diagnostic = validate(cfg, to_absolute_path)  # every check before anything is written
+    except (ValueError, FileNotFoundError) as err:
+        refuse(str(err))
     torch.set_num_threads(cfg.optim.num_threads)
     device = torch.device(cfg.device)
 
@@ -135,14 +139,17 @@ def main(cfg: DictConfig) -> None:
     )
     resolved = OmegaConf.to_container(cfg, resolve=True)
     total_frames = cfg.collector.total_frames
-    start = open_run(
-        run_dir,
-        resolved,
-        resume=cfg.checkpoint.resume,
-        resumable=RESUMABLE_CHANGES,
-        total_frames=total_frames,
-        upgrade=upgrade_config,  # runs recorded with the older, flat reward keys
-    )
+    try:
+        start = open_run(
+            run_dir,
+            resolved,
+            resume=cfg.checkpoint.resume,
+            resumable=RESUMABLE_CHANGES,
+            total_frames=total_frames,
+            upgrade=upgrade_config,  # runs recorded with the older, flat reward keys
+        )
+    except (ValueError, FileExistsError, RuntimeError) as err:  # another launch's run, or one of other values
+        refuse(str(err))
     if start.complete:  # a finished run whose checkpoints are gone (a fresh clone of committed run metrics): keep it
         return
 
@@ -259,5 +266,41 @@ def main(cfg: DictConfig) -> None:
     recorder.finish()  # closes the bar and the logger; metrics/timing.json; "done: ..."
 
 
+def refuse(message: str) -> None:
+    """A bad value: one line on stderr, exit status 2, nothing written."""
+    print(f"sac.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_overrides(argv: list[str]) -> None:
+    """Compose and validate the config of a single run's command line before Hydra does, so that a key it does not
+    declare, a value of the wrong type or a bad value is one line (the key, the value, the fix) instead of Hydra's
+    report, and nothing is written. A sweep (``-m``) is composed by Hydra, job by job (``main`` refuses the same way)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    if any(arg in ("-m", "--multirun") or arg.startswith("-") for arg in argv):
+        return
+    overrides = [arg for arg in argv if not arg.startswith("hydra.") and not arg.startswith("hydra/")]
+    try:
+        with initialize_config_dir(config_dir=str(Path(__file__).resolve().parent), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as err:
+        cause = err.__cause__ or err
+        lines = [line.strip() for line in str(cause).splitlines() if line.strip() and "HYDRA_FULL_ERROR" not in line]
+        where = next((line for line in lines if line.startswith("full_key:")), "")
+        said = "; ".join(line for line in lines[:2] if not line.startswith(("full_key:", "object_type=")))
+        if "Available options" in said:  # a config group's option that does not exist: name the ones that do
+            options = lines[2 : next((i for i, line in enumerate(lines) if line.startswith("Config search")), None)]
+            said = f"{lines[0]}; the options are {', '.join(options)}"
+        refuse(f"{said}{f' ({where})' if where else ''}; the keys and their types: tvr_rl/rl/config.py (SACConfig)")
+    try:
+        validate(cfg)  # the values, before Hydra writes its job folder (relative paths: this directory, as in the run)
+    except (ValueError, FileNotFoundError) as err:
+        refuse(str(err))
+
+
 if __name__ == "__main__":
+    check_overrides(sys.argv[1:])
     sys.exit(main())

@@ -172,3 +172,24 @@ def test_progress_bar_shows_fps_success_and_eta(tmp_path):
     # auto (the default): no bar when stderr is not a terminal, as in a sweep's log files
     result = run_recipe(*args, "logger.experiment=auto", cwd=tmp_path)
     assert result.returncode == 0 and "frame/s" not in result.stderr
+
+
+SCRIPT_BAD = [  # the script as users run it: exit 2, one line naming the key, nothing written
+    (
+        "reward.demo_weight=abc",
+        "Value 'abc' of type 'str' could not be converted to Float (full_key: reward.demo_weight)",
+    ),
+    ("seed=abc", "could not be converted to Integer (full_key: seed)"),
+    ("optim.learning_rate=0.1", "Key 'learning_rate' not in 'OptimConfig'"),
+    ("reward=shaped", "the options are dense, dense_door, dense_paper, distance, env, sparse"),
+    ("reward.demo_weight=-1", "is an option of the learned reward (kind=dense), not of kind='distance'"),
+    ("device=cuda:0" if not __import__("torch").cuda.is_available() else "device=tpu", "device="),
+]
+
+
+@pytest.mark.parametrize(("override", "says"), SCRIPT_BAD, ids=[o for o, _ in SCRIPT_BAD])
+def test_a_bad_value_is_one_line_and_exit_2(override, says, tmp_path):
+    result = run_recipe("preset=smoke", override, f"logger.runs_dir={tmp_path}", cwd=tmp_path)
+    lines = [line for line in result.stderr.splitlines() if line.strip() and not line.startswith("pybullet build")]
+    assert result.returncode == 2 and len(lines) == 1 and says in lines[0], result.stderr[-2000:]
+    assert lines[0].startswith("sac.py: error: ") and not list(tmp_path.iterdir())  # nothing written

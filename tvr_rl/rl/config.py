@@ -326,6 +326,16 @@ def check_config(cfg) -> None:
 
     if cfg.task not in TASKS:
         raise ValueError(f"task={cfg.task!r} is not a task; valid tasks: {sorted(TASKS)}")
+    import torch
+
+    try:
+        device = torch.device(cfg.device)
+    except RuntimeError:
+        raise ValueError(f"device={cfg.device!r} is not a device; pass cpu, cuda or cuda:<index>") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"device={cfg.device} but this torch ({torch.__version__}) sees no CUDA device; pass device=cpu"
+        )
     if cfg.collector.reward_mode not in ("batched", "step"):
         raise ValueError(f"collector.reward_mode={cfg.collector.reward_mode!r} is not one of ['batched', 'step']")
     if cfg.logger.progress_bar not in ("auto", True, False):
