@@ -184,7 +184,7 @@ def test_a_few_adam_steps_reduce_the_loss_on_a_fixed_batch() -> None:
         loss.backward()
         optimizer.step()
         history.append(loss.item())
-    assert history[-1] < history[0] - 0.1, history
+    assert history[-1] < history[0] - 0.3, history  # from the collapsed 1.0 (phi constant) well down
 
 
 def test_set_keys_renames_the_groups_and_the_modalities() -> None:
