@@ -62,7 +62,8 @@ class VIPLoss(LossModule):
     :math:`V = -c \\cdot (\\text{steps to } g)` it falls like :math:`c\\,((1-\\gamma)\\,\\mathbb{E}[g - s] - 1)`,
     which is negative where :math:`\\mathbb{E}[g - s] < 1 / (1 - \\gamma)` (50 steps at 0.98; :func:`vip_batch`
     gives :math:`\\approx (T + 3) / 4`): ``loss_vip`` then keeps falling while ``embedding_l2`` grows. The penalties
-    (:math:`\\lambda_2 \\approx 0.1` holds it on the synthetic square demos) or a smaller :math:`\\gamma` bound it.
+    (:math:`\\lambda_1 = \\lambda_2 = 0.1` held it over 150 steps on the synthetic square demos; 0.001 did not) or a
+    smaller :math:`\\gamma` bound it.
 
     Args:
         model: a :class:`~tvr_rl.models.TemporalVariantModel` (or the ``TensorDictModule`` wrapping one).
