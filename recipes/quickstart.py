@@ -91,13 +91,26 @@ def demos_stage(out: Path) -> dict[str, Path]:
     return paths
 
 
+def _end_with_parent() -> None:
+    """In a SAC child, before it runs: the kernel sends it SIGTERM when this quickstart ends, even by ``kill -9``
+    (Linux; elsewhere the children outlive it). The main thread starts the children and lives until the end."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def run_parallel(jobs: list[tuple[list[str], Path]], n: int) -> None:
     """Run the SAC commands ``n`` at a time (one torch thread each); a job's ``done`` marker once it succeeds."""
     pending, running = list(jobs), []
     while pending or running:
         while pending and len(running) < n:
             cmd, run_dir = pending.pop(0)
-            running.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL), cmd, run_dir))
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, preexec_fn=_end_with_parent)
+            running.append((proc, cmd, run_dir))
         time.sleep(0.5)
         for job in list(running):
             proc, cmd, run_dir = job
@@ -217,6 +230,9 @@ def main() -> int:
     args = parser.parse_args()
     out = Path(args.out).resolve()
     start = time.perf_counter()
+    for flag, value in (("--seeds", args.seeds), ("--jobs", args.jobs), ("--workers", args.workers)):
+        if value < 1:
+            raise SystemExit(f"{flag} {value}: pass a whole number >= 1, e.g. {flag} 1")
     if args.sac_frames < 5000 or args.sac_frames % 1000:
         raise SystemExit(
             f"--sac-frames {args.sac_frames}: pass a multiple of 1000 (the cpu preset's batch) of at least 5000 "

@@ -46,3 +46,44 @@ def test_an_older_quickstarts_demos_are_refused_and_kept(tmp_path):
     assert str(train) in error and "settle_steps" in error and "--out" in error, error
     assert {p: p.read_bytes() for p in sorted(train.rglob("*")) if p.is_file()} == before
     assert sorted(p.name for p in out.iterdir()) == ["demos"]
+
+
+def test_the_counts_are_checked_first(tmp_path):
+    out = tmp_path / "qs"
+    for flag, value in (("--seeds", "0"), ("--jobs", "0"), ("--workers", "-3")):
+        result = _quickstart("--out", str(out), flag, value)
+        assert result.returncode != 0 and not out.exists()
+        assert result.stderr.strip().splitlines()[-1] == f"{flag} {value}: pass a whole number >= 1, e.g. {flag} 1"
+
+
+def test_the_sac_children_end_with_the_quickstart(tmp_path):
+    """A ``kill -9`` of the quickstart during its SAC stage leaves no child running (they would hold run locks)."""
+    import os
+    import signal
+    import time
+
+    pid_file = tmp_path / "child.pid"
+    child = f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
+    parent = (
+        "import sys, importlib.util; from pathlib import Path\n"
+        f"spec = importlib.util.spec_from_file_location('qs', {str(QUICKSTART)!r}); qs = importlib.util.module_from_spec(spec)\n"
+        "spec.loader.exec_module(qs)\n"
+        f"qs.run_parallel([([sys.executable, '-c', {child!r}], Path({str(tmp_path)!r}) / 'a' / 'b' / 'c' / 'd')], 1)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", parent])
+    deadline = time.time() + 60
+    while not pid_file.exists() or not pid_file.read_text():
+        assert time.time() < deadline and proc.poll() is None
+        time.sleep(0.2)
+    child_pid = int(pid_file.read_text())
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    for _ in range(50):  # the kernel's SIGTERM reaches the child at once; allow it a moment to exit
+        try:
+            os.kill(child_pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(child_pid, signal.SIGKILL)
+        raise AssertionError("the SAC child outlived the killed quickstart")
