@@ -211,6 +211,7 @@ class _Registry:
 
 
 PRESETS = _Registry("tvr_rl.training.trainer", "PRESETS")
+OBJECTIVES = _Registry("tvr_rl.training.trainer", "OBJECTIVES")
 MODALITIES = _Registry("tvr_rl.models.encoders", "MODALITIES")
 MODEL_IMAGE_SIZES = _Registry("tvr_rl.models.encoders", "IMAGE_SIZES", cast=int)
 DISTANCES = _Registry("tvr_rl.models.latent", "DISTANCES")
@@ -390,6 +391,7 @@ def _train(args: argparse.Namespace) -> int:
             "batch_size",
             "lr",
             "lambda_temporal",
+            "objective",
             "latent_dim",
             "modalities",
             "image_size",
@@ -443,6 +445,13 @@ def _add_train(sub) -> None:
     p.add_argument("--batch-size", type=int, help="TVFS pairs per optimizer step")
     p.add_argument("--lr", type=float, help="Adam learning rate")
     p.add_argument("--lambda-temporal", type=float, help="weight of the temporal loss (paper: 10)")
+    p.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        metavar="OBJECTIVE",
+        help="the representation objective: %(choices)s (temporal: the paper's on the TVFS pairs, the default; vip: "
+        "VIP's on the demos, Ma et al. 2023, a baseline)",
+    )
     p.add_argument("--latent-dim", type=int, help="embedding size (paper: 64)")
     p.add_argument(
         "--modalities",

@@ -2,7 +2,7 @@
 
     python recipes/sac/sac.py preset=smoke reward=distance logger.runs_dir=/tmp/runs
     python recipes/sac/sac.py reward=dense                       # the documented learned reward, preset=cpu
-    python recipes/sac/sac.py reward=dense reward.demo_weight=0  # one field changed
+    python recipes/sac/sac.py reward=dense reward.precision=bfloat16  # one field changed
     python recipes/sac/sac.py -m task=lap_joint reward=dense,distance,sparse seed=0,1,2
 
 The script reads top to bottom: config checks, run directory, seeding, envs, agent, loss, buffer,

@@ -193,3 +193,19 @@ def test_a_bad_value_is_one_line_and_exit_2(override, says, tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.strip() and not line.startswith("pybullet build")]
     assert result.returncode == 2 and len(lines) == 1 and says in lines[0], result.stderr[-2000:]
     assert lines[0].startswith("sac.py: error: ") and not list(tmp_path.iterdir())  # nothing written
+
+
+def test_smoke_vip_in_its_own_reward_form(tmp_path):
+    """reward=vip: the committed VIP model's reward, -d(h(s'), h_g) + d(h(s), h_g), through the same recipe."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]  # the reward config's model path is the repository's
+    result = run_recipe(
+        "preset=smoke", "reward=vip", "eval.learned_return=true", f"logger.runs_dir={tmp_path}", cwd=root
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    run = tmp_path / "smoke" / "lap_joint" / "vip" / "seed_0"
+    _check_run(run)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert config["reward"]["mode"] == "delta" and config["reward"]["model"].endswith("lap_joint_seated_vip")
+    assert all(r["return"] != "nan" for r in read_rows(run / "metrics" / "eval.csv"))

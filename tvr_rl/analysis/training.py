@@ -20,10 +20,13 @@ LOSS_CURVE = "loss_curve.png"
 """The figure's name beside the checkpoint (``out_dir/loss_curve.png``)."""
 
 LOSS_TERMS = {
-    "loss": "total l = l_recon + λ l_temporal (Eq. 8)",
+    "loss": "total loss (the paper's: l = l_recon + λ l_temporal, Eq. 8)",
     "loss_recon": "l_recon (unweighted)",
     "loss_temporal": "l_temporal (unweighted)",
+    "vip_initial": "VIP: (1 - γ) E[-V(o_0; g)]",
+    "vip_log_mean_exp": "VIP: log E[exp(-(r + γ V' - V))]",
 }
+"""The columns drawn (those a ``train.csv`` has): the total and each objective's terms."""
 
 
 def plot_loss_curve(csv_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
@@ -46,7 +49,11 @@ def plot_loss_curve(csv_path: str | os.PathLike, png_path: str | os.PathLike) ->
         raise FileNotFoundError(f"no training log at {csv_path}; `tvr-rl train --out DIR` writes DIR/train.csv")
     fig = new_figure(9.0)
     ax_loss, ax_eval = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
+    with open(csv_path, newline="") as f:
+        header = f.readline().strip().split(",")
     for column, label in LOSS_TERMS.items():
+        if column not in header:
+            continue
         steps, values = read_csv_column(csv_path, column, step_key="step")
         positive = values > 0  # a log axis shows no zero
         if positive.any():

@@ -25,6 +25,7 @@ from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.models.demo_distance import demo_anchors
 from tvr_rl.models.latent import latent_distance
 from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
+from tvr_rl.objectives.vip import VIPLoss, vip_batch
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
@@ -49,6 +50,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 _COMMON_DEFAULTS: dict[str, Any] = {
     "lr": 1e-3,
+    "objective": "temporal",  # the representation objective: OBJECTIVES
     "lambda_temporal": 10.0,  # the paper's lambda (Section III-B)
     "latent_dim": 64,  # the paper's embedding size
     "modalities": "rgbd",
@@ -57,13 +59,38 @@ _COMMON_DEFAULTS: dict[str, Any] = {
 }
 
 # Changing one of these mid-run would silently train a different model; anything else may change on resume.
-_RESUME_FIXED = ("modalities", "latent_dim", "image_size", "depth_scale", "batch_size", "lr", "lambda_temporal", "seed")
+_RESUME_FIXED = (
+    "objective",
+    "modalities",
+    "latent_dim",
+    "image_size",
+    "depth_scale",
+    "batch_size",
+    "lr",
+    "lambda_temporal",
+    "seed",
+)
 
-CSV_COLUMNS = ("step", "loss", "loss_recon", "loss_temporal", "lr", "it_per_s", "elapsed_s", "eval_spearman")
+OBJECTIVES = ("temporal", "vip")
+"""The representation objectives, one ``LossModule`` each over the same model: ``temporal``, the paper's hybrid
+temporal / reconstruction loss on TVFS pairs (Eq. (8)); ``vip``, VIP's value-implicit objective on the demos
+(:class:`~tvr_rl.objectives.vip.VIPLoss`, Ma et al. 2023; the encoder alone trains)."""
+VIP_OPTIONS = {"gamma": 0.98, "num_negatives": 3, "l1_weight": 0.001, "l2_weight": 0.001}
+"""VIP's settings, the authors' released model's (their negatives and embedding-norm penalties)."""
+# The logged terms of each objective (train.csv columns, and the loss module's entries they read): the unweighted
+# l_recon and l_temporal (the module's own loss_temporal is lambda * l_temporal); VIP's two terms and the embedding norm.
+OBJECTIVE_TERMS = {
+    "temporal": {"loss_recon": "recon_mse", "loss_temporal": "temporal_mse"},
+    "vip": {"vip_initial": "vip_initial", "vip_log_mean_exp": "vip_log_mean_exp", "embedding_l2": "embedding_l2"},
+}
 
-# The logged metrics (CSV, checkpoint, on_step): the total l, and the *unweighted* l_recon and l_temporal, read from
-# the loss module's diagnostics (its own ``loss_temporal`` is the weighted term lambda * l_temporal).
-_LOGGED_TERMS = {"loss_recon": "recon_mse", "loss_temporal": "temporal_mse"}
+
+def csv_columns(objective: str = "temporal") -> tuple[str, ...]:
+    """The columns of ``train.csv``: the step, the total loss, the objective's terms, then the run's rates."""
+    return ("step", "loss", *OBJECTIVE_TERMS[objective], "lr", "it_per_s", "elapsed_s", "eval_spearman")
+
+
+CSV_COLUMNS = csv_columns("temporal")
 
 
 @dataclass
@@ -83,7 +110,7 @@ class _Run:
     config: dict[str, Any]
     device: torch.device
     model: TemporalVariantModel
-    loss_fn: TemporalVariantLoss
+    loss_fn: TemporalVariantLoss | VIPLoss
     optimizer: torch.optim.Optimizer
     pairs: TensorDictBase
     demos: list[TensorDictBase]
@@ -118,6 +145,8 @@ def resolve_config(preset: str = "default", **overrides: Any) -> dict[str, Any]:
     if unknown:
         raise ValueError(f"unknown training option(s) {unknown}; valid ones are {sorted(config)}")
     config.update({key: value for key, value in overrides.items() if value is not None})
+    if config["objective"] not in OBJECTIVES:
+        raise ValueError(f"objective={config['objective']!r} is not one of {list(OBJECTIVES)}")
     for key in ("iterations", "batch_size", "eval_every", "checkpoint_every", "log_every"):
         if int(config[key]) < 1:
             raise ValueError(f"{key} must be >= 1, got {config[key]}")
@@ -263,7 +292,10 @@ def _build_model(config: dict[str, Any], device: torch.device):
         image_size=config["image_size"],
         depth_scale=config["depth_scale"],
     ).to(device)
-    loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(device)
+    if config["objective"] == "vip":
+        loss_fn = VIPLoss(model, **VIP_OPTIONS).to(device)
+    else:
+        loss_fn = TemporalVariantLoss(model, lambda_temporal=config["lambda_temporal"]).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config["lr"])
     return model, loss_fn, optimizer
 
@@ -297,7 +329,12 @@ def _checkpoint_payload(run: _Run) -> dict[str, Any]:
         "rng": rng_state(),
         "anchors": {
             **compute_anchors(run.model, run.demos),
-            "recon_ref": reference_recon_error(run.model, run.pairs),
+            # the reconstruction novelty's reference: a decoder the objective trained (VIP trains the encoder alone)
+            **(
+                {"recon_ref": reference_recon_error(run.model, run.pairs)}
+                if run.config["objective"] == "temporal"
+                else {}
+            ),
             **demo_anchors(run.model, run.demos, run.pairs),  # the demo-distance novelty (ours)
         },
         "metrics": run.metrics,
@@ -326,7 +363,8 @@ def _check_resumable(ckpt: dict[str, Any], ckpt_path: Path, config: dict[str, An
             f"{ckpt_path} was trained with other demos than {demos} (their anchors differ); pass the same demos, "
             "another out_dir, or resume=False (--restart)"
         )
-    changed = {k: (ckpt["config"][k], config[k]) for k in _RESUME_FIXED if ckpt["config"].get(k) != config[k]}
+    recorded = {k: ckpt["config"].get(k, _COMMON_DEFAULTS.get(k)) for k in _RESUME_FIXED}  # older: the defaults
+    changed = {k: (recorded[k], config[k]) for k in _RESUME_FIXED if recorded[k] != config[k]}
     if changed:
         raise ValueError(
             f"{ckpt_path} was trained with other settings {{option: (checkpoint, now)}} = {changed}; "
@@ -356,8 +394,12 @@ def _optimizer_step(run: _Run) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """One step of Adam on the hybrid loss of Eq. (8) over batch ``run.step`` (a function of the seed and the step
     only); returns the total loss and the loss module's terms."""
     t0 = time.perf_counter()
-    n = int(run.pairs.shape[0])
-    batch = run.pairs[batch_indices(run.config["seed"], run.step, n, run.config["batch_size"])].to(run.device)
+    seed, size = run.config["seed"], run.config["batch_size"]
+    if run.config["objective"] == "vip":  # VIP's samples of the demos: a function of the seed and the step only
+        generator = torch.Generator().manual_seed(seed * 1_000_003 + run.step)
+        batch = vip_batch(run.demos, size, generator, keys=run.model.static_keys).to(run.device)
+    else:
+        batch = run.pairs[batch_indices(seed, run.step, int(run.pairs.shape[0]), size)].to(run.device)
     losses = run.loss_fn(batch)
     loss = total_loss(losses)
     run.optimizer.zero_grad(set_to_none=True)
@@ -383,7 +425,8 @@ def _optimize(run: _Run, log: MetricLogger, progress: bool, on_step: Callable[[i
             eval_now = run.step % config["eval_every"] == 0 or run.step == total
             if log_now or eval_now or on_step is not None:
                 run.metrics = {"loss": float(loss.detach())}
-                run.metrics.update({key: float(losses[term]) for key, term in _LOGGED_TERMS.items()})
+                terms = OBJECTIVE_TERMS[config["objective"]]
+                run.metrics.update({key: float(losses[term]) for key, term in terms.items()})
                 run.metrics["eval_spearman"] = None
             if eval_now:
                 run.metrics["eval_spearman"] = progress_spearman(
@@ -395,7 +438,7 @@ def _optimize(run: _Run, log: MetricLogger, progress: bool, on_step: Callable[[i
                 row = _log_row(run.step, run.metrics, config, it_per_s, run.elapsed)
                 log.log("train", row)
                 t_row, step_row = now, run.step
-                bar.set_postfix(loss=f"{row['loss']:.6g}", temporal=f"{row['loss_temporal']:.6g}", refresh=False)
+                bar.set_postfix(loss=f"{row['loss']:.6g}", refresh=False)
             if run.step % config["checkpoint_every"] == 0 or run.step == total:
                 _save_checkpoint(run)
             if on_step is not None:
@@ -408,7 +451,7 @@ def _log_row(step: int, metrics: dict[str, float | None], config: dict[str, Any]
     spearman = metrics["eval_spearman"]
     return {
         "step": step,
-        **{key: float(f"{metrics[key]:.6g}") for key in ("loss", "loss_recon", "loss_temporal")},
+        **{key: float(f"{metrics[key]:.6g}") for key in ("loss", *OBJECTIVE_TERMS[config["objective"]])},
         "lr": config["lr"],
         "it_per_s": float(f"{it_per_s:.4g}"),
         "elapsed_s": round(elapsed, 2),
@@ -426,6 +469,7 @@ def train(
     batch_size: int | None = None,
     lr: float | None = None,
     lambda_temporal: float | None = None,
+    objective: str | None = None,
     latent_dim: int | None = None,
     modalities: str | None = None,
     image_size: int | None = None,
@@ -454,23 +498,21 @@ def train(
         batch_size: pairs per step.
         lr: Adam learning rate.
         lambda_temporal: :math:`\\lambda` of Eq. (8) (10 in the paper).
+        objective: :data:`OBJECTIVES` (``vip``: VIP's on the demos; the pairs then set the demo discount's reference).
         latent_dim: embedding size (64 in the paper).
         modalities: ``"rgb"``, ``"depth"`` or ``"rgbd"``.
-        image_size: working resolution 64, 128 or 256 (images of another size are resized inside the model).
+        image_size: working resolution 64, 128 or 256 (other sizes are resized inside the model).
         depth_scale: metres mapped to 1.0 in the depth normalisation.
         device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``, ...
         seed: seeds the weights and the batch order (batch ``k`` is a function of ``(seed, k)``).
-        eval_every: steps between evaluations (progress-vs-time Spearman on the demos, column ``eval_spearman``).
-        checkpoint_every: steps between checkpoints (one is always written at the end); ``loss_curve.png`` is
-            redrawn with each.
+        eval_every: steps between evaluations (Eq. (1)'s VOC along the demos, column ``eval_spearman``).
+        checkpoint_every: steps between checkpoints, and the end; ``loss_curve.png`` is redrawn with each.
         log_every: steps between CSV rows.
-        resume: continue from ``out_dir/checkpoint.pt`` if present (bit-exact on CPU); ``False`` starts over and
-            overwrites ``out_dir``'s log and checkpoint.
-        progress: show a tqdm bar (loss, it/s, ETA).
-        logger: ``csv`` (``train.csv`` only), ``wandb`` or ``tensorboard`` (``train.csv`` and a mirror of it:
-            :class:`tvr_rl.logging.MetricLogger`, the SAC recipe's logger; TensorBoard files in ``out_dir/tensorboard``).
-        wandb_options: for ``logger="wandb"``: ``project`` (default ``tvr_rl``), ``mode`` (default ``auto``: online
-            only with ``WANDB_API_KEY``), ``name`` (default ``train/<out_dir name>``), ``group`` (default ``train``).
+        resume: continue from ``out_dir/checkpoint.pt`` if present (bit-exact on CPU); ``False`` starts over.
+        progress: a tqdm bar (loss, it/s, ETA).
+        logger: ``csv`` (``train.csv``), ``wandb`` or ``tensorboard`` (a mirror of it, :class:`~tvr_rl.logging.MetricLogger`).
+        wandb_options: for ``logger="wandb"``: ``project``, ``mode`` (``auto``: online only with ``WANDB_API_KEY``),
+            ``name``, ``group`` (defaults: ``tvr_rl``, ``auto``, ``train/<out_dir name>``, ``train``).
         on_step: called as ``on_step(step, losses)`` after every step (for tests and custom monitoring).
 
     Returns:
@@ -482,6 +524,7 @@ def train(
         batch_size=batch_size,
         lr=lr,
         lambda_temporal=lambda_temporal,
+        objective=objective,
         latent_dim=latent_dim,
         modalities=modalities,
         image_size=image_size,
@@ -550,5 +593,10 @@ def _training_logger(out_dir: Path, backend: str, wandb_options: dict[str, Any] 
     options.update(wandb_options or {})
     options["config"] = json.loads(json.dumps(config, default=str))  # plain values for wandb
     return MetricLogger(
-        out_dir, {"train": CSV_COLUMNS}, backend=backend, step_key="step", metrics_dir=".", wandb_options=options
+        out_dir,
+        {"train": csv_columns(config["objective"])},
+        backend=backend,
+        step_key="step",
+        metrics_dir=".",
+        wandb_options=options,
     )
