@@ -314,8 +314,10 @@ def vip_batch(
         ``initial_index``, ``current_index``, ``goal_index`` (observation indices in ``[0, T]``).
 
     Raises:
-        ValueError / KeyError / TypeError: no demos, a demo of fewer than 2 observations, ``batch_size < 1``,
-        missing keys, keys of different shapes across demos, or a ``generator`` that is not one (one line each).
+        ValueError: no demos, a demo of fewer than 2 observations, ``batch_size < 1``, keys of different shapes
+            across demos (one line each).
+        KeyError: a missing key.
+        TypeError: a ``generator`` that is not a ``torch.Generator``.
     """
     demos = _check_demos(demos)
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
