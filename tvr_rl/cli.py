@@ -16,6 +16,7 @@ from pathlib import Path
 
 import tvr_rl
 from tvr_rl.extras import MissingExtraError
+from tvr_rl.io import FolderInUseError
 
 IMAGE_SIZES = (16, 512)  # the lap joint's bounds; `sample` checks the same
 
@@ -784,7 +785,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError, KeyError, OSError, MissingExtraError) as err:
+    except (
+        ValueError,
+        FileNotFoundError,
+        FileExistsError,
+        KeyError,
+        OSError,
+        MissingExtraError,
+        FolderInUseError,
+    ) as err:
         print(f"tvr-rl {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 2
 

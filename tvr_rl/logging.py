@@ -59,6 +59,24 @@ PACKAGES = (
 )
 
 
+def check_backend(backend: str) -> None:
+    """Refuse an unknown metric backend, or one whose package is missing, before anything is written."""
+    if backend not in LOGGERS:
+        raise ValueError(f"unknown logger {backend!r}; valid loggers: {list(LOGGERS)}")
+    if backend == "wandb":
+        try:
+            import wandb  # noqa: F401
+        except ModuleNotFoundError as err:
+            raise missing_extra(err.name, "wandb", "logger=wandb", instead="use logger=csv") from None
+    if backend == "tensorboard":
+        try:
+            from torch.utils.tensorboard import SummaryWriter  # noqa: F401
+        except ImportError:  # torch's own ImportError, which names no module
+            raise missing_extra(
+                "tensorboard", "tensorboard", "logger=tensorboard", instead="pip install tensorboard, or use logger=csv"
+            ) from None
+
+
 def progress_bar(
     total: int | None, *, initial: int = 0, enabled: bool | str = True, desc: str | None = None, unit: str = "it"
 ) -> tqdm:

@@ -219,9 +219,14 @@ def test_model_of_a_task_without_reset_distribution_is_refused(lap_joint_demos, 
             "anchors": anchors,
         },
     )
-    demo_dir = lap_joint_demos["expert"]
-    meta_task = json.loads(next(demo_dir.glob("demo_*/meta.json")).read_text())["task"]
-    assert meta_task == "lap_joint"
+    import shutil
+
+    demo_dir = tmp_path / "demos"  # the recorded demos, labelled with the model's task (a task mismatch is refused)
+    shutil.copytree(lap_joint_demos["expert"], demo_dir)
+    for meta in demo_dir.glob("demo_*/meta.json"):
+        meta.write_text(json.dumps({**json.loads(meta.read_text()), "task": "synthetic"}))
+    with pytest.raises(ValueError, match="trained on task 'synthetic', the trajectories are of \\['lap_joint'\\]"):
+        evaluate(tmp_path / "m", lap_joint_demos["expert"], tmp_path / "r", rollouts=1)
     with pytest.raises(ValueError, match="reset distribution.*got task 'synthetic'"):
         evaluate(tmp_path / "m", demo_dir, tmp_path / "r", rollouts=1)
 

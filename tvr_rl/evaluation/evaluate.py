@@ -327,7 +327,7 @@ def evaluate(
 
     # ---- the trajectories, checked against the model before anything is computed or written
     loaded = _load_checked(reward.net, demos, failures, allow_resize)
-    task = reward.loaded.task or (loaded[0][2].get("task") if loaded else None)
+    task = _task(reward, loaded, ckpt_path)
     if rollouts is not None:
         offdemo.check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
 
@@ -347,6 +347,17 @@ def evaluate(
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
+
+
+def _task(reward: _LearnedReward, loaded, ckpt_path) -> str | None:
+    """The task of the model and the trajectories (their recorded ``task``), which must agree; one line otherwise."""
+    recorded = sorted({str(meta["task"]) for _, _, meta, _ in loaded if meta.get("task")})
+    if reward.loaded.task and recorded and recorded != [reward.loaded.task]:
+        raise ValueError(
+            f"{ckpt_path} was trained on task {reward.loaded.task!r}, the trajectories are of {recorded}: pass "
+            f"demos of {reward.loaded.task!r}, or a model of their task"
+        )
+    return reward.loaded.task or (recorded[0] if recorded else None)
 
 
 def _load_reward(reward: RewardSpec | str | os.PathLike, device) -> tuple[Path, _LearnedReward]:

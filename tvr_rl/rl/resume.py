@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.data import ReplayBuffer
 
+from tvr_rl.io import lock_folder
 from tvr_rl.logging import MetricLogger, write_meta
 from tvr_rl.rl.checkpoint import latest_checkpoint, load_training_state
 
@@ -98,41 +98,10 @@ def config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
     return out
 
 
-LOCK_FILE = ".lock"
-_held: dict[Path, Any] = {}  # run dir -> the open lock file of this process (held until the process ends)
-
-
 def lock_run(run_dir: Path) -> None:
-    """Hold an exclusive lock on ``run_dir`` for the rest of this process, or refuse naming who holds it.
-
-    Two launches writing one run directory (two sweeps over the same seeds) would interleave their metrics rows and
-    overwrite each other's checkpoints; the second one is refused instead. The lock is an ``flock`` of
-    ``run_dir/.lock``: the kernel drops it when its process ends, however it ends, so a killed run leaves none
-    behind. Not on platforms without ``fcntl`` (Windows): there, nothing is locked.
-    """
-    run_dir = Path(run_dir).resolve()
-    if run_dir in _held:
-        return
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows
-        return
-    handle = open(run_dir / LOCK_FILE, "a+")  # noqa: SIM115 - held open for the process's lifetime
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        handle.seek(0)
-        holder = handle.read().strip() or "another process"
-        handle.close()
-        raise RuntimeError(
-            f"{run_dir} is in use by {holder}: one run directory takes one launch at a time; wait for it to end, "
-            "or give this launch another seed= or logger.experiment="
-        ) from None
-    handle.seek(0)
-    handle.truncate()
-    handle.write(f"pid {os.getpid()} ({' '.join(sys.argv[:1])})\n")
-    handle.flush()
-    _held[run_dir] = handle
+    """Hold an exclusive lock on ``run_dir`` for the rest of this process, or refuse naming who holds it
+    (:func:`tvr_rl.io.lock_folder`): two sweeps over the same seeds would interleave one run's rows."""
+    lock_folder(run_dir, "or give this launch another seed= or logger.experiment=")
 
 
 def open_run(

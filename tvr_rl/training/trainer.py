@@ -20,7 +20,8 @@ import torch
 from tensordict import TensorDictBase
 
 from tvr_rl.analysis.training import LOSS_CURVE, plot_loss_curve
-from tvr_rl.logging import MetricLogger, progress_bar
+from tvr_rl.io import lock_folder
+from tvr_rl.logging import MetricLogger, check_backend, progress_bar
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.models.demo_distance import demo_anchors
 from tvr_rl.models.latent import latent_distance
@@ -244,6 +245,22 @@ def demos_digest(demos: Sequence[TensorDictBase], keys: Sequence[str]) -> str:
     return digest.hexdigest()
 
 
+def _check_task(meta: dict[str, Any], demos, data_dir) -> None:
+    """The TVFS pairs and the demos (a folder: its recorded ``meta.json``) are of one task, as ``tvr-rl sample``
+    and the SAC recipe require; one line naming both otherwise."""
+    if not isinstance(demos, (str, os.PathLike)):
+        return
+    from tvr_rl.demos.storage import demo_dirs, load_demo_meta
+
+    pairs_task = (meta.get("config") or {}).get("task") or meta.get("task")
+    tasks = sorted({str(m["task"]) for m in map(load_demo_meta, demo_dirs(demos)) if m.get("task")})
+    if pairs_task and tasks and tasks != [pairs_task]:
+        raise ValueError(
+            f"the TVFS pairs {data_dir} are of task {pairs_task!r}, the demos {demos} of {tasks}: pass the demos the "
+            "pairs were sampled around"
+        )
+
+
 def _load_demos(demos: str | os.PathLike | Sequence[TensorDictBase]) -> list[TensorDictBase]:
     if isinstance(demos, (str, os.PathLike)):
         from tvr_rl.demos import load_demos  # lazy: the demos package pulls in the simulators
@@ -310,6 +327,7 @@ def _load_inputs(data_dir, demos, model: TemporalVariantModel, config: dict[str,
             f"pass a batch size <= {pairs.shape[0]} or sample more pairs"
         )
     demo_list = _load_demos(demos)
+    _check_task(meta, demos, data_dir)
     _check_image_sizes(pairs, demo_list, model.image_keys, data_dir, demos)
     config["data_dir"], config["num_pairs"], config["data_meta"] = str(data_dir), int(pairs.shape[0]), meta
     config["demos_digest"] = demos_digest(demo_list, model.static_keys)
@@ -510,13 +528,12 @@ def train(
         log_every: steps between CSV rows.
         resume: continue from ``out_dir/checkpoint.pt`` if present (bit-exact on CPU); ``False`` starts over.
         progress: a tqdm bar (loss, it/s, ETA).
-        logger: ``csv`` (``train.csv``), ``wandb`` or ``tensorboard`` (a mirror of it, :class:`~tvr_rl.logging.MetricLogger`).
+        logger: ``csv``, ``wandb`` or ``tensorboard`` (a mirror of the CSV, :class:`~tvr_rl.logging.MetricLogger`).
         wandb_options: for ``logger="wandb"``: ``project``, ``mode`` (``auto``: online only with ``WANDB_API_KEY``),
             ``name``, ``group`` (defaults: ``tvr_rl``, ``auto``, ``train/<out_dir name>``, ``train``).
         on_step: called as ``on_step(step, losses)`` after every step (for tests and custom monitoring).
 
-    Returns:
-        :class:`TrainResult` with the checkpoint path, the step reached and the last metrics.
+    Returns :class:`TrainResult`: the checkpoint path, the step reached, the last metrics.
     """
     config = resolve_config(
         preset,
@@ -535,6 +552,7 @@ def train(
         checkpoint_every=checkpoint_every,
         log_every=log_every,
     )
+    check_backend(logger)  # before a restart clears the folder
     run = _new_run(config, data_dir, demos, out_dir)
     log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
     _optimize_and_finish(run, log, progress, on_step)
@@ -554,6 +572,7 @@ def _new_run(config: dict[str, Any], data_dir, demos, out_dir: str | os.PathLike
     pairs, demo_list = _load_inputs(data_dir, demos, model, config)
     run = _Run(config, dev, model, loss_fn, optimizer, pairs, demo_list, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
+    lock_folder(out_dir, "or pass another --out")  # one launch per folder: a second one would overwrite the first
     return run
 
 

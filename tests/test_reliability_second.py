@@ -1,0 +1,85 @@
+"""The second reliability pass: the task checked wherever a model meets demos or data, one ``tvr-rl train`` per
+folder, the logger checked before a restart clears anything. One line each, nothing lost."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from tvr_rl.cli import main
+from tvr_rl.evaluation.evaluate import evaluate
+from tvr_rl.training import train
+
+DOOR_MODEL = Path(__file__).resolve().parents[1] / "docs" / "results" / "models" / "door"
+
+
+def test_a_door_model_on_lap_joint_demos_is_refused(lap_joint_demos, tmp_path):
+    with pytest.raises(ValueError, match=r"trained on task 'door', the trajectories are of \['lap_joint'\]"):
+        evaluate(DOOR_MODEL, lap_joint_demos["expert"], tmp_path / "r", failures=lap_joint_demos["failing"])
+    assert not (tmp_path / "r").exists()
+    argv = [
+        "evaluate",
+        "--model",
+        str(DOOR_MODEL),
+        "--demos",
+        str(lap_joint_demos["expert"]),
+        "--out",
+        str(tmp_path / "c"),
+    ]
+    assert main(argv) == 2 and not (tmp_path / "c").exists()
+
+
+def test_lap_joint_pairs_with_door_demos_are_refused(lap_joint_pairs, lap_joint_demos, tmp_path):
+    door_demos = tmp_path / "door_demos"  # the recorded lap-joint demos, labelled as another task's
+    shutil.copytree(lap_joint_demos["expert"], door_demos)
+    for meta in door_demos.rglob("meta.json"):
+        data = json.loads(meta.read_text())
+        if "task" in data:
+            meta.write_text(json.dumps({**data, "task": "door"}))
+    with pytest.raises(ValueError, match=r"pairs .* are of task 'lap_joint', the demos .* of \['door'\]"):
+        train(lap_joint_pairs, door_demos, tmp_path / "m", preset="smoke", iterations=2, progress=False)
+    assert not (tmp_path / "m" / "checkpoint.pt").exists()
+
+
+def _train_argv(pairs, demos, out) -> list[str]:
+    return ["train", "--data", str(pairs), "--demos", str(demos), "--out", str(out), "--preset", "smoke", "--quiet"]
+
+
+def test_a_second_train_into_one_folder_is_refused_naming_the_first(lap_joint_pairs, lap_joint_demos, tmp_path, capsys):
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "model"
+    argv = _train_argv(lap_joint_pairs, lap_joint_demos["expert"], out)
+    first = subprocess.Popen([sys.executable, "-m", "tvr_rl.cli", *argv, "--iterations", "2000"])
+    try:
+        deadline = time.time() + 120
+        while not ((out / ".lock").exists() and (out / ".lock").read_text()):
+            assert time.time() < deadline and first.poll() is None
+            time.sleep(0.2)
+        assert main([*argv, "--iterations", "4", "--seed", "1"]) == 2
+        error = capsys.readouterr().err.strip().splitlines()[-1]
+        assert f"is in use by pid {first.pid}" in error and "pass another --out" in error
+    finally:
+        first.kill()
+        first.wait()
+
+
+def test_a_restart_with_a_missing_logger_clears_nothing(lap_joint_pairs, lap_joint_demos, tmp_path):
+    pytest.importorskip("torch")
+    try:
+        import torch.utils.tensorboard  # noqa: F401
+
+        pytest.skip("tensorboard is installed here: its absence cannot be shown")
+    except ImportError:
+        pass
+    out = tmp_path / "model"
+    argv = _train_argv(lap_joint_pairs, lap_joint_demos["expert"], out)
+    assert main([*argv, "--iterations", "4"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"}
+    assert main([*argv, "--iterations", "4", "--restart", "--logger", "tensorboard"]) == 2
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"} == before
