@@ -83,3 +83,27 @@ def test_a_restart_with_a_missing_logger_clears_nothing(lap_joint_pairs, lap_joi
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"}
     assert main([*argv, "--iterations", "4", "--restart", "--logger", "tensorboard"]) == 2
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"} == before
+
+
+def _runs(root: Path, rows: dict[int, list[str]]) -> Path:
+    """An experiment of real eval.csv files: seed -> its success_rate cells (env_steps 0, 1000, ...)."""
+    for seed, cells in rows.items():
+        metrics = root / "lap_joint" / "dense" / f"seed_{seed}" / "metrics"
+        metrics.mkdir(parents=True)
+        lines = ["env_steps,success_rate"] + [f"{1000 * i},{cell}" for i, cell in enumerate(cells)]
+        (metrics / "eval.csv").write_text("\n".join(lines) + "\n")
+    return root
+
+
+def test_plot_names_the_file_and_column_of_a_nan_and_of_an_undecodable_csv(tmp_path, capsys):
+    good = _runs(tmp_path / "good", {0: ["0.0", "0.5"], 1: ["0.0", "1.0"]})
+    assert main(["plot", str(good), "--out", str(tmp_path / "p_good")]) == 0
+    nan = _runs(tmp_path / "nan", {0: ["0.0", "0.5"], 1: ["0.0", "nan"]})
+    assert main(["plot", str(nan), "--out", str(tmp_path / "p_nan")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "seed_1/metrics/eval.csv: success_rate=nan at env_steps=1000" in error and not (tmp_path / "p_nan").exists()
+    binary = _runs(tmp_path / "bin", {0: ["0.0", "0.5"]})
+    (binary / "lap_joint" / "dense" / "seed_0" / "metrics" / "eval.csv").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    assert main(["plot", str(binary), "--out", str(tmp_path / "p_bin")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "seed_0/metrics/eval.csv is not a text CSV" in error

@@ -27,15 +27,23 @@ class Curve:
     path: Path
 
 
-def read_csv_column(path: str | os.PathLike, column: str, step_key: str = "env_steps") -> tuple[np.ndarray, np.ndarray]:
+def read_csv_column(
+    path: str | os.PathLike, column: str, step_key: str = "env_steps", *, finite: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """``(steps, values)`` of ``column`` in a metrics CSV, sorted by step.
 
     A last line without its newline (a row being written by a running run) and rows with an empty
-    cell are skipped; of rows with the same step, the first is kept.
+    cell are skipped; of rows with the same step, the first is kept. ``finite``: a NaN or infinite value is a
+    one-line error naming the file, the column and the step (a statistic over it would be one of fewer seeds).
     """
     steps, values = [], []
-    with open(path, newline="") as f:
-        text = f.read()
+    try:
+        with open(path, newline="") as f:
+            text = f.read()
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"{path} is not a text CSV (undecodable byte at {err.start}); write it again or remove it"
+        ) from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # the last line is still being written: not a row yet
     reader = csv.DictReader(io.StringIO(text))
@@ -46,6 +54,11 @@ def read_csv_column(path: str | os.PathLike, column: str, step_key: str = "env_s
             s, v = float(row[step_key]), float(row[column])
         except (TypeError, ValueError):
             continue  # an empty cell
+        if finite and not np.isfinite(v):
+            raise ValueError(
+                f"{path}: {column}={row[column]} at {step_key}={row[step_key]}; a statistic over it would count a seed "
+                "without a value: rerun that evaluation, or remove the run"
+            )
         steps.append(s)
         values.append(v)
     order = np.argsort(steps, kind="stable")
@@ -67,7 +80,7 @@ def load_curves(experiment_dir: str | os.PathLike, metric: str = "success_rate",
         seed_name = run.name.removeprefix("seed_")
         if not seed_name.isdigit():
             continue
-        steps, values = read_csv_column(path, metric)
+        steps, values = read_csv_column(path, metric, finite=True)
         if steps.size:
             curves.append(Curve(run.parent.parent.name, run.parent.name, int(seed_name), steps, values, run))
     if not curves:
