@@ -45,7 +45,9 @@ def test_every_committed_run_config_translates_to_the_spec_it_ran():
     assert {"dense", "distance", "sparse", "pose_error"} <= set(kinds)
 
 
-@pytest.mark.parametrize("reward", ["dense", "dense_paper", "vip", "vip_neargoal", "vip_door", "distance", "sparse", "env"])
+@pytest.mark.parametrize(
+    "reward", ["dense", "dense_paper", "vip", "vip_neargoal", "vip_door", "distance", "sparse", "env"]
+)
 def test_a_new_config_reads_back_as_the_spec_it_runs(reward):
     from omegaconf import OmegaConf
 
