@@ -8,15 +8,7 @@ The rank metrics of :mod:`tvr_rl.analysis.ranks` (pure functions on 1-D sequence
 - :func:`auroc`: how well the final p separates successful from failed trajectories (0.5 = chance, 1 = perfect).
 - :func:`monotonicity_rate`: fraction of steps where p does not decrease.
 
-Undefined values (a constant sequence has no rank correlation; one observation has no step) are ``nan``.
-
-Examples:
-    >>> value_order_correlation([0.0, 0.2, 0.5, 0.9])
-    1.0
-    >>> auroc([0.9, 1.0], [0.1, 0.3])
-    1.0
-    >>> monotonicity_rate([0.0, 0.5, 0.4, 1.0])
-    0.6666666666666666
+Undefined values are ``nan`` (examples: :mod:`tvr_rl.analysis.ranks`).
 """
 
 from __future__ import annotations
