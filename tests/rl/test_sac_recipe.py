@@ -125,7 +125,8 @@ def test_reward_dense_is_the_documented_method_and_dense_paper_eq_1_alone():
     assert dense.model.endswith("docs/results/models/lap_joint_seated") and dense.demo_weight == 2.0
     assert dense.novelty_weight is None and dense.novelty == "recon"  # the checkpoint's default: 2
     paper, _ = recipe_module().validate(compose_config("reward=dense_paper"))
-    assert paper.model == dense.model and paper.novelty_weight == 0 and paper.demo_weight == 0
+    assert paper.model.endswith("docs/results/models/lap_joint")  # the paper's demos, not our seated ones
+    assert paper.novelty_weight == 0 and paper.demo_weight == 0
 
 
 def test_smoke_distance_and_the_same_seed_gives_the_same_run(tmp_path):

@@ -1,5 +1,5 @@
-# The paper's reward alone: Eq. (1) on the committed lap-joint model, no discount of ours.
+# The paper's reward alone: Eq. (1) on the committed model of the paper's demos (models/lap_joint), no discount of ours.
 name: dense_paper
 kind: dense
-model: docs/results/models/lap_joint_seated
+model: docs/results/models/lap_joint
 novelty_weight: 0.0
