@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -272,19 +273,26 @@ def main() -> int:
         plot_runs(runs / "quickstart", reports / "sac_progress", metric="progress_gt_final")
         plot_runs(runs / "quickstart", reports / "sac_progress_max", metric="progress_gt_max")
 
-    write_report(reports, time.perf_counter() - start, sac_model, model, args.sac_frames)
-    print(f"\nreport: {reports / 'index.md'}  ({(time.perf_counter() - start) / 60:.1f} min)")
+    write_report(reports, time.perf_counter() - start, sac_model, model, args.sac_frames, args.seeds)
+    print(f"\nreport: {shown(reports / 'index.md')}  ({(time.perf_counter() - start) / 60:.1f} min)")
     return 0
 
 
-def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, sac_frames: int) -> None:
+def shown(path: Path) -> str:
+    """A path as the report prints it: relative to where the quickstart ran (the report reads the same on any
+    machine); a path outside it stays absolute."""
+    rel = os.path.relpath(path)
+    return str(path) if rel.startswith("..") else rel
+
+
+def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, sac_frames: int, seeds: int) -> None:
     metrics = json.loads((reports / "reward" / "metrics.json").read_text())
     own = reports / "reward_trained" / "metrics.json"
     if sac_model == trained.resolve():
-        which = f"the model this quickstart trained (`{trained}`)"
+        which = f"the model this quickstart trained (`{shown(trained)}`)"
         trained_lines = []
     else:
-        which = f"`{sac_model}`" + (
+        which = f"`{shown(sac_model)}`" + (
             " (committed: the SAC comparison's model, trained on the same two seated demos at the `default` preset)"
             if sac_model == COMMITTED_MODEL.resolve()
             else ""
@@ -293,7 +301,7 @@ def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, 
         trained_lines = [
             "## The model this quickstart trained",
             "",
-            f"`{trained}` (held-out experts vs failing demos): VOC {m['voc']:.3f}, AUROC {m['auroc']}, final progress "
+            f"`{shown(trained)}` (held-out experts vs failing demos): VOC {m['voc']:.3f}, AUROC {m['auroc']}, final progress "
             f"of the experts {min(m['final_p_success']):.2f}–{max(m['final_p_success']):.2f} and of the failures "
             f"{min(m['final_p_failure']):.2f}–{max(m['final_p_failure']):.2f}. The `smoke` preset (200 "
             "iterations) shows the pipeline; the SAC runs below use the comparison's model, trained on the same demos "
@@ -337,21 +345,28 @@ def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, 
         "",
         "![the learned reward against ground-truth progress on off-demo states](reward/reward_landscape.png)",
         "",
-        *_sac_section(reports, sac_frames),
+        *_sac_section(reports, sac_frames, seeds),
     ]
     (reports / "index.md").write_text("\n".join(lines) + "\n")
 
 
-def _sac_section(reports: Path, sac_frames: int) -> list[str]:
-    """The report's SAC section: the three curves of ``tvr-rl plot`` and their tables."""
+def _sac_section(reports: Path, sac_frames: int, seeds: int) -> list[str]:
+    """The report's SAC section: the three curves of ``tvr-rl plot`` and their tables, and what its seeds can show."""
+    caveat = (
+        f"{seeds} seed per reward: this shows that the pipeline runs, not which reward is better. A confidence "
+        "interval over one seed is that seed's value, and P(improvement) over one pair of runs is 0, 1/2 or 1."
+        if seeds == 1
+        else f"{seeds} seeds per reward: the intervals are wide, and a ranking needs ten or more."
+    )
     return [
         "## SAC: dense vs distance vs sparse rewards",
         "",
-        f"The first {sac_frames:,} env steps of the lap-joint comparison (`preset=cpu`: 5,000 random steps, then SAC; "
-        "evaluated every 5,000 steps on 10 fixed episodes; the whole comparison, 50k steps and thirty seeds, is "
-        "docs/results/lap_joint_sac.md). Success comes later (the comparison's dense reward passes 50% at 35k); what "
-        "moves first is where the episodes end: the ground-truth progress at an evaluation episode's last step "
-        "(1 = seated, 0 = no closer than the start, rotation counted).",
+        f"The first {sac_frames:,} env steps of the lap-joint SAC recipe (`preset=cpu`: 5,000 random steps, then SAC; "
+        "evaluated every 5,000 steps on 10 fixed episodes). The full comparison is docs/results/lap_joint_sac.md. "
+        "Success comes later; what moves first is where the episodes end: the ground-truth progress at an evaluation "
+        "episode's last step (1 = seated, 0 = no closer than the start, rotation counted).",
+        "",
+        f"**{caveat}**",
         "",
         "![final ground-truth progress against env steps](sac_progress/curves.png)",
         "",

@@ -6,7 +6,7 @@ defaults:
   - sac_schema
   - _self_
   - reward: distance  # dense (the documented method) | dense_paper (Eq. (1) alone) | dense_door | vip | vip_neargoal | vip_door | distance | sparse | env
-  - preset: cpu       # smoke (seconds, for tests) | quickstart | cpu (lap joint on a 2-core CPU) | paper (door)
+  - preset: cpu       # smoke (seconds, for tests) | quickstart (the quickstart's runs) | cpu (lap joint on a 2-core CPU) | paper (door)
 
 hydra:
   job:

@@ -40,3 +40,24 @@ def test_probability_of_improvement():
     assert probability_of_improvement([1.0, 0.0], [0.5]) == 0.5
     p, lo, hi = probability_of_improvement_ci([0.8, 0.9, 1.0], [0.1, 0.2, 0.3], rng=0)
     assert (p, lo, hi) == (1.0, 1.0, 1.0)
+
+
+def test_a_table_of_curves_is_bootstrapped_seed_by_seed_in_one_call():
+    """Rows (seeds) resampled whole: each column's interval brackets its IQM; a constant column has no width."""
+    from tvr_rl.analysis.stats import bootstrap_ci
+
+    table = np.array([[0.0, 0.2, 0.5], [0.0, 0.4, 0.9], [0.0, 0.6, 1.0], [0.0, 0.1, 0.7]])
+    low, high = bootstrap_ci(table, iqm, n_boot=400, rng=2)
+    assert low.shape == high.shape == (3,) and low[0] == high[0] == 0.0
+    assert np.all(low <= iqm(table, axis=0)) and np.all(iqm(table, axis=0) <= high)
+    assert np.array_equal(low, bootstrap_ci(table, iqm, n_boot=400, rng=2)[0])  # seeded
+
+
+def test_performance_profile_is_the_fraction_of_runs_above_each_tau():
+    from tvr_rl.analysis.stats import performance_profile
+
+    profile = performance_profile({"a": [0.1, 0.5, 0.9], "b": [0.0, 0.0, 1.0]}, [0.0, 0.5, 0.95], n_boot=200, rng=1)
+    assert profile["a"][0].tolist() == pytest.approx([1.0, 1 / 3, 0.0])  # strictly above tau, as rliable
+    assert profile["b"][0].tolist() == pytest.approx([1 / 3, 1 / 3, 1 / 3])
+    again = performance_profile({"a": [0.1, 0.5, 0.9], "b": [0.0, 0.0, 1.0]}, [0.0, 0.5, 0.95], n_boot=200, rng=1)
+    assert np.array_equal(profile["a"][1], again["a"][1])

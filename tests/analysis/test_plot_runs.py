@@ -64,6 +64,7 @@ def test_known_answers(tmp_path):
     # every run: last evaluation, final, best and where it was first reached
     assert "| lap_joint | dense | 3 | 200 | 1.000 | 1.000 | 200 |" in md
     assert "| lap_joint | sparse | 0 | 300 | 0.000 | 0.000 | 0 |" in md
+    assert "has 1 seed: too few to rank the rewards" in md  # sparse: one seed
     assert plot_runs(exp, tmp_path / "again", seed=0)["rows"] == result["rows"]  # seeded bootstrap
 
     mean = plot_runs(exp, tmp_path / "mean", aggregate="mean", metric="progress_gt_final")

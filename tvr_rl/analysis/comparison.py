@@ -16,6 +16,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 PLAN_KEYS = (
@@ -166,3 +167,148 @@ def launches(run_dir: str | os.PathLike) -> list[dict]:
     """The run's launches as ``meta.json`` records them (commit, CPU, start time of each)."""
     meta = Path(run_dir) / "meta.json"
     return json.loads(meta.read_text()).get("launches", []) if meta.is_file() else []
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One complete run's success curve and where it ran."""
+
+    row: str
+    seed: int
+    steps: np.ndarray
+    success: np.ndarray
+    cpu: str
+    commits: tuple[str, ...]
+    started: tuple[str, ...]
+
+
+def cpu_label(launch: dict) -> str:
+    """The CPU kind of a launch: model name, family and model number (two machines that print the same model name
+    can still round differently)."""
+    return f"{launch.get('cpu')} (family {launch.get('cpu_family')}, model {launch.get('cpu_model_number')})"
+
+
+def load_results(plan: Plan, root: str | os.PathLike = ".") -> tuple[list[RunResult], list[Run]]:
+    """The complete runs' results, and the runs not complete yet."""
+    from tvr_rl.analysis.curves import read_csv_column
+
+    done, missing = [], []
+    for run in all_runs(plan):
+        path = Path(root) / run.run_dir
+        if not is_complete(plan, run, root):
+            missing.append(run)
+            continue
+        steps, success = read_csv_column(path / "metrics" / "eval.csv", "success_rate", finite=True)
+        keep = steps <= plan.total_frames  # a run extended past the budget is read up to it
+        steps, success = steps[keep], success[keep]
+        runs = launches(path)
+        cpus = {cpu_label(launch) for launch in runs}
+        done.append(
+            RunResult(
+                run.row,
+                run.seed,
+                steps,
+                success,
+                " / ".join(sorted(cpus)),
+                tuple(launch.get("git_commit") for launch in runs),
+                tuple(launch.get("started") for launch in runs),
+            )
+        )
+    return done, missing
+
+
+def run_metrics(plan: Plan, result: RunResult) -> dict[str, float]:
+    """The plan's per-run metrics: ``auc`` (mean success over the evaluations from ``auc_from`` to the budget) and
+    ``final`` (success at the budget)."""
+    window = (result.steps >= plan.auc_from) & (result.steps <= plan.total_frames)
+    at_end = result.steps == plan.total_frames
+    if not window.any() or not at_end.any():
+        raise ValueError(f"{result.row} seed {result.seed}: no evaluation at {plan.auc_from}..{plan.total_frames}")
+    return {"auc": float(np.mean(result.success[window])), "final": float(result.success[at_end][0])}
+
+
+def mean_curve_steps(plan: Plan, results: list[RunResult], threshold: float) -> int | None:
+    """The first evaluation step where the row's mean success curve reaches ``threshold`` (None: never)."""
+    steps = results[0].steps
+    if any(not np.array_equal(r.steps, steps) for r in results):
+        raise ValueError(f"the runs of {results[0].row} were evaluated at different steps; the plan fixes them")
+    curve = np.mean([r.success for r in results], axis=0)
+    hit = np.nonzero(curve >= threshold)[0]
+    return int(steps[hit[0]]) if hit.size else None
+
+
+def check_provenance(plan: Plan, results: list[RunResult], plan_committed: str | None) -> list[str]:
+    """What breaks the plan's rules: a launch on another commit, or one started before the plan was committed."""
+    problems = []
+    for r in results:
+        if set(r.commits) != {plan.commit}:
+            problems.append(f"{r.row} seed {r.seed} ran on {sorted(set(map(str, r.commits)))}, not {plan.commit}")
+        if plan_committed and any(s is not None and _utc(s) < _utc(plan_committed) for s in r.started):
+            problems.append(f"{r.row} seed {r.seed} started before the plan was committed ({plan_committed})")
+    return problems
+
+
+def _utc(stamp: str):
+    from datetime import datetime
+
+    return datetime.fromisoformat(stamp.replace("+0000", "+00:00"))
+
+
+def summarize(plan: Plan, results: list[RunResult], *, n_boot: int = 2000, seed: int = 0) -> list[dict]:
+    """One table row per plan row (in the plan's order) of its complete runs: IQM and mean of ``auc`` and ``final``
+    with stratified-bootstrap 95% CIs, steps to each threshold of the mean curve, and P(row > baseline) and
+    P(row > reference) of both metrics with their CIs (rliable, through :mod:`tvr_rl.analysis.stats`)."""
+    from tvr_rl.analysis.stats import bootstrap_ci, iqm, mean, probability_of_improvement_ci
+
+    metrics = {row.name: {"auc": [], "final": []} for row in plan.rows}
+    for r in results:
+        for key, value in run_metrics(plan, r).items():
+            metrics[r.row][key].append(value)
+    table = []
+    for i, row in enumerate(plan.rows):
+        mine = [r for r in results if r.row == row.name]
+        out: dict = {"row": row.name, "runs": len(mine), "seeds": [r.seed for r in mine]}
+        if not mine:
+            table.append(out)
+            continue
+        for key in ("auc", "final"):
+            values = metrics[row.name][key]
+            out[f"{key}_iqm"] = iqm(values)
+            out[f"{key}_iqm_ci"] = bootstrap_ci(values, iqm, n_boot=n_boot, rng=seed + i)
+            out[f"{key}_mean"] = mean(values)
+            for other in (plan.baseline, plan.reference):
+                theirs = metrics[other][key]
+                if other != row.name and theirs:
+                    p, lo, hi = probability_of_improvement_ci(values, theirs, n_boot=n_boot, rng=seed + i)
+                    out[f"p_{key}_over_{other}"] = (p, lo, hi)
+        for t in plan.thresholds:
+            out[f"steps_to_{round(100 * t)}"] = mean_curve_steps(plan, mine, t)
+        table.append(out)
+    return table
+
+
+TIMING_COLUMNS = ("time_s", "fps", "updates_per_s")  # wall-clock: never the same twice
+
+
+def compare_rows(a: str | os.PathLike, b: str | os.PathLike) -> tuple[list[str], int]:
+    """Two metrics CSVs (``eval.csv`` or ``train.csv``) compared value for value, the wall-clock columns
+    (``TIMING_COLUMNS``, ``time_*``) left out: ``(differences, rows)``, each difference one line naming the row's
+    ``env_steps``, the column and both values; none when identical."""
+    import csv
+
+    tables = []
+    for path in (a, b):
+        with open(path, newline="") as f:
+            tables.append(
+                [
+                    {k: v for k, v in r.items() if k not in TIMING_COLUMNS and not k.startswith("time_")}
+                    for r in csv.DictReader(f)
+                ]
+            )
+    first, second = tables
+    differences = [f"{len(first)} rows vs {len(second)}"] if len(first) != len(second) else []
+    for x, y in zip(first, second, strict=False):
+        for key in sorted(set(x) | set(y)):
+            if x.get(key) != y.get(key):
+                differences.append(f"env_steps={x.get('env_steps')} {key}: {x.get(key)} vs {y.get(key)}")
+    return differences, len(first)

@@ -55,13 +55,17 @@ def aggregate_curve(
     table = np.stack([on_grid(c, grid) for c in curves])  # [seeds, grid]
     rng = np.random.default_rng(seed)
     value, low, high = (np.full(grid.shape, np.nan) for _ in range(3))
-    count = (~np.isnan(table)).sum(axis=0)
-    for j in range(grid.size):
-        column = table[~np.isnan(table[:, j]), j]
-        if column.size < max(min_seeds, 1):
+    present = ~np.isnan(table)
+    count = present.sum(axis=0)
+    # the steps that the same runs reach are bootstrapped together, their runs resampled as whole curves
+    for pattern in sorted({tuple(present[:, j]) for j in range(grid.size)}, reverse=True):
+        rows = np.array(pattern)
+        cols = np.nonzero((present == rows[:, None]).all(axis=0))[0]
+        if rows.sum() < max(min_seeds, 1):
             continue
-        value[j] = fn(column)
-        low[j], high[j] = bootstrap_ci(column, fn, n_boot=n_boot, confidence=confidence, rng=rng)
+        block = table[np.ix_(rows, cols)]
+        value[cols] = fn(block, axis=0)
+        low[cols], high[cols] = bootstrap_ci(block, fn, n_boot=n_boot, confidence=confidence, rng=rng)
     return {"steps": grid, "value": value, "low": low, "high": high, "seeds": count}
 
 
@@ -334,6 +338,17 @@ def _markdown(
             lines.append(f"| {task} | {other} | {p:.3f} | [{lo:.3f}, {hi:.3f}] |")
     if not any(improvement.values()):
         lines.append(f"| – | – | no {reference!r} runs (or no baseline) | – |")
+    fewest = min(r["seeds"] for r in rows)
+    if fewest < 5:
+        lines += [
+            "",
+            f"**A reward here has {fewest} seed{'s' if fewest > 1 else ''}: too few to rank the rewards.** "
+            + (
+                "A CI over one seed is that seed's value; P over one pair of runs is 0, 1/2 or 1."
+                if fewest == 1
+                else "The CIs are wide and move with each added seed; a ranking needs ten or more."
+            ),
+        ]
     lines += [
         "",
         "How these numbers are made: each run is interpolated linearly onto the union of all runs' evaluation "

@@ -1,0 +1,118 @@
+"""The pre-registered comparison: its committed plan, bad plans, the report over real committed runs, the guard's
+row comparison."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sac_recipe_utils import compose_config, recipe_module
+
+from tvr_rl.analysis.comparison import all_runs, block_runs, compare_rows, load_plan
+
+ROOT = Path(__file__).resolve().parents[2]
+PLAN = ROOT / "benchmarks" / "comparison" / "lap_joint.yaml"
+REP2 = ROOT / "docs/results/lap_joint_sac/runs/cpu_rep2/lap_joint"
+
+
+def test_the_lap_joint_plan_asks_for_fresh_seeds_and_episodes_on_one_committed_commit():
+    plan = load_plan(PLAN)
+    assert len(plan.rows) == 10 and len(plan.seeds) >= 10 and min(plan.seeds) >= 100
+    assert plan.eval["episodes"] >= 30 and plan.eval["seed_offset"] >= 20000 and plan.total_frames == 50000
+    assert len(all_runs(plan)) == len(plan.rows) * len(plan.seeds)
+    assert [run.row for run in block_runs(plan, 0)] == [row.name for row in plan.rows]
+    ancestor = subprocess.run(["git", "merge-base", "--is-ancestor", plan.commit, "HEAD"], cwd=ROOT)
+    assert ancestor.returncode == 0, f"the plan's commit {plan.commit} is not in this history"
+
+
+def test_every_row_of_the_plan_is_a_valid_recipe_config_under_its_own_name():
+    plan = load_plan(PLAN)
+    recipe = recipe_module()
+    for run in block_runs(plan, 0):
+        cfg = compose_config(*run.overrides)
+        reward, diagnostic = recipe.validate(cfg)
+        assert reward.name == run.row and cfg.eval.seed_offset == plan.eval["seed_offset"]
+        assert (diagnostic is not None) == (run.row == "pose_error")
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (("commit", "abc"), "must be the 40-hex commit"),
+        (("baseline", "shaped"), "baseline='shaped' is not a row"),
+        (("seeds", [1, 1]), "must be distinct"),
+        (("extra", 1), "unknown keys ['extra']"),
+    ],
+)
+def test_a_bad_plan_is_a_one_line_error(tmp_path, edit, message):
+    import yaml
+
+    raw = yaml.safe_load(PLAN.read_text())
+    raw[edit[0]] = edit[1]
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ValueError) as error:
+        load_plan(path)
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def _auc(path: Path) -> float:
+    with open(path / "metrics" / "eval.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if 5000 <= float(r["env_steps"]) <= 50000]
+    return float(np.mean([float(r["success_rate"]) for r in rows]))
+
+
+def test_the_report_computes_the_plan_metrics_from_committed_runs_and_flags_their_provenance(tmp_path):
+    """A plan over the committed cpu_rep2 runs: the AUC means are the hand-computed ones; those runs were made on
+    another commit and the plan is not committed, so the report says so and exits 1."""
+    raw = {
+        "name": "rep2",
+        "task": "lap_joint",
+        "commit": "774e1d316c97e6ab17fab681a3c9e7aa0038e808",
+        "preset": "cpu",
+        "total_frames": 50000,
+        "eval": {"every": 5000, "episodes": 10, "seed_offset": 10000},
+        "seeds": [0, 1, 2],
+        "block_size": 1,
+        "experiment": "cpu_rep2",
+        "runs_dir": "docs/results/lap_joint_sac/runs",
+        "baseline": "distance",
+        "reference": "dense",
+        "auc_from": 5000,
+        "thresholds": [0.5],
+        "rows": [{"name": "dense", "overrides": ["reward=dense"]}, {"name": "distance", "overrides": []}],
+    }
+    plan = tmp_path / "plan.yaml"
+    plan.write_text(json.dumps(raw))
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "benchmarks/comparison.py", "report", str(plan), "--out", str(out), "--n-boot", "200"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 1, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    table = {row["row"]: row for row in summary["table"]}
+    for name in ("dense", "distance"):
+        hand = np.mean([_auc(REP2 / name / f"seed_{s}") for s in (0, 1, 2)])
+        assert table[name]["runs"] == 3 and table[name]["auc_mean"] == pytest.approx(hand)
+    low, high = table["dense"]["auc_iqm_ci"]
+    assert low <= table["dense"]["auc_iqm"] <= high
+    assert any("ran on" in p and "not 774e1d316c97" in p for p in summary["problems"])
+    assert any("not a committed plan" in p for p in summary["problems"])
+    assert (out / "curves.png").stat().st_size > 0 and (out / "profiles.png").stat().st_size > 0
+
+
+def test_the_guard_compares_rows_value_for_value_without_the_clock():
+    run = REP2 / "dense" / "seed_{}" / "metrics" / "eval.csv"
+    assert compare_rows(str(run).format(0), str(run).format(0)) == ([], 11)
+    differences, rows = compare_rows(str(run).format(0), str(run).format(1))
+    assert rows == 11 and differences and differences[0].startswith("env_steps=0 ")
+    assert not any("time_s" in d for d in differences)
