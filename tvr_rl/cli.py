@@ -393,6 +393,7 @@ def _train(args: argparse.Namespace) -> int:
             "lr",
             "lambda_temporal",
             "objective",
+            "vip_tvfs_share",
             "latent_dim",
             "modalities",
             "image_size",
@@ -452,6 +453,13 @@ def _add_train(sub) -> None:
         metavar="OBJECTIVE",
         help="the representation objective: %(choices)s (temporal: the paper's on the TVFS pairs, the default; vip: "
         "VIP's on the demos, Ma et al. 2023, a baseline)",
+    )
+    p.add_argument(
+        "--vip-tvfs-share",
+        type=float,
+        metavar="SHARE",
+        help="--objective vip: the share of each batch drawn from the TVFS pairs, each pair a 2-observation "
+        "trajectory (default 0: the demos alone)",
     )
     p.add_argument("--latent-dim", type=int, help="embedding size (paper: 64)")
     p.add_argument(
@@ -600,8 +608,8 @@ def _add_evaluate(sub) -> None:
     p.add_argument(
         "--rollouts",
         type=int,
-        help="also roll out each off-demo policy (random, noisy_expert, away_back) N times from the task's reset "
-        "distribution and score the states they visit (offdemo_* metrics, reward_landscape.png)",
+        help="also roll out each off-demo policy (random, noisy_expert, away_back, drift) N times from the task's "
+        "reset distribution and score the states they visit (offdemo_* metrics, reward_landscape.png)",
     )
     p.add_argument("--rollout-horizon", type=int, help="steps per off-demo rollout (default: 100 lap joint, 150 door)")
     p.add_argument(

@@ -54,3 +54,55 @@ def test_the_objective_is_checked_and_fixed_for_a_resume(vip_model, lap_joint_pa
         train(lap_joint_pairs, lap_joint_demos["expert"], tmp_path / "m", preset="smoke", objective="ppo")
     argv = ["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out", str(out)]
     assert main([*argv, "--preset", "smoke", "--iterations", "30", "--objective", "temporal", "--quiet"]) == 2
+
+
+def test_the_tvfs_pairs_as_extra_trajectories(lap_joint_pairs, lap_joint_demos, tmp_path):
+    """--vip-tvfs-share: a share of each batch is the TVFS pairs, each a 2-observation trajectory (s, s, s', s')
+    with reward -1; the run trains, records the share, and a resume with another share is refused."""
+    from tvr_rl.objectives.vip import vip_pair_batch
+    from tvr_rl.sampling import load_pairs
+
+    pairs = load_pairs(lap_joint_pairs)[:3]
+    batch = vip_pair_batch(pairs, keys=("pixels", "depth"))
+    assert torch.equal(batch["pixels"], pairs["pixels"]) and torch.equal(batch["initial", "pixels"], pairs["pixels"])
+    assert torch.equal(batch["next", "depth"], pairs["next", "depth"]) and torch.equal(
+        batch["goal", "depth"], pairs["next", "depth"]
+    )
+    assert batch["reward"].tolist() == [-1.0] * 3 and batch["demo_index"].tolist() == [-1] * 3
+    with pytest.raises(KeyError, match="the TVFS pairs lack tactile; pass keys"):
+        vip_pair_batch(pairs, keys=("tactile",))
+
+    out = tmp_path / "model"
+    argv = ["train", "--data", str(lap_joint_pairs), "--demos", str(lap_joint_demos["expert"]), "--out", str(out)]
+    assert (
+        main(
+            [
+                *argv,
+                "--preset",
+                "smoke",
+                "--iterations",
+                "10",
+                "--objective",
+                "vip",
+                "--vip-tvfs-share",
+                "0.5",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert load_checkpoint(out)["config"]["vip_tvfs_share"] == 0.5
+    assert main([*argv, "--preset", "smoke", "--iterations", "12", "--objective", "vip", "--quiet"]) == 2  # share 0 now
+    with pytest.raises(
+        ValueError, match=r"vip_tvfs_share=0.5 must be in \[0, 1\) and is an option of objective=vip only"
+    ):
+        train(lap_joint_pairs, lap_joint_demos["expert"], tmp_path / "t", preset="smoke", vip_tvfs_share=0.5)
+    with pytest.raises(ValueError, match="vip_tvfs_share=1.0 must be in"):
+        train(
+            lap_joint_pairs,
+            lap_joint_demos["expert"],
+            tmp_path / "t",
+            preset="smoke",
+            objective="vip",
+            vip_tvfs_share=1.0,
+        )

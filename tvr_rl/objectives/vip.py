@@ -346,6 +346,36 @@ def vip_batch(
     return batch
 
 
+def vip_pair_batch(pairs: TensorDictBase, *, keys: Sequence[str]) -> TensorDict:
+    """TVFS pairs ``[M]`` (``key`` :math:`s`, ``("next", key)`` :math:`s'`) as :class:`VIPLoss` samples of
+    2-observation trajectories: :math:`(o_0, o_t, o_{t+1}, o_g) = (s, s, s', s')`, reward -1, in
+    :func:`vip_batch`'s layout (``demo_index`` -1: not a demo; observation indices 0, 0, 1). VIP's objective on them
+    asks one step between :math:`s` and :math:`s'`, off the demos' path, where the reward is later read.
+
+    Raises:
+        KeyError: a pair lacks ``key`` or ``("next", key)`` (one line).
+    """
+    m = int(pairs.shape[0])
+    frames = {}
+    for group, source in (("current", ()), ("next", ("next",))):
+        out = {}
+        for key in keys:
+            td_key = (*source, key) if source else key
+            if td_key not in pairs.keys(True):
+                raise KeyError(f"the TVFS pairs lack {td_key}; pass keys the pairs hold, e.g. pixels, depth")
+            out[key] = pairs.get(td_key)
+        frames[group] = out
+    batch = TensorDict(dict(frames["current"]), batch_size=[m])
+    batch["next"] = TensorDict(dict(frames["next"]), batch_size=[m])
+    batch["initial"] = TensorDict(dict(frames["current"]), batch_size=[m])
+    batch["goal"] = TensorDict(dict(frames["next"]), batch_size=[m])
+    batch["reward"] = torch.full((m,), -1.0)
+    batch["demo_index"] = torch.full((m,), -1, dtype=torch.int64)
+    zeros = torch.zeros(m, dtype=torch.int64)
+    batch["initial_index"], batch["current_index"], batch["goal_index"] = zeros, zeros.clone(), zeros + 1
+    return batch
+
+
 def _check_demos(demos: Sequence[TensorDictBase] | TensorDictBase) -> list[TensorDictBase]:
     demos = [demos] if isinstance(demos, TensorDictBase) else list(demos)
     if not demos:

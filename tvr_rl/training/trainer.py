@@ -26,7 +26,7 @@ from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.models.demo_distance import demo_anchors
 from tvr_rl.models.latent import latent_distance
 from tvr_rl.objectives.temporal import TemporalVariantLoss, total_loss
-from tvr_rl.objectives.vip import VIPLoss, vip_batch
+from tvr_rl.objectives.vip import VIPLoss, vip_batch, vip_pair_batch
 from tvr_rl.training.checkpoint import (
     FORMAT_VERSION,
     compute_anchors,
@@ -53,6 +53,7 @@ _COMMON_DEFAULTS: dict[str, Any] = {
     "lr": 1e-3,
     "objective": "temporal",  # the representation objective: OBJECTIVES
     "lambda_temporal": 10.0,  # the paper's lambda (Section III-B)
+    "vip_tvfs_share": 0.0,  # objective=vip: the share of each batch drawn from the TVFS pairs (0: the demos alone)
     "latent_dim": 64,  # the paper's embedding size
     "modalities": "rgbd",
     "depth_scale": 2.0,
@@ -69,6 +70,7 @@ _RESUME_FIXED = (
     "batch_size",
     "lr",
     "lambda_temporal",
+    "vip_tvfs_share",
     "seed",
 )
 
@@ -153,6 +155,12 @@ def resolve_config(preset: str = "default", **overrides: Any) -> dict[str, Any]:
             raise ValueError(f"{key} must be >= 1, got {config[key]}")
     if config["lr"] <= 0:
         raise ValueError(f"lr must be > 0, got {config['lr']}")
+    share = config["vip_tvfs_share"]
+    if not 0.0 <= float(share) < 1.0 or (share and config["objective"] != "vip"):
+        raise ValueError(
+            f"vip_tvfs_share={share!r} must be in [0, 1) and is an option of objective=vip only "
+            f"(objective={config['objective']!r}); pass e.g. --objective vip --vip-tvfs-share 0.5, or leave it out"
+        )
     return config
 
 
@@ -415,7 +423,12 @@ def _optimizer_step(run: _Run) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     seed, size = run.config["seed"], run.config["batch_size"]
     if run.config["objective"] == "vip":  # VIP's samples of the demos: a function of the seed and the step only
         generator = torch.Generator().manual_seed(seed * 1_000_003 + run.step)
-        batch = vip_batch(run.demos, size, generator, keys=run.model.static_keys).to(run.device)
+        from_pairs = round(run.config["vip_tvfs_share"] * size)
+        batch = vip_batch(run.demos, size - from_pairs, generator, keys=run.model.static_keys)
+        if from_pairs:  # the TVFS pairs as extra 2-observation trajectories
+            index = batch_indices(seed, run.step, int(run.pairs.shape[0]), from_pairs)
+            batch = torch.cat([batch, vip_pair_batch(run.pairs[index], keys=run.model.static_keys)])
+        batch = batch.to(run.device)
     else:
         batch = run.pairs[batch_indices(seed, run.step, int(run.pairs.shape[0]), size)].to(run.device)
     losses = run.loss_fn(batch)
@@ -488,6 +501,7 @@ def train(
     lr: float | None = None,
     lambda_temporal: float | None = None,
     objective: str | None = None,
+    vip_tvfs_share: float | None = None,
     latent_dim: int | None = None,
     modalities: str | None = None,
     image_size: int | None = None,
@@ -517,6 +531,8 @@ def train(
         lr: Adam learning rate.
         lambda_temporal: :math:`\\lambda` of Eq. (8) (10 in the paper).
         objective: :data:`OBJECTIVES` (``vip``: VIP's on the demos; the pairs then set the demo discount's reference).
+        vip_tvfs_share: with ``objective="vip"``: the share of each batch drawn from the TVFS pairs, each pair a
+            2-observation trajectory (:func:`~tvr_rl.objectives.vip.vip_pair_batch`); 0 (default): the demos alone.
         latent_dim: embedding size (64 in the paper).
         modalities: ``"rgb"``, ``"depth"`` or ``"rgbd"``.
         image_size: working resolution 64, 128 or 256 (other sizes are resized inside the model).
@@ -542,6 +558,7 @@ def train(
         lr=lr,
         lambda_temporal=lambda_temporal,
         objective=objective,
+        vip_tvfs_share=vip_tvfs_share,
         latent_dim=latent_dim,
         modalities=modalities,
         image_size=image_size,
