@@ -467,6 +467,32 @@ def test_masked_handle_camera_does_not_see_the_robot():
         env.close()
 
 
+def test_painted_handle_camera_paints_the_robot_one_colour_and_reveals_nothing_behind_it():
+    """``handleview_painted`` (ours) is ``handleview`` with the robot's visible pixels set to one colour and depth:
+    elsewhere bitwise ``handleview``; where the arm moves, only the pixels of its old and new masks change."""
+    import mujoco
+
+    from tvr_rl.envs.door import HANDLE_CAMERA, PAINT_DEPTH, PAINT_RGB, PAINTED_CAMERA, DoorEnv
+
+    env = DoorEnv(image_size=64, seed=0, camera_name=PAINTED_CAMERA, extra_cameras=[HANDLE_CAMERA])
+    try:
+        env.reset()
+        sim = env.sim
+        (rgb, depth), (full, full_depth), mask = sim.render(), sim.render(HANDLE_CAMERA), sim.robot_mask()
+        assert 0.01 < mask.mean() < 0.5  # the gripper is in view at reset
+        assert (rgb[mask] == PAINT_RGB).all() and (depth[mask] == PAINT_DEPTH).all()
+        assert np.array_equal(rgb[~mask], full[~mask]) and np.array_equal(depth[~mask], full_depth[~mask])
+        sim.data.qpos[sim._arm_qpos[:4]] += 0.3  # the arm swings, the door stays
+        mujoco.mj_forward(sim.model, sim.data)
+        moved, moved_mask = sim.render()[0], sim.robot_mask()
+        assert not np.array_equal(mask, moved_mask)
+        outside = ~(mask | moved_mask)
+        assert np.array_equal(moved[outside], rgb[outside])  # nothing of the door changes
+        assert (moved[moved_mask] == PAINT_RGB).all()  # nothing behind the arm is revealed
+    finally:
+        env.close()
+
+
 def test_extra_cameras_render_what_their_own_camera_renders(env64):
     """``extra_cameras`` (ours) adds ``pixels_<name>``/``depth_<name>``: the images an env with that ``camera_name``
     renders, bitwise, step after step; the env's own ``pixels`` stay its own camera's; bad lists are refused."""

@@ -51,13 +51,21 @@ INTEGRATION = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 CAMERA = "sideview"
 HANDLE_CAMERA = "handleview"
 MASKED_CAMERA = "handleview_masked"
-CAMERAS = ("sideview", "frontview", "birdview", "agentview", HANDLE_CAMERA, MASKED_CAMERA)
+PAINTED_CAMERA = "handleview_painted"
+CAMERAS = ("sideview", "frontview", "birdview", "agentview", HANDLE_CAMERA, MASKED_CAMERA, PAINTED_CAMERA)
 """The Door cameras an env may render (``camera_name``): robosuite's ``sideview`` (the default: door, handle and
 gripper from the side), ``birdview`` (from above: the door's swing is the panel's rotation in the image; ours for
 the learned reward, docs/results/door_sac.md), ``frontview``, ``agentview``; and ``handleview`` (ours, not
 robosuite's: a close view of the lever handle, where the handle's turn is the largest change in the image; added
 to the model only by the envs that render it, :data:`HANDLE_CAMERA_POSE`); ``handleview_masked`` (ours: the same
-camera with the robot not drawn, so that only the door, its handle and the scene change its image)."""
+camera with the robot not drawn, so that only the door, its handle and the scene change its image: the door behind
+the robot is seen, which a real camera cannot do); ``handleview_painted`` (ours: ``handleview`` with the robot's
+pixels painted one colour, :data:`PAINT_RGB`, depth :data:`PAINT_DEPTH`: what a real robot with known kinematics and
+a calibrated camera can do, its mask rendered from the robot's geoms alone; the door behind it stays hidden)."""
+PAINT_RGB = (128, 128, 128)
+"""The colour of the robot's pixels in ``handleview_painted``."""
+PAINT_DEPTH = 0.0
+"""The depth (metres) of the robot's pixels in ``handleview_painted``: no reading, as a depth camera's dropout."""
 HANDLE_CAMERA_POSE = {"lookat": (-0.14, -0.249, 1.075), "azimuth": 225.0, "elevation": -25.0, "distance": 0.55}
 """Where ``handleview`` looks from, in MuJoCo's free-camera terms (degrees, metres): at the mean handle position
 of the door placements (x, y within +-2 cm of it), from the robot's side of the door, above the lever."""
@@ -257,7 +265,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         self._vel = np.zeros(6)
         if self.camera and self.camera_quality == "fast":
             self._setup_fast_camera()
-        if self.camera and MASKED_CAMERA in (self.camera_name, *self.extra_cameras):
+        if self.camera and {MASKED_CAMERA, PAINTED_CAMERA} & {self.camera_name, *self.extra_cameras}:
             self._setup_masked_camera()
 
     def _setup_fast_camera(self) -> None:
@@ -593,11 +601,47 @@ class DoorSim(DoorPrivilegedState, TaskSim):
                 rgb, depth = self.env.sim.render(width=s, height=s, camera_name=HANDLE_CAMERA, depth=True)
             finally:
                 groups[_PROXY_GROUP], groups[_ROBOT_GROUP] = shown
+        elif camera_name == PAINTED_CAMERA:
+            return self._render_painted(context, s)
         else:
             rgb, depth = self.env.sim.render(width=s, height=s, camera_name=camera_name, depth=True)
         depth = get_real_depth_map(self.env.sim, depth)
         # MuJoCo reads the framebuffer bottom-up; flip to the upright (opencv) convention.
         return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth[::-1, :, None], dtype=np.float32)
+
+    def robot_mask(self, camera_name: str = HANDLE_CAMERA) -> np.ndarray:
+        """``[H, W]`` bool, upright: the pixels of ``camera_name`` where the robot is the nearest surface. The robot's
+        geoms drawn alone give where it projects; a pixel counts where that depth is not behind the scene's (a part
+        of the door in front of the arm stays the door's). Needs ``handleview_masked`` or ``handleview_painted``
+        among the env's cameras (the robot's geoms then have a group of their own)."""
+        context = self.env.sim._render_context_offscreen
+        context.gl_ctx.make_current()
+        _, scene = self.env.sim.render(
+            width=self.image_size, height=self.image_size, camera_name=camera_name, depth=True
+        )
+        return self._robot_mask(context, self.image_size, camera_name, get_real_depth_map(self.env.sim, scene)[::-1])
+
+    def _robot_mask(self, context, s: int, camera_name: str, scene_depth: np.ndarray) -> np.ndarray:
+        groups = context.vopt.geomgroup
+        saved = groups.copy()
+        try:
+            groups[:] = 0
+            groups[_ROBOT_GROUP] = 1
+            groups[_PROXY_GROUP] = saved[_PROXY_GROUP]  # the arm's proxies where camera_quality="fast" draws them
+            _, raw = self.env.sim.render(width=s, height=s, camera_name=camera_name, depth=True)
+        finally:
+            groups[:] = saved
+        robot = get_real_depth_map(self.env.sim, raw)[::-1]
+        return np.ascontiguousarray((raw[::-1] < 1.0) & (robot <= scene_depth + 1e-3))
+
+    def _render_painted(self, context, s: int) -> tuple[np.ndarray, np.ndarray]:
+        rgb, depth = self.env.sim.render(width=s, height=s, camera_name=HANDLE_CAMERA, depth=True)
+        rgb = np.ascontiguousarray(rgb[::-1])
+        depth = np.ascontiguousarray(get_real_depth_map(self.env.sim, depth)[::-1], dtype=np.float32)
+        mask = self._robot_mask(context, s, HANDLE_CAMERA, depth)
+        rgb[mask] = PAINT_RGB
+        depth[mask] = PAINT_DEPTH
+        return rgb, np.ascontiguousarray(depth[:, :, None])
 
 
 class DoorEnv(SimEnv):
