@@ -57,7 +57,7 @@ def test_no_function_over_80_lines_in_the_package_and_the_recipes():
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                     lines = node.end_lineno - node.lineno + 1
-                    limit = 150 if (path.name, node.name) == ("sac.py", "main") else 80
+                    limit = 150 if (path.name, node.name) == ("sac.py", "run") else 80
                     if lines > limit:
                         long.append(f"{path.relative_to(ROOT)}:{node.name} ({lines} lines)")
     assert not long

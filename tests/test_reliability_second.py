@@ -107,3 +107,77 @@ def test_plot_names_the_file_and_column_of_a_nan_and_of_an_undecodable_csv(tmp_p
     assert main(["plot", str(binary), "--out", str(tmp_path / "p_bin")]) == 2
     error = capsys.readouterr().err.strip().splitlines()[-1]
     assert "seed_0/metrics/eval.csv is not a text CSV" in error
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 2 MiB tmpfs (root only: skipped where mount is not allowed), unmounted after."""
+    import subprocess
+
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2M", "tmpfs", str(mount)], capture_output=True)
+    if done.returncode:
+        pytest.skip(f"cannot mount a small tmpfs here: {done.stderr.decode().strip()}")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_a_full_disk_is_one_line_naming_the_path_and_leaves_no_temporary_files(
+    lap_joint_pairs, lap_joint_demos, full_disk, capsys
+):
+    """train's checkpoint, sample's pairs and the SAC recipe's checkpoint on a full filesystem: one line naming the
+    path, exit 2, no temporary file left (the recipe refuses before a memory-mapped write would end in SIGBUS)."""
+    import subprocess
+    import sys
+
+    assert main(_train_argv(lap_joint_pairs, lap_joint_demos["expert"], full_disk / "model")) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{full_disk / 'model' / 'checkpoint.pt'}" in err and "no space left on device" in err
+    assert not list((full_disk / "model").glob(".checkpoint.pt.tmp-*"))
+    shutil.rmtree(full_disk / "model")
+
+    argv = ["sample", "--demos", str(lap_joint_demos["expert"]), "--out", str(full_disk / "data"), "--quiet"]
+    assert main([*argv, "--interval", "20", "--branches", "2", "--steps", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and str(full_disk / "data") in err and "no space left on device" in err
+    shutil.rmtree(full_disk / "data")
+
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "sac" / "sac.py"
+    run = subprocess.run(
+        [sys.executable, str(recipe), "preset=smoke", f"logger.runs_dir={full_disk}", "logger.progress_bar=false"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 2, run.stderr[-2000:]
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("sac.py: error: ") and "checkpoints" in last and "no space left on device" in last
+    assert "Traceback" not in run.stderr
+    assert not list(full_disk.glob("**/.tmp-*"))
+
+
+def test_what_a_killed_run_left_is_removed_by_the_next_one(tmp_path):
+    """Temporary files and folders named after a process that is gone are removed by the next write of the same
+    kind; a live process's are kept."""
+    import os
+    import subprocess
+    import sys
+
+    from tvr_rl.io import staging_dir
+    from tvr_rl.training.checkpoint import save_checkpoint
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(gone.stdout)
+    (tmp_path / f".checkpoint.pt.tmp-{dead}").write_bytes(b"half a checkpoint")
+    (tmp_path / f".demos.tmp-{dead}-abc").mkdir()
+    (tmp_path / f".demos.tmp-{os.getppid()}-live").mkdir()  # a live process's: kept
+    save_checkpoint(tmp_path / "checkpoint.pt", {"step": 1})
+    assert not (tmp_path / f".checkpoint.pt.tmp-{dead}").exists() and (tmp_path / "checkpoint.pt").is_file()
+    staging = staging_dir(tmp_path, "demos")
+    assert staging.name.startswith(f".demos.tmp-{os.getpid()}-")
+    assert (
+        not (tmp_path / f".demos.tmp-{dead}-abc").exists() and (tmp_path / f".demos.tmp-{os.getppid()}-live").exists()
+    )

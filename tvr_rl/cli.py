@@ -16,7 +16,7 @@ from pathlib import Path
 
 import tvr_rl
 from tvr_rl.extras import MissingExtraError
-from tvr_rl.io import FolderInUseError
+from tvr_rl.io import FolderInUseError, staging_dir
 
 IMAGE_SIZES = (16, 512)  # the lap joint's bounds; `sample` checks the same
 
@@ -74,7 +74,7 @@ def _write_staged(out: Path, write: Callable[[Path], object]):
     leaves ``out`` as it was, an old file or folder of the same name is replaced only once the new report is
     complete, and everything else in ``out`` (e.g. the run folders a report sits beside) stays."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    staging = staging_dir(out.parent, out.name)
     try:
         result = write(staging)
         if not out.exists():
@@ -634,7 +634,7 @@ def _import_robosuite(args: argparse.Namespace) -> int:
     # Imported into a hidden folder in --out, then moved in demo by demo: a failed import leaves the old demos.
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out))
+    staging = staging_dir(out, out.name)
     try:
         try:
             paths = import_robosuite(args.file, staging, image_size=args.image_size)

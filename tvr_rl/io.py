@@ -82,3 +82,93 @@ def lock_folder(folder: str | os.PathLike, hint: str) -> None:
     handle.write(f"pid {os.getpid()} ({' '.join(sys.argv[:1])})\n")
     handle.flush()
     _held[folder] = handle
+
+
+class DiskFullError(OSError):
+    """A write failed because its filesystem is full; the message names the path and what is free (one line)."""
+
+
+def is_disk_full(err: BaseException) -> bool:
+    """Whether ``err`` is a full disk: ``ENOSPC`` (or a quota), itself or the error it was raised while handling;
+    torch's writer says ``PytorchStreamWriter failed writing file`` or fails a check after the ``OSError``."""
+    import errno
+
+    seen = set()
+    while err is not None and id(err) not in seen:  # torch's writer raises its own error while handling the OSError
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if isinstance(err, RuntimeError) and "failed writing file" in str(err):
+            return True
+        err = err.__cause__ or err.__context__
+    return False
+
+
+def free_bytes(path: str | os.PathLike) -> int:
+    """Bytes free on the filesystem of ``path`` (its nearest existing parent)."""
+    import shutil
+
+    path = Path(path)
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return shutil.disk_usage(path).free
+
+
+def disk_full(path: str | os.PathLike, what: str) -> DiskFullError:
+    """The one-line error of a full disk while writing ``what`` at ``path``."""
+    import errno
+
+    free = free_bytes(path)
+    return DiskFullError(
+        errno.ENOSPC,
+        f"no space left on device writing {what} ({free / 2**20:.1f} MiB free there); free space on that "
+        "filesystem or write elsewhere, then run the same command again",
+        str(path),
+    )
+
+
+def check_free_space(path: str | os.PathLike, needed: int, what: str) -> None:
+    """Refuse before writing ``needed`` bytes of ``what`` at ``path`` when its filesystem has less free (with 5%
+    and 1 MiB to spare): a memory-mapped write to a full disk ends the process with ``SIGBUS``, no message."""
+    if free_bytes(path) < needed * 1.05 + 2**20:
+        raise disk_full(path, f"{what}, ~{needed / 2**20:.1f} MiB")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(parent: str | os.PathLike, prefix: str) -> list[Path]:
+    """Remove what a killed process left in ``parent``: entries named ``<prefix><pid>-...`` or ``<prefix><pid>``
+    whose process is gone (this process's and live ones are kept). Returns what was removed."""
+    import shutil
+
+    removed = []
+    parent = Path(parent)
+    if not parent.is_dir():
+        return removed
+    for entry in parent.glob(f"{prefix}*"):
+        pid = entry.name[len(prefix) :].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+            removed.append(entry)
+    return removed
+
+
+def staging_dir(parent: str | os.PathLike, name: str) -> Path:
+    """A fresh hidden folder ``<parent>/.<name>.tmp-<pid>-<random>`` to write into before a rename, after removing
+    the ones of killed runs (:func:`remove_stale`)."""
+    parent = Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    prefix = f".{name}.tmp-"
+    remove_stale(parent, prefix)
+    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-", dir=parent))

@@ -29,6 +29,7 @@ from hydra.utils import to_absolute_path
 from omegaconf import DictConfig, OmegaConf
 
 from tvr_rl.diagnostics import apply_diagnostic
+from tvr_rl.io import DiskFullError, disk_full, is_disk_full
 from tvr_rl.logging import MetricLogger, run_directory
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.rl import (
@@ -126,6 +127,18 @@ def make_agent(cfg: DictConfig, eval_env, device: torch.device):
 
 @hydra.main(config_path=".", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    """One run of ``cfg`` (:func:`run`); a full disk is one line, exit 2 (the kept checkpoints stay intact)."""
+    try:
+        run(cfg)
+    except (OSError, RuntimeError) as err:
+        if not is_disk_full(err):
+            raise
+        where = getattr(err, "filename", None) or to_absolute_path(cfg.logger.runs_dir)
+        full = err if isinstance(err, DiskFullError) else disk_full(where, "the run's files")
+        refuse(f"{full.filename}: {full.strerror}")
+
+
+def run(cfg: DictConfig) -> None:
     try:
         reward, diagnostic = validate(cfg, to_absolute_path)  # every check before anything is written
     except (ValueError, FileNotFoundError) as err:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,7 @@ from tqdm.auto import tqdm
 from tvr_rl.demos.policies import make_policy
 from tvr_rl.demos.storage import demo_success, record_demo, save_demo
 from tvr_rl.envs import make_env
-from tvr_rl.io import write_json_atomic
+from tvr_rl.io import staging_dir, write_json_atomic
 
 
 def settle(demo, settle_steps: int):
@@ -74,7 +73,7 @@ def record_demos(
     env = make_env(task, **options)
     make_policy(task, policy, env, seed)  # fail on a bad name before any work
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    staging = staging_dir(out.parent, out.name)
     start = time.perf_counter()
     successes, lengths = [], []
     try:

@@ -19,7 +19,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from tvr_rl.io import write_json_atomic
+from tvr_rl.io import staging_dir, write_json_atomic
 
 FORMAT_VERSION = 1
 META_FIELDS = ("format_version", "task", "env_options", "seed", "policy", "success", "length")
@@ -66,7 +65,7 @@ def save_demo(demo: TensorDictBase, path: str | os.PathLike, *, metadata: dict[s
     if missing:
         raise ValueError(f"save_demo metadata is missing {missing}; got keys {sorted(metadata)}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    tmp = staging_dir(path.parent, path.name)
     try:
         demo.memmap(tmp / "td")
         meta = {**metadata, "format_version": FORMAT_VERSION, "success": demo_success(demo), "length": demo.shape[0]}

@@ -22,7 +22,7 @@ from typing import Any
 import torch
 from torchrl.data import ReplayBuffer
 
-from tvr_rl.io import write_json_atomic
+from tvr_rl.io import check_free_space, disk_full, is_disk_full, write_json_atomic
 from tvr_rl.training.checkpoint import load_weights_only, rng_state, set_rng_state, weights_only_refusal
 
 FORMAT_VERSION = 1
@@ -62,7 +62,6 @@ def save_training_state(
     tmp = root / f".tmp-{name}-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
-    tmp.mkdir()
     payload = {
         "format_version": FORMAT_VERSION,
         "counters": dict(counters),
@@ -71,12 +70,21 @@ def save_training_state(
         "rng": rng_state(),
         "extra": extra or {},
     }
-    with open(tmp / "state.pt", "wb") as f:
-        torch.save(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
-    if replay_buffer is not None:
-        replay_buffer.dumps(tmp / "replay_buffer")
+    # the buffer is dumped through a memory map: on a full disk that ends the process with SIGBUS, so check first
+    check_free_space(root, _tensor_bytes(payload) + _buffer_bytes(replay_buffer), "a checkpoint")
+    tmp.mkdir()
+    try:
+        with open(tmp / "state.pt", "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        if replay_buffer is not None:
+            replay_buffer.dumps(tmp / "replay_buffer")
+    except BaseException as err:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if is_disk_full(err):
+            raise disk_full(root, "a checkpoint") from None
+        raise
     final = root / name
     if final.exists():
         shutil.rmtree(final)
@@ -88,6 +96,27 @@ def save_training_state(
     for stale in root.glob(".tmp-*"):  # left by a run killed mid-write
         shutil.rmtree(stale, ignore_errors=True)
     return final
+
+
+def _tensor_bytes(obj: Any) -> int:
+    """Bytes of the tensors in a nested payload (state dicts, optimizer states)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.numel() * obj.element_size()
+    if isinstance(obj, dict):
+        return sum(_tensor_bytes(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return sum(_tensor_bytes(v) for v in obj)
+    return 0
+
+
+def _buffer_bytes(replay_buffer: ReplayBuffer | None) -> int:
+    """Bytes the replay buffer's storage dumps (its whole allocated storage; 0 before the first write)."""
+    storage = getattr(getattr(replay_buffer, "_storage", None), "_storage", None)
+    if storage is None:
+        return 0
+    if hasattr(storage, "items"):
+        return sum(t.numel() * t.element_size() for t in storage.values(True, True))
+    return _tensor_bytes(storage)
 
 
 def _read_state(path: Path) -> tuple[dict[str, Any] | None, str]:

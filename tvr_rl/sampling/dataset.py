@@ -45,7 +45,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from tvr_rl.demos.storage import check_finite, check_memmap_files
-from tvr_rl.io import write_json_atomic
+from tvr_rl.io import disk_full, is_disk_full, write_json_atomic
 
 PAIRS_FORMAT_VERSION = 2
 PARTIAL_NAME = "pairs.partial"  # the memmap while sampling
@@ -144,6 +144,10 @@ def _write_rows(target: torch.Tensor, value: torch.Tensor, offset: int, key) -> 
         done = 0
         while done < len(buf):
             done += os.pwrite(fd, buf[done:], offset * row + done)
+    except OSError as err:
+        if is_disk_full(err):
+            raise disk_full(Path(filename).parent, f"TVFS pairs ({key!r})") from None
+        raise
     finally:
         os.close(fd)
 

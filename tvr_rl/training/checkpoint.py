@@ -39,6 +39,7 @@ import torch
 from numpy._core.multiarray import _reconstruct  # numpy 1.26 aliases numpy._core to numpy.core
 from tensordict import TensorDictBase
 
+from tvr_rl.io import disk_full, is_disk_full, remove_stale
 from tvr_rl.models.assembly import TemporalVariantModel
 
 FORMAT_VERSION = 1
@@ -57,15 +58,23 @@ _NUMPY_ARRAY_GLOBALS = [
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
     """Write ``payload`` with ``torch.save`` atomically: a temporary file in the same folder, then ``os.replace``.
 
-    A kill during the write leaves the previous checkpoint intact.
+    A kill during the write leaves the previous checkpoint intact, and its temporary file is removed by the next
+    write; a full disk is a :class:`~tvr_rl.io.DiskFullError` naming the path, nothing left behind.
     """
     path = Path(path)
+    remove_stale(path.parent, f".{path.name}.tmp-")  # what a killed run left
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as err:
+        tmp.unlink(missing_ok=True)
+        if is_disk_full(err):
+            raise disk_full(path, "a checkpoint") from None
+        raise
     return path
 
 

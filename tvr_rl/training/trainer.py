@@ -521,18 +521,15 @@ def train(
 
     Args:
         data_dir: folder with ``pairs/`` (TensorDict memmap ``[N]``) and ``meta.json``.
-        demos: a demo folder (read with :func:`tvr_rl.demos.load_demos`) or a list of TensorDicts ``[T]``; their
-            first and last observations give the anchors :math:`h(s_0), h(s_g)` (Eq. (1)).
+        demos: a demo folder or a list of TensorDicts ``[T]``; they give the anchors :math:`h(s_0), h(s_g)`.
         out_dir: receives ``train.csv``, ``config.json``, ``checkpoint.pt`` and ``loss_curve.png``.
-        preset: ``"smoke"``, ``"default"`` or ``"paper"`` (see :data:`PRESETS`); the arguments below override it
-            when not ``None``.
+        preset: ``"smoke"``, ``"default"`` or ``"paper"`` (:data:`PRESETS`); the arguments below override it.
         iterations: total optimizer steps (a resumed run continues up to it).
         batch_size: pairs per step.
         lr: Adam learning rate.
         lambda_temporal: :math:`\\lambda` of Eq. (8) (10 in the paper).
         objective: :data:`OBJECTIVES` (``vip``: VIP's on the demos; the pairs then set the demo discount's reference).
-        vip_tvfs_share: with ``objective="vip"``: the share of each batch drawn from the TVFS pairs, each pair a
-            2-observation trajectory (:func:`~tvr_rl.objectives.vip.vip_pair_batch`); 0 (default): the demos alone.
+        vip_tvfs_share: ``objective="vip"``: the share of each batch from the TVFS pairs (``vip_pair_batch``).
         latent_dim: embedding size (64 in the paper).
         modalities: ``"rgb"``, ``"depth"`` or ``"rgbd"``.
         image_size: working resolution 64, 128 or 256 (other sizes are resized inside the model).
@@ -543,10 +540,9 @@ def train(
         checkpoint_every: steps between checkpoints, and the end; ``loss_curve.png`` is redrawn with each.
         log_every: steps between CSV rows.
         resume: continue from ``out_dir/checkpoint.pt`` if present (bit-exact on CPU); ``False`` starts over.
-        progress: a tqdm bar (loss, it/s, ETA).
+        progress: a tqdm bar.
         logger: ``csv``, ``wandb`` or ``tensorboard`` (a mirror of the CSV, :class:`~tvr_rl.logging.MetricLogger`).
-        wandb_options: for ``logger="wandb"``: ``project``, ``mode`` (``auto``: online only with ``WANDB_API_KEY``),
-            ``name``, ``group`` (defaults: ``tvr_rl``, ``auto``, ``train/<out_dir name>``, ``train``).
+        wandb_options: ``logger="wandb"``: ``project``, ``mode``, ``name``, ``group`` (:class:`MetricLogger`).
         on_step: called as ``on_step(step, losses)`` after every step (for tests and custom monitoring).
 
     Returns :class:`TrainResult`: the checkpoint path, the step reached, the last metrics.
