@@ -47,14 +47,20 @@ plugins:
             separate_signature: true
             filters: ["!^_"]
 
-# Run metrics and checkpoints under docs/results are data, not pages.
+# Run metrics and checkpoints under docs/results are data, not pages; docs/notes/ is the unmaintained record of how
+# the results were reached (built, linked from the results pages, not in the nav).
 exclude_docs: |
   results/*/runs/
   results/models/
+not_in_nav: |
+  notes/
 
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Tutorials:
+      - Use the learned reward in your env: tutorials/learned-reward.md
+      - Read the learning curves: tutorials/learning-curves.md
   - Tasks:
       - Lap joint (PyBullet): tasks/lap_joint.md
       - Door (robosuite): tasks/door.md
@@ -71,7 +77,13 @@ nav:
       - SAC on the lap joint: results/lap_joint_sac.md
       - SAC on the door: results/door_sac.md
       - The quickstart's report: results/quickstart/report/index.md
-  - Architecture: architecture.md
+  - Beyond the paper: beyond-the-paper.md
+  - Reference:
+      - Config: reference/config.md
+      - Config groups: reference/config-groups.md
+      - Reward options: reference/reward-options.md
+      - FAQ and troubleshooting: faq.md
+      - Architecture: architecture.md
   - API reference:
       - api/index.md
       - tvr_rl.envs: api/envs.md

@@ -9,8 +9,8 @@ Eq. (1) for every observation and writes to ``out_dir``::
     progress_vs_handcrafted.png       # p against hand-crafted rewards along one demo (paper Fig. 5, door)
 
 Examples:
-    >>> metrics = evaluate("models/lap_joint", "demos/lap_joint", "reports/lap_joint",
-    ...                    failures="demos/lap_joint_failing")  # doctest: +SKIP
+    >>> metrics = evaluate("docs/results/models/lap_joint_seated", "demos/expert", "reports/lap_joint",
+    ...                    failures="demos/failing")  # doctest: +SKIP
     >>> metrics["voc"], metrics["auroc"]  # doctest: +SKIP
 """
 

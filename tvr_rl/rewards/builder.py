@@ -142,8 +142,9 @@ def as_spec(reward: RewardSpec | str) -> RewardSpec:
 
 
 def make_reward_transform(spec: RewardSpec | str, *, task: str | None = None, device=None) -> Transform:
-    """The composed transform of ``spec`` (or of a baseline's name: ``make_reward_transform("distance")``); ``task``
-    picks the distance baseline's gamma and is checked against a learned reward's models."""
+    """The composed transform of ``spec``, of any kind: ``dense`` (the learned reward), ``distance``, ``sparse`` or
+    ``env``. A baseline may be given by its name: ``make_reward_transform("distance")``. ``task`` picks the distance
+    baseline's gamma and is checked against a learned reward's models."""
     spec = as_spec(spec)
     shaping = dict(mode=spec.mode, scale=spec.scale, success_bonus=spec.success_bonus)
     if spec.kind == "dense":

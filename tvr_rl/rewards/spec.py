@@ -40,7 +40,7 @@ MODES = ("progress", "delta")
 v(s_{t+1}) - v(s_t) (potential-based shaping)."""
 PRECISIONS = ("float32", "bfloat16")
 """What the reward model computes in: ``float32``, or ``bfloat16`` under ``torch.autocast`` (a speed option; the
-rewards move by ~0.03)."""
+rewards move by up to ~0.02, measured on the documented lap-joint reward)."""
 REDUCES = ("min", "mean")
 """How several views' progress combine: ``min`` (every view must see progress) or ``mean`` (weighted by
 ``weights``)."""
@@ -157,7 +157,9 @@ class RewardSpec(ViewSpec):
             if self.reduce != "min" or self.distance != "l2" or self.precision != "float32":
                 raise ValueError(f"reduce, distance and precision are options of kind=dense, not of {self.kind!r}")
         elif not self.model:
-            raise ValueError("kind=dense needs model=<checkpoint of `tvr-rl train`>, e.g. model=models/lap_joint")
+            raise ValueError(
+                "kind=dense needs model=<checkpoint of `tvr-rl train`>, e.g. model=docs/results/models/lap_joint_seated"
+            )
         super().__post_init__()
         self.views = [v if isinstance(v, ViewSpec) else ViewSpec(**dict(v)) for v in self.views]
         for view in self.views:

@@ -1,4 +1,4 @@
-"""The rewards as small TorchRL transforms, one job each, composed with ``Compose``.
+"""Every reward (learned ``dense``, ``distance``, ``sparse``, ``env``) as small TorchRL transforms, one job each.
 
 The learned reward reads like the method::
 

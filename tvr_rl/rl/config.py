@@ -53,7 +53,8 @@ class CollectorConfig:
 @dataclass
 class ReplayBufferConfig:
     """Attributes:
-    size: transitions kept (FIFO); ~400 bytes each (images are never stored).
+    size: transitions kept (FIFO); images are never stored, so a slot is ~230 bytes on the lap joint and ~380 on
+        the door (11.6 MB for 50k lap-joint transitions).
     storage: tensor (RAM) | memmap (files).
     scratch_dir: memmap files' folder; null: <run_dir>/replay_buffer.
     prefetch: batches sampled ahead in a thread (null: off).
@@ -186,6 +187,14 @@ class SACConfig:
     device: where the networks and the learned reward run (cpu | cuda).
     reward: the reward (:class:`~tvr_rl.rewards.RewardSpec`; the config group reward/<name>.yaml).
     diagnostic: a diagnostic, not a method (+diagnostic=<name>; :mod:`tvr_rl.diagnostics`).
+    env: the simulator: camera, horizon, parallel envs (:class:`EnvConfig`).
+    collector: how env steps are collected, and where the learned reward is computed (:class:`CollectorConfig`).
+    replay_buffer: the transitions SAC samples from (:class:`ReplayBufferConfig`).
+    network: the actor's and the critics' MLPs (:class:`NetworkConfig`).
+    optim: SAC's updates (:class:`OptimConfig`).
+    eval: the deterministic evaluations on fixed seeds (:class:`EvalConfig`).
+    checkpoint: checkpoints and resume (:class:`CheckpointConfig`).
+    logger: metric files, their mirrors, the progress bar (:class:`LoggerConfig`).
     """
 
     preset: str = "cpu"

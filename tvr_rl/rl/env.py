@@ -5,8 +5,8 @@ replay buffer do not need is dropped right after the reward is computed, so a tr
 buffer is a few hundred bytes instead of the images' tens of kilobytes.
 
 The learned reward runs in one of two places (``reward_mode``): ``"step"``, a
-:class:`~tvr_rl.rewards.ProgressRewardTransform` inside the env (one image per encoder pass, the reward
-there at every step), or ``"batched"``, the env keeps the images and :class:`BatchedReward` computes the
+the whole :class:`~tvr_rl.rewards.LearnedReward` chain inside the env (one image per encoder pass, the
+reward there at every step), or ``"batched"``, the env keeps the images and :class:`BatchedReward` computes the
 reward of a whole collected batch at once and drops them (SAC needs the reward only when it samples).
 """
 
@@ -145,7 +145,8 @@ def make_environment(
 
     Args:
         task: a registered task (``"lap_joint"``, ``"door"``).
-        reward: the reward's :class:`~tvr_rl.rewards.RewardSpec` (or a baseline's name, e.g. ``"distance"``).
+        reward: the reward's :class:`~tvr_rl.rewards.RewardSpec`, of any kind (``dense``, ``distance``, ``sparse``,
+            ``env``), or a baseline's name (``"distance"``, ``"sparse"``, ``"env"``).
         reward_mode: ``dense`` only: ``"step"`` (the reward transform inside the env) or ``"batched"`` (the env
             keeps the model's images and emits its own reward; :class:`BatchedReward` labels its batches).
         image_size: camera resolution; the camera is on only for ``dense``.

@@ -14,7 +14,8 @@ Layout of ``checkpoint.pt`` (a ``torch.save`` dict of tensors, numbers, strings,
                                          # numpy: np.random.get_state() with its key as a list of ints
         "anchors": {"h_0": Tensor[latent_dim], "h_g": Tensor[latent_dim],       # mean over demos (Eq. (1))
                     "h_0_per_demo": Tensor[D, latent_dim], "h_g_per_demo": Tensor[D, latent_dim],
-                    "recon_ref": Tensor[]},  # 95th pct. reconstruction error of the training pairs (novelty)
+                    "recon_ref": Tensor[],  # 95th pct. reconstruction error of the training pairs (novelty)
+                    "demo_pixels", "demo_depth", "demo_ref", ...},  # the demo discount's (tvr_rl.models.demo_distance)
         "metrics": {"loss": float, "loss_recon": float, "loss_temporal": float, "eval_spearman": float | None},
         "elapsed_s": float,              # training wall time summed over resumed runs
     }

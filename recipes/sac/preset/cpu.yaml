@@ -1,7 +1,7 @@
 # @package _global_
-# The lap-joint comparison on a 2-core CPU: 50 epochs of 1000 env steps, ~8 min per run alone on a core (dense is
-# slower: it renders 64 px images and runs the encoder every step). Smaller networks than the paper's to fit the
-# time; the nine runs (3 rewards x 3 seeds) take ~55 min with hydra/launcher=local (2 at a time).
+# The lap-joint SAC runs on a 2-core CPU: 50 epochs of 1000 env steps. A run takes 6-11 min on a 2-core AMD EPYC,
+# two at a time (distance ~6, dense ~7-11: it renders 64 px images and runs the encoder; metrics/timing.json of the
+# committed cpu_rep7_f32 and cpu_rep8_walltime runs), more on a loaded machine. Smaller networks than the paper's.
 preset: cpu
 task: lap_joint
 collector:

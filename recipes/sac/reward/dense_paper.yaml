@@ -1,4 +1,4 @@
-# The paper's reward alone: Eq. (1) on the committed model of the paper's demos (models/lap_joint), no discount of ours.
+# The paper's reward alone: Eq. (1) on the committed model of the paper's demos (docs/results/models/lap_joint), no discount of ours.
 name: dense_paper
 kind: dense
 model: docs/results/models/lap_joint
