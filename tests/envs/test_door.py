@@ -474,6 +474,11 @@ def test_painted_handle_camera_paints_the_robot_one_colour_and_reveals_nothing_b
 
     from tvr_rl.envs.door import HANDLE_CAMERA, PAINT_DEPTH, PAINT_RGB, PAINTED_CAMERA, DoorEnv
 
+    alone = DoorEnv(image_size=64, seed=0, camera_name=PAINTED_CAMERA)  # the handle camera is added for it
+    try:
+        assert alone.reset()["pixels"].shape == (64, 64, 3)
+    finally:
+        alone.close()
     env = DoorEnv(image_size=64, seed=0, camera_name=PAINTED_CAMERA, extra_cameras=[HANDLE_CAMERA])
     try:
         env.reset()

@@ -214,7 +214,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         # saving rounds a few parameters (armatures, one body quaternion) to 6 digits, so only the reloaded
         # model replays robosuite's demo files bitwise, and our exports load back to the same physics.
         xml = self.env.sim.model.get_xml()
-        if {HANDLE_CAMERA, MASKED_CAMERA} & {self.camera_name, *self.extra_cameras}:
+        if {HANDLE_CAMERA, MASKED_CAMERA, PAINTED_CAMERA} & {self.camera_name, *self.extra_cameras}:
             xml = with_handle_camera(xml)
         self.env.reset_from_xml_string(xml)
         # Observations come from MuJoCo directly; the per-substep hook records the F/T window instead.
