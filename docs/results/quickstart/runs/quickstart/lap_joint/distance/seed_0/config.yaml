@@ -1,38 +1,27 @@
-task: lap_joint
-reward: distance
-seed: 0
 preset: cpu
-experiment: quickstart
-runs_dir: /tmp/qs4/runs
-reward_model: null
-reward_views: []
-reward_views_reduce: null
-reward_views_weights: null
-reward_mode: batched
-novelty: null
-novelty_weight: null
-demo_weight: null
-demo_mode: null
-demo_modality: null
-progress_mode: null
-reward_scale: null
-oracle_lateral: null
-oracle_rotation: null
-oracle_pose_error: null
-oracle_progress: null
-success_bonus: null
-reward_precision: null
-demo_tolerance: null
-logger: csv
-progress_bar: false
-resume: true
+task: lap_joint
+seed: 0
 device: cpu
-num_threads: 1
-epoch_frames: 1000
-log_every: 1000
-wandb:
-  project: tvr_rl
-  mode: auto
+reward:
+  model: null
+  novelty_weight: null
+  novelty: recon
+  demo_weight: 0.0
+  demo_tolerance: 1.0
+  demo_mode: subtract
+  demo_modality: images
+  name: distance
+  kind: distance
+  views: []
+  reduce: min
+  weights: null
+  distance: l2
+  precision: float32
+  mode: progress
+  scale: 1.0
+  success_bonus: 0.0
+  gamma: null
+diagnostic: null
 env:
   image_size: 64
   horizon: 200
@@ -44,12 +33,18 @@ collector:
   frames_per_batch: 1000
   total_frames: 15000
   init_random_frames: 5000
+  reward_mode: batched
 replay_buffer:
   size: 50000
   storage: tensor
   scratch_dir: null
   prefetch: null
   save_in_checkpoint: true
+network:
+  hidden_sizes:
+  - 128
+  - 128
+  activation: relu
 optim:
   utd_ratio: 1.0
   batch_size: 128
@@ -63,18 +58,25 @@ optim:
   alpha_init: 1.0
   fixed_alpha: false
   target_entropy: auto
-network:
-  hidden_sizes:
-  - 128
-  - 128
-  activation: relu
+  num_threads: 1
 eval:
   every: 5000
   episodes: 10
   seed_offset: 10000
   at_start: true
-  stochastic: null
-  learned_return: null
+  stochastic: false
+  learned_return: false
 checkpoint:
   every: null
   keep: 2
+  resume: true
+logger:
+  backend: csv
+  experiment: quickstart
+  runs_dir: /work/main/quickstart/runs
+  log_every: 1000
+  epoch_frames: 1000
+  progress_bar: false
+  wandb:
+    project: tvr_rl
+    mode: auto
