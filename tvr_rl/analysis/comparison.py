@@ -21,8 +21,9 @@ import yaml
 
 PLAN_KEYS = (
     "name task commit preset total_frames eval seeds block_size experiment runs_dir baseline reference auc_from "
-    "thresholds rows question"
+    "thresholds rows question overrides"
 ).split()
+OPTIONAL_KEYS = ("question", "overrides")
 EVAL_KEYS = ("every", "episodes", "seed_offset")
 
 
@@ -56,6 +57,7 @@ class Plan:
     thresholds: tuple[float, ...]
     rows: tuple[Row, ...]
     question: str = ""
+    overrides: tuple[str, ...] = ()  # recipe overrides of every row (after the preset, before the row's own)
 
     @property
     def blocks(self) -> list[tuple[int, ...]]:
@@ -87,7 +89,7 @@ def load_plan(path: str | os.PathLike) -> Plan:
         raise FileNotFoundError(f"{path} is not a file; the plans are benchmarks/comparison/<task>.yaml")
     raw = yaml.safe_load(path.read_text()) or {}
     unknown = sorted(set(raw) - set(PLAN_KEYS))
-    missing = sorted(set(PLAN_KEYS) - set(raw) - {"question"})
+    missing = sorted(set(PLAN_KEYS) - set(raw) - set(OPTIONAL_KEYS))
     if unknown or missing:
         _fail(path, f"unknown keys {unknown}, missing keys {missing}; the keys are {PLAN_KEYS}")
     if not (isinstance(raw["commit"], str) and len(raw["commit"]) == 40):
@@ -119,14 +121,17 @@ def load_plan(path: str | os.PathLike) -> Plan:
         thresholds=tuple(float(t) for t in raw["thresholds"]),
         rows=tuple(rows),
         question=str(raw.get("question", "")).strip(),
+        overrides=tuple(str(o) for o in raw.get("overrides") or ()),
     )
 
 
 def run_of(plan: Plan, row: Row, seed: int) -> Run:
-    """The recipe overrides of one (row, seed): the plan's settings, then the row's, then its name and seed."""
+    """The recipe overrides of one (row, seed): the plan's preset, task and ``overrides``, then the row's, then its
+    name, seed, budget and evaluation."""
     overrides = (
         f"preset={plan.preset}",
         f"task={plan.task}",
+        *plan.overrides,
         *row.overrides,
         f"reward.name={row.name}",
         f"seed={seed}",
