@@ -30,14 +30,23 @@ def test_the_lap_joint_plan_asks_for_fresh_seeds_and_episodes_on_one_committed_c
     assert ancestor.returncode == 0, f"the plan's commit {plan.commit} is not in this history"
 
 
-def test_every_row_of_the_plan_is_a_valid_recipe_config_under_its_own_name():
-    plan = load_plan(PLAN)
+PLANS = sorted((ROOT / "benchmarks" / "comparison").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", PLANS, ids=[p.stem for p in PLANS])
+def test_every_row_of_every_plan_is_a_valid_recipe_config_under_its_own_name(path):
+    plan = load_plan(path)
+    assert min(plan.seeds) >= 100 and plan.eval["episodes"] >= 30 and plan.eval["seed_offset"] >= 20000
+    assert subprocess.run(["git", "cat-file", "-e", f"{plan.commit}^{{commit}}"], cwd=ROOT).returncode == 0
     recipe = recipe_module()
     for run in block_runs(plan, 0):
         cfg = compose_config(*run.overrides)
         reward, diagnostic = recipe.validate(cfg)
         assert reward.name == run.row and cfg.eval.seed_offset == plan.eval["seed_offset"]
+        assert cfg.task == plan.task and cfg.collector.total_frames == plan.total_frames
         assert (diagnostic is not None) == (run.row == "pose_error")
+        if run.row.endswith("_paper"):  # the paper's reward: Eq. (1) alone
+            assert reward.novelty_weight == 0 and reward.demo_weight == 0 and not reward.views
 
 
 @pytest.mark.parametrize(
