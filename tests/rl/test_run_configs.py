@@ -29,6 +29,11 @@ def test_every_committed_run_config_translates_to_the_spec_it_ran():
         assert isinstance(reward, RewardSpec)
         assert reward.name == path.parent.parent.name, path  # <task>/<reward name>/seed_<k>
         kinds[reward.name] = kinds.get(reward.name, 0) + 1
+        if isinstance(config["reward"], dict):  # today's layout: the spec itself (e.g. the comparisons' runs)
+            assert reward == RewardSpec(**config["reward"]) and (
+                reward.kind != "dense" or (ROOT / reward.model).exists()
+            )
+            continue
         if reward.kind == "dense":
             assert (ROOT / reward.model).exists() or Path(reward.model).is_absolute(), path
             assert reward.demo_weight == float(config.get("demo_weight") or 0)
