@@ -8,7 +8,7 @@ question: >
   side-camera Eq. (1); our two-view reward with the robot not drawn, or painted out by its mask) than with
   robosuite's shaped reward, the distance reward, VIP's reward or the sparse reward?
 task: door
-commit: "8f63805752b992bd6b455d49b5bd56b03677a46a"  # the code every run checks out
+commit: "5b179f6a202a981cbdbc69b4340f3a548064ffcc"  # the code every run checks out
 preset: cpu                # 128x128 networks, batch 128; on the door: 7-D actions, episodes of 200 steps
 overrides: [replay_buffer.size=30000]   # the door runs' buffer (a 1M buffer does not fit two runs in RAM here)
 total_frames: 150000
