@@ -237,9 +237,9 @@ def mean_curve_steps(plan: Plan, results: list[RunResult], threshold: float) -> 
     steps = results[0].steps
     if any(not np.array_equal(r.steps, steps) for r in results):
         raise ValueError(f"the runs of {results[0].row} were evaluated at different steps; the plan fixes them")
-    curve = np.mean([r.success for r in results], axis=0)
-    hit = np.nonzero(curve >= threshold)[0]
-    return int(steps[hit[0]]) if hit.size else None
+    from tvr_rl.analysis.plot import steps_to_reach
+
+    return steps_to_reach({"steps": steps, "value": np.mean([r.success for r in results], axis=0)}, threshold)
 
 
 def check_provenance(plan: Plan, results: list[RunResult], plan_committed: str | None) -> list[str]:
