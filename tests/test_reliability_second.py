@@ -181,3 +181,38 @@ def test_what_a_killed_run_left_is_removed_by_the_next_one(tmp_path):
     assert (
         not (tmp_path / f".demos.tmp-{dead}-abc").exists() and (tmp_path / f".demos.tmp-{os.getppid()}-live").exists()
     )
+
+
+ONE_LINE_CASES = [  # (argv, what the line says); each a bad value the sweep found taking a second line or none
+    (["demo", "--task", "lap_joint", "--episodes", "0"], "--episodes must be >= 1 demos, got 0"),
+    (["demo", "--task", "lap_joint", "--seed", "-1"], "--seed must be >= 0"),
+    (["demo", "--task", "lap_joint", "--policy", "nope"], "unknown policy 'nope' for task 'lap_joint'"),
+    (["train", "--data", "D", "--demos", "D", "--modalities", "rgbx"], "argument --modalities: invalid choice: 'rgbx'"),
+    (["train", "--data", "D"], "the following arguments are required: --demos, --out"),
+]
+
+
+@pytest.mark.parametrize(("argv", "says"), ONE_LINE_CASES, ids=[" ".join(a[:3]) for a, _ in ONE_LINE_CASES])
+def test_a_bad_value_is_one_line_in_a_fresh_process(argv, says, tmp_path):
+    """In a fresh process, as a user sees it: one line on stderr (no usage block, no pybullet banner), exit 2, and
+    no --out."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    argv = [a if a != "D" else str(tmp_path) for a in argv]
+    argv += ["--out", str(out)] if argv[0] == "demo" or "--modalities" in argv else []
+    result = subprocess.run(
+        [sys.executable, "-m", "tvr_rl.cli", *argv], capture_output=True, text=True, timeout=300, cwd=tmp_path
+    )
+    lines = [line for line in result.stderr.splitlines() if line.strip() and "robosuite WARNING" not in line]
+    assert result.returncode == 2 and len(lines) == 1 and says in lines[0], result.stderr
+    assert lines[0].startswith(f"tvr-rl {argv[0]}: error: ") and not out.exists()
+
+
+def test_a_rollout_horizon_without_rollouts_is_refused_before_anything_is_written(lap_joint_demos, tmp_path, capsys):
+    model = Path(__file__).resolve().parents[1] / "docs" / "results" / "models" / "lap_joint"
+    out = tmp_path / "report"
+    argv = ["evaluate", "--model", str(model), "--demos", str(lap_joint_demos["expert"]), "--out", str(out)]
+    assert main([*argv, "--rollout-horizon", "0", "--quiet"]) == 2
+    assert "pass --rollouts N with it, or drop --rollout-horizon" in capsys.readouterr().err and not out.exists()

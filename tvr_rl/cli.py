@@ -15,14 +15,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import tvr_rl
+from tvr_rl.envs import IMAGE_SIZE_RANGE
 from tvr_rl.extras import MissingExtraError
 from tvr_rl.io import FolderInUseError, staging_dir
 
-IMAGE_SIZES = (16, 512)  # the lap joint's bounds; `sample` checks the same
-
 
 def _check_image_size(value: int | None, flag: str = "--image-size") -> None:
-    lo, hi = IMAGE_SIZES
+    lo, hi = IMAGE_SIZE_RANGE
     if value is not None and not lo <= value <= hi:
         raise ValueError(f"{flag} must be in [{lo}, {hi}] pixels, got {value}; pass e.g. {flag} 128")
 
@@ -91,6 +90,10 @@ def _write_staged(out: Path, write: Callable[[Path], object]):
 def _demo(args: argparse.Namespace) -> int:
     from tvr_rl.demos.collect import record_demos
 
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1 demos, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0 (numpy seeds are non-negative), got {args.seed}")
     if args.settle_steps < 0:
         raise ValueError(f"--settle-steps must be >= 0 steps after the first success, got {args.settle_steps}")
     if args.horizon is not None and args.horizon < 1:
@@ -778,10 +781,16 @@ COMMANDS: list[Callable] = [
 ]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with a usage error on one line (``tvr-rl train: error: ...; see tvr-rl train --help``),
+    exit 2, instead of the usage block before it. The command's subparsers are of this class too."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL."
-    )
+    parser = _Parser(prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {tvr_rl.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:

@@ -90,7 +90,7 @@ BAD_VALUES = [  # (overrides, what the one-line error says); each checked before
     (["+diagnostic=oracle_lateral", "diagnostic.weight=-1"], "diagnostic oracle_lateral weight=-1.0 must be"),
     (["reward=distance", "+diagnostic=oracle_lateral"], "diagnostic oracle_lateral acts on the learned reward"),
     (["reward=dense", "+diagnostic=oracle_progress", "task=door"], "reads the lap joint's privileged state"),
-    (["collector.reward_mode=later"], "collector.reward_mode='later' is not one of ['batched', 'step']"),
+    (["collector.reward_mode=later"], "collector.reward_mode='later' must be one of batched, step"),
     (["logger.progress_bar=sometimes"], "logger.progress_bar='sometimes' must be auto"),
     (["task=kitchen"], "task='kitchen' is not a task"),
     (["seed=10000"], "seed=10000 must be in [0, eval.seed_offset - 1)"),
@@ -185,6 +185,9 @@ SCRIPT_BAD = [  # the script as users run it: exit 2, one line naming the key, n
     ("reward=shaped", "the options are dense, dense_door, dense_paper, distance, env, sparse"),
     ("reward.demo_weight=-1", "is an option of the learned reward (kind=dense), not of kind='distance'"),
     ("device=cuda:0" if not __import__("torch").cuda.is_available() else "device=tpu", "device="),
+    ("eval.episodes=0", "eval.episodes=0 must be >= 1"),  # was a traceback after the run folder was made
+    ("optim.gamma=1.5", "optim.gamma=1.5 must be in [0, 1]"),
+    ("checkpoint.every=0", "checkpoint.every=0 must be null or >= 1"),  # was read as null
 ]
 
 

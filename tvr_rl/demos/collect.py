@@ -60,6 +60,8 @@ def record_demos(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0 (numpy seeds are non-negative), got {seed!r}")
     if not (isinstance(settle_steps, int) and settle_steps >= 0):
         raise ValueError(
             f"settle_steps must be an integer >= 0 (steps recorded after the first success), got {settle_steps!r}"

@@ -18,9 +18,30 @@ import tempfile
 from typing import Any
 
 import numpy as np
-import pybullet as p
 
+from tvr_rl.envs import IMAGE_SIZE_RANGE
 from tvr_rl.envs.base import KeySpec, SimEnv, StepResult, TaskSim
+
+
+def _import_pybullet():
+    """``import pybullet`` without the build-time line its module init prints on stderr, so that a command's
+    error stays one line."""
+    import sys
+
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+    return pybullet
+
+
+p = _import_pybullet()
+
 
 BEAM_LENGTH = 0.30
 BEAM_WIDTH = 0.05
@@ -100,8 +121,9 @@ class LapJointSim(TaskSim):
         terminate_on_success: bool = False,
         sim_state: bool = True,
     ):
-        if camera and not 16 <= image_size <= 512:
-            raise ValueError(f"image_size must be in [16, 512] pixels, got {image_size}")
+        lo, hi = IMAGE_SIZE_RANGE
+        if camera and not lo <= image_size <= hi:
+            raise ValueError(f"image_size must be in [{lo}, {hi}] pixels, got {image_size}")
         if not 0.0 <= clearance <= 0.01:
             raise ValueError(f"clearance must be in [0, 0.01] m (total gap of each notch), got {clearance}")
         if horizon < 1:

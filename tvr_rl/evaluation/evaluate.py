@@ -330,6 +330,11 @@ def evaluate(
     task = _task(reward, loaded, ckpt_path)
     if rollouts is not None:
         offdemo.check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
+    elif rollout_horizon is not None:
+        raise ValueError(
+            f"a rollout horizon ({rollout_horizon!r}) is for off-demo rollouts, and none were asked for; pass "
+            "--rollouts N with it, or drop --rollout-horizon"
+        )
 
     # ---- p of Eq. (1) along each trajectory, and the scores over them
     trajectories = _score_trajectories(reward, loaded, progress)

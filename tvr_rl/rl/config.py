@@ -8,12 +8,80 @@ that have their own validation (the reward, the diagnostic) into their specs, ea
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
 from tvr_rl.diagnostics import DiagnosticSpec
+from tvr_rl.envs import IMAGE_SIZE_RANGE
+from tvr_rl.logging import LOGGERS
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.rewards.spec import LEARNED_FIELDS
+from tvr_rl.rl.agent import ACTIVATIONS
+from tvr_rl.rl.collector import BACKENDS
+
+
+@dataclass(frozen=True)
+class Allowed:
+    """The values a key accepts, declared beside the key (:func:`allowed`) and checked by :func:`check_values`
+    before anything is written. A list value is checked element by element and must not be empty.
+
+    Attributes:
+        low: the smallest value (``above=True``: values must be greater).
+        above: ``low`` itself is refused.
+        high: the largest value.
+        choices: the only values (strings).
+        null: ``null`` (unset) is accepted too.
+        number_or: besides a number, these strings (e.g. ``auto``).
+    """
+
+    low: float | None = None
+    above: bool = False
+    high: float | None = None
+    choices: tuple = ()
+    null: bool = False
+    number_or: tuple = ()
+
+    def describe(self) -> str:
+        """What is allowed, in words: ``>= 1``, ``in [0, 1]``, ``one of relu, tanh``, ``null or >= 1``."""
+        if self.choices:
+            text = "one of " + ", ".join(map(str, self.choices))
+        elif self.low is not None and self.high is not None:
+            text = f"in {'(' if self.above else '['}{_num(self.low)}, {_num(self.high)}]"
+        elif self.low is not None:
+            text = f"{'>' if self.above else '>='} {_num(self.low)}"
+        else:
+            text = f"<= {_num(self.high)}"
+        if self.number_or:
+            text = " or ".join(self.number_or) + " or a number" + ("" if self.low == float("-inf") else " " + text)
+        return ("null or " + text) if self.null else text
+
+    def accepts(self, value: Any) -> bool:
+        import math
+
+        if value is None:
+            return self.null
+        if self.choices:
+            return value in self.choices
+        if isinstance(value, str) and value in self.number_or:
+            return True
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            return False
+        if self.low is not None and (value <= self.low if self.above else value < self.low):
+            return False
+        return self.high is None or value <= self.high
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else str(x)
+
+
+def allowed(default: Any = None, *, factory: Any = None, **rule: Any) -> Any:
+    """A dataclass field with its default and what it accepts (:class:`Allowed`)."""
+    if factory is not None:
+        return field(default_factory=factory, metadata={"allowed": Allowed(**rule)})
+    return field(default=default, metadata={"allowed": Allowed(**rule)})
 
 
 @dataclass
@@ -25,10 +93,10 @@ class EnvConfig:
     num_envs: > 1: a ParallelEnv of this many simulators inside each collector.
     """
 
-    image_size: int = 64
-    horizon: int = 200
+    image_size: int = allowed(64, low=IMAGE_SIZE_RANGE[0], high=IMAGE_SIZE_RANGE[1])
+    horizon: int = allowed(200, low=1)
     terminate_on_success: bool = False
-    num_envs: int = 1
+    num_envs: int = allowed(1, low=1)
 
 
 @dataclass
@@ -42,12 +110,12 @@ class CollectorConfig:
     reward_mode: a learned reward: batched (once per collected batch, images dropped after) | step (in the env).
     """
 
-    backend: str = "single"
-    num_workers: int = 2
-    frames_per_batch: int = 1000
-    total_frames: int = 100000
-    init_random_frames: int = 5000
-    reward_mode: str = "batched"
+    backend: str = allowed("single", choices=BACKENDS)
+    num_workers: int = allowed(2, low=1)
+    frames_per_batch: int = allowed(1000, low=1)
+    total_frames: int = allowed(100000, low=1)
+    init_random_frames: int = allowed(5000, low=0)
+    reward_mode: str = allowed("batched", choices=("batched", "step"))
 
 
 @dataclass
@@ -61,10 +129,10 @@ class ReplayBufferConfig:
     save_in_checkpoint: dump the buffer with each checkpoint (exact resume; costs disk and time).
     """
 
-    size: int = 1000000
-    storage: str = "tensor"
+    size: int = allowed(1000000, low=1)
+    storage: str = allowed("tensor", choices=("tensor", "memmap"))
     scratch_dir: str | None = None
-    prefetch: int | None = None
+    prefetch: int | None = allowed(None, low=1, null=True)
     save_in_checkpoint: bool = True
 
 
@@ -72,11 +140,11 @@ class ReplayBufferConfig:
 class NetworkConfig:
     """Attributes:
     hidden_sizes: hidden widths of the actor and of each of the two critics.
-    activation: relu | tanh | elu | silu.
+    activation: the MLPs' activation.
     """
 
-    hidden_sizes: list[int] = field(default_factory=lambda: [256, 256])
-    activation: str = "relu"
+    hidden_sizes: list[int] = allowed(factory=lambda: [256, 256], low=1)
+    activation: str = allowed("relu", choices=tuple(ACTIVATIONS))
 
 
 @dataclass
@@ -87,7 +155,7 @@ class OptimConfig:
     lr: Adam learning rate of actor, critics and temperature.
     weight_decay: Adam weight decay of actor and critics.
     gamma: discount.
-    loss_function: Q regression: l2 | l1 | smooth_l1.
+    loss_function: the loss of the Q regression.
     target_update: soft (Polyak averaging with tau) | hard (a copy every hard_update_interval updates).
     tau: soft target update rate per update.
     hard_update_interval: updates between target copies for target_update=hard.
@@ -97,19 +165,19 @@ class OptimConfig:
     num_threads: torch intra-op threads of this process, where the updates run (collector workers use 1).
     """
 
-    utd_ratio: float = 1.0
-    batch_size: int = 256
-    lr: float = 3.0e-4
-    weight_decay: float = 0.0
-    gamma: float = 0.99
-    loss_function: str = "l2"
-    target_update: str = "soft"
-    tau: float = 0.005
-    hard_update_interval: int = 1000
-    alpha_init: float = 1.0
+    utd_ratio: float = allowed(1.0, low=0, above=True)
+    batch_size: int = allowed(256, low=1)
+    lr: float = allowed(3.0e-4, low=0, above=True)
+    weight_decay: float = allowed(0.0, low=0)
+    gamma: float = allowed(0.99, low=0, high=1)
+    loss_function: str = allowed("l2", choices=("l2", "l1", "smooth_l1"))
+    target_update: str = allowed("soft", choices=("soft", "hard"))
+    tau: float = allowed(0.005, low=0, above=True, high=1)
+    hard_update_interval: int = allowed(1000, low=1)
+    alpha_init: float = allowed(1.0, low=0, above=True)
     fixed_alpha: bool = False
-    target_entropy: Any = "auto"
-    num_threads: int = 1
+    target_entropy: Any = allowed("auto", number_or=("auto",), low=float("-inf"))
+    num_threads: int = allowed(1, low=1)
 
 
 @dataclass
@@ -125,9 +193,9 @@ class EvalConfig:
         the camera); false: no images in evaluation, return is NaN (success and progress_gt are the same numbers).
     """
 
-    every: int = 10000
-    episodes: int = 10
-    seed_offset: int = 10000
+    every: int = allowed(10000, low=1)
+    episodes: int = allowed(10, low=1)
+    seed_offset: int = allowed(10000, low=1)
     at_start: bool = True
     stochastic: bool = False
     learned_return: bool = False
@@ -141,8 +209,8 @@ class CheckpointConfig:
     resume: an existing run with a checkpoint continues; false: an existing run is an error.
     """
 
-    every: int | None = None
-    keep: int = 2
+    every: int | None = allowed(None, low=1, null=True)
+    keep: int = allowed(2, low=1)
     resume: bool = True
 
 
@@ -154,7 +222,7 @@ class WandbConfig:
     """
 
     project: str = "tvr_rl"
-    mode: str = "auto"
+    mode: str = allowed("auto", choices=("auto", "online", "offline", "disabled"))
 
 
 @dataclass
@@ -169,11 +237,11 @@ class LoggerConfig:
     wandb: the wandb mirror's settings.
     """
 
-    backend: str = "csv"
+    backend: str = allowed("csv", choices=LOGGERS)
     experiment: str = "default"
     runs_dir: str = "runs"
-    log_every: int = 1000
-    epoch_frames: int = 1000
+    log_every: int = allowed(1000, low=1)
+    epoch_frames: int = allowed(1000, low=1)
     progress_bar: Any = "auto"
     wandb: WandbConfig = field(default_factory=WandbConfig)
 
@@ -199,7 +267,7 @@ class SACConfig:
 
     preset: str = "cpu"
     task: str = "lap_joint"
-    seed: int = 0
+    seed: int = allowed(0, low=0)
     device: str = "cpu"
     reward: RewardSpec = field(default_factory=RewardSpec)
     diagnostic: DiagnosticSpec | None = None
@@ -322,8 +390,41 @@ def unknown_keys(cfg, schema: type = SACConfig, prefix: str = "") -> list[str]:
     return out
 
 
+def check_values(cfg, schema: type = SACConfig, prefix: str = "") -> None:
+    """Each key's value against what its field allows (:class:`Allowed`); the reward's and the diagnostic's specs
+    check their own. A bad value is one ``ValueError`` naming the key, the value and what is allowed."""
+    for f in dataclasses.fields(schema):
+        value = cfg[f.name]
+        rule = f.metadata.get("allowed")
+        if rule is not None:
+            values = list(value) if isinstance(value, (list, tuple)) or type(value).__name__ == "ListConfig" else None
+            if values is not None and not values:
+                raise ValueError(f"{prefix}{f.name}=[] must not be empty: a list of values {rule.describe()}")
+            for item in values if values is not None else [value]:
+                if not rule.accepts(item):
+                    raise ValueError(f"{prefix}{f.name}={_show(value)} must be {rule.describe()}")
+        section = next((t for t in typing.get_args(_hints(schema)[f.name]) if dataclasses.is_dataclass(t)), None) or (
+            _hints(schema)[f.name] if dataclasses.is_dataclass(_hints(schema)[f.name]) else None
+        )
+        if section is not None and value is not None and section not in (RewardSpec, DiagnosticSpec):
+            check_values(value, section, f"{prefix}{f.name}.")
+
+
+def _hints(schema: type) -> dict[str, Any]:
+    return typing.get_type_hints(schema)
+
+
+def _show(value: Any) -> str:
+    if value is None or isinstance(value, bool):
+        return {None: "null", True: "true", False: "false"}[value]
+    if type(value).__name__ == "ListConfig":
+        value = list(value)
+    return repr(value) if isinstance(value, str) else str(value)
+
+
 def check_config(cfg) -> None:
-    """The checks that span keys (the types and each spec's own values are checked where they are declared)."""
+    """Every value against its field (:func:`check_values`), then the checks that span keys (the reward's and the
+    diagnostic's specs check their own values)."""
     from tvr_rl.envs import TASKS
 
     unknown = unknown_keys({k: v for k, v in cfg.items() if k != "hydra"})
@@ -332,6 +433,7 @@ def check_config(cfg) -> None:
             f"unknown config keys {unknown}: nothing reads them (a '+' override adds a key); the keys are "
             "tvr_rl/rl/config.py's SACConfig"
         )
+    check_values(cfg)
 
     if cfg.task not in TASKS:
         raise ValueError(f"task={cfg.task!r} is not a task; valid tasks: {sorted(TASKS)}")
@@ -345,8 +447,6 @@ def check_config(cfg) -> None:
         raise ValueError(
             f"device={cfg.device} but this torch ({torch.__version__}) sees no CUDA device; pass device=cpu"
         )
-    if cfg.collector.reward_mode not in ("batched", "step"):
-        raise ValueError(f"collector.reward_mode={cfg.collector.reward_mode!r} is not one of ['batched', 'step']")
     if cfg.logger.progress_bar not in ("auto", True, False):
         raise ValueError(
             f"logger.progress_bar={cfg.logger.progress_bar!r} must be auto (on a terminal only), true or false"
@@ -355,7 +455,7 @@ def check_config(cfg) -> None:
     for key, value in (
         ("collector.total_frames", cfg.collector.total_frames),
         ("eval.every", cfg.eval.every),
-        ("checkpoint.every", cfg.checkpoint.every or cfg.eval.every),
+        ("checkpoint.every", cfg.eval.every if cfg.checkpoint.every is None else cfg.checkpoint.every),
         ("logger.log_every", cfg.logger.log_every),
     ):
         if fpb < 1 or value < fpb or value % fpb:

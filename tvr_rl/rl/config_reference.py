@@ -131,7 +131,9 @@ def _table(cls: type, prefix: str, docs: dict[str, str] | None = None, sections:
             default = "required"
         namespace = vars(sys.modules[owner.__module__])
         type_name = _type_name(hints[f.name]).replace("|", "\\|")
-        rows.append(f"| `{prefix}{f.name}` | {type_name} | {default} | {_markdown(meaning, namespace)} |")
+        rule = f.metadata.get("allowed")
+        meaning = _markdown(meaning, namespace) + (f" Allowed: {_markdown(rule.describe(), {})}." if rule else "")
+        rows.append(f"| `{prefix}{f.name}` | {type_name} | {default} | {meaning} |")
     return rows
 
 

@@ -45,7 +45,7 @@ import torch
 from tensordict import TensorDictBase
 
 import tvr_rl.sampling.dataset as ds
-from tvr_rl.envs import TASKS, recorded_render_options
+from tvr_rl.envs import IMAGE_SIZE_RANGE, TASKS, recorded_render_options
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
 from tvr_rl.sampling.collect import (
     DemoInfo,
@@ -79,7 +79,7 @@ def default_action_groups(task: str, action_dim: int) -> list[list[int]]:
 
 
 # ----------------------------------------------------------------------------- checks
-MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 16, 512  # the lap joint's own bounds; the models read 64, 128 or 256
+MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = IMAGE_SIZE_RANGE
 _PAPER = {"interval": 50, "branches": 5, "steps_per_branch": 10, "workers": 1}
 
 
