@@ -75,7 +75,12 @@ def test_sample_overwrite_failing_late_gives_the_old_dataset_back(lap_joint_demo
     assert main(["sample", "--demos", str(demos), "--out", str(data), *SMALL, "--overwrite"]) == 2
     assert "clearance must be in [0, 0.01]" in _err(capsys)
     assert ds.dataset_checksum(data) == before
-    assert sorted(p.name for p in data.iterdir()) == ["config.json", "meta.json", "pairs", "summary.json"]
+    assert sorted(p.name for p in data.iterdir() if p.name != ".lock") == [
+        "config.json",
+        "meta.json",
+        "pairs",
+        "summary.json",
+    ]
 
 
 def test_sample_overwrite_replaces_and_cleans_up(lap_joint_demos, lap_joint_pairs, tmp_path):
@@ -99,7 +104,12 @@ def test_sample_overwrite_replaces_and_cleans_up(lap_joint_demos, lap_joint_pair
     )
     meta = json.loads((data / "meta.json").read_text())
     assert meta["config"]["steps_per_branch"] == 4 and ds.dataset_checksum(data) == meta["checksum"]
-    assert sorted(p.name for p in data.iterdir()) == ["config.json", "meta.json", "pairs", "summary.json"]
+    assert sorted(p.name for p in data.iterdir() if p.name != ".lock") == [
+        "config.json",
+        "meta.json",
+        "pairs",
+        "summary.json",
+    ]
 
 
 def test_demo_horizon_zero_is_an_error_not_the_default(tmp_path, capsys):

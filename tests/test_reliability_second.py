@@ -216,3 +216,38 @@ def test_a_rollout_horizon_without_rollouts_is_refused_before_anything_is_writte
     argv = ["evaluate", "--model", str(model), "--demos", str(lap_joint_demos["expert"]), "--out", str(out)]
     assert main([*argv, "--rollout-horizon", "0", "--quiet"]) == 2
     assert "pass --rollouts N with it, or drop --rollout-horizon" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_sample_into_a_folder_another_launch_writes_is_refused_and_the_lock_is_given_back(lap_joint_demos, tmp_path):
+    """`sample` takes the folder lock of `train` and the SAC recipe for its whole call, and gives it back at the end:
+    a second process may then resume or overwrite the dataset."""
+    import subprocess
+    import sys
+    import time
+
+    from tvr_rl.io import FolderInUseError
+    from tvr_rl.sampling import sample
+
+    out = tmp_path / "pairs"
+    out.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"from tvr_rl.io import lock_folder; lock_folder({str(out)!r}, ''); input()"],
+        stdin=subprocess.PIPE,
+    )
+    try:
+        deadline = time.time() + 60
+        while not ((out / ".lock").exists() and (out / ".lock").read_text()):
+            assert time.time() < deadline and holder.poll() is None
+            time.sleep(0.1)
+        with pytest.raises(FolderInUseError, match=f"is in use by pid {holder.pid}.*pass another --out"):
+            sample(lap_joint_demos["expert"], out, interval=40, branches=1, steps_per_branch=2, progress=False)
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
+    finally:
+        holder.communicate(b"\n", timeout=30)
+    sample(lap_joint_demos["expert"], out, interval=40, branches=1, steps_per_branch=2, progress=False)
+    other = subprocess.run(  # this process gave the lock back: another one may resume (here: finds it complete)
+        [sys.executable, "-m", "tvr_rl.cli", "sample", "--demos", str(lap_joint_demos["expert"]), "--out", str(out),
+         "--interval", "40", "--branches", "1", "--steps", "2", "--quiet"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert other.returncode == 2 and "already holds a complete TVFS dataset" in other.stderr, other.stderr

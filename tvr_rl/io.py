@@ -49,9 +49,11 @@ class FolderInUseError(RuntimeError):
 _held: dict[Path, Any] = {}  # folder -> the open lock file of this process (held until the process ends)
 
 
-def lock_folder(folder: str | os.PathLike, hint: str) -> None:
-    """Hold an exclusive lock on ``folder`` for the rest of this process, or refuse naming who holds it (``hint``:
-    what the refused launch can do instead).
+def lock_folder(folder: str | os.PathLike, hint: str) -> bool:
+    """Hold an exclusive lock on ``folder`` until :func:`release_folder` or the end of this process, or refuse naming
+    who holds it (``hint``: what the refused launch can do instead).
+
+    Returns whether this call took the lock (false: this process held it already).
 
     Two launches writing one folder would interleave their rows and overwrite each other's checkpoints; the second
     one is refused instead. The lock is an ``flock`` of ``folder/.lock``: the kernel drops it when its process ends,
@@ -62,11 +64,11 @@ def lock_folder(folder: str | os.PathLike, hint: str) -> None:
 
     folder = Path(folder).resolve()
     if folder in _held:
-        return
+        return False
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows
-        return
+        return False
     handle = open(folder / LOCK_FILE, "a+")  # noqa: SIM115 - held open for the process's lifetime
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -82,6 +84,15 @@ def lock_folder(folder: str | os.PathLike, hint: str) -> None:
     handle.write(f"pid {os.getpid()} ({' '.join(sys.argv[:1])})\n")
     handle.flush()
     _held[folder] = handle
+    return True
+
+
+def release_folder(folder: str | os.PathLike) -> None:
+    """Give back this process's lock on ``folder`` (:func:`lock_folder`), so that another process may write it: a
+    library call (``sample``, ``train``) releases its folder when it returns or fails. Nothing if it holds none."""
+    handle = _held.pop(Path(folder).resolve(), None)
+    if handle is not None:
+        handle.close()  # closing the file drops the flock
 
 
 class DiskFullError(OSError):

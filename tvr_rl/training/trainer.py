@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDictBase
 
 from tvr_rl.analysis.training import LOSS_CURVE, plot_loss_curve
-from tvr_rl.io import lock_folder
+from tvr_rl.io import lock_folder, release_folder
 from tvr_rl.logging import MetricLogger, check_backend, progress_bar
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.models.demo_distance import demo_anchors
@@ -567,8 +567,14 @@ def train(
     )
     check_backend(logger)  # before a restart clears the folder
     run = _new_run(config, data_dir, demos, out_dir)
-    log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
-    _optimize_and_finish(run, log, progress, on_step)
+    # one launch per folder: a second one would overwrite the first; released when this call ends
+    taken = lock_folder(run.out_dir, "or pass another --out")
+    try:
+        log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
+        _optimize_and_finish(run, log, progress, on_step)
+    finally:
+        if taken:
+            release_folder(run.out_dir)
     return TrainResult(checkpoint=run.checkpoint_path, step=run.step, metrics=run.metrics)
 
 
@@ -585,7 +591,6 @@ def _new_run(config: dict[str, Any], data_dir, demos, out_dir: str | os.PathLike
     pairs, demo_list = _load_inputs(data_dir, demos, model, config)
     run = _Run(config, dev, model, loss_fn, optimizer, pairs, demo_list, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
-    lock_folder(out_dir, "or pass another --out")  # one launch per folder: a second one would overwrite the first
     return run
 
 
