@@ -30,8 +30,11 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from tvr_rl.cli import OneLineParser, check_out, one_line
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.evaluation.evaluate import evaluate
+from tvr_rl.extras import MissingExtraError
+from tvr_rl.io import FolderInUseError
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.sampling import load_pairs_meta, sample
 from tvr_rl.training import train
@@ -60,7 +63,7 @@ def stage(name: str, done: bool) -> bool:
 def demos_stage(out: Path) -> dict[str, Path]:
     train_summary = out / "demos" / "train" / "summary.json"
     if train_summary.exists() and json.loads(train_summary.read_text()).get("settle_steps", 0) != SETTLE_STEPS:
-        raise SystemExit(
+        raise ValueError(
             f"{train_summary.parent} holds demos of an older quickstart (settle_steps != {SETTLE_STEPS}); "
             "pass a new --out, or delete that folder to redo the whole quickstart there"
         )
@@ -150,7 +153,7 @@ def sac_done(run_dir: Path, frames: int, reward_model: Path) -> bool:
     model = reward.get("model") if OmegaConf.is_dict(reward) else cfg.get("reward_model")  # older runs: flat keys
     same = cfg.collector.total_frames == frames and (model is None or Path(model).resolve() == reward_model)
     if not same:
-        raise SystemExit(
+        raise ValueError(
             f"{run_dir} was run with collector.total_frames={cfg.collector.total_frames}, "
             f"reward.model={model}, not --sac-frames {frames} and {reward_model}; pass a new --out"
         )
@@ -213,7 +216,8 @@ def sac_jobs(runs: Path, sac_model: Path, seeds: int, frames: int) -> list[tuple
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    """Run the pipeline; a bad option or input is one line, ``quickstart.py: error: ...``, exit 2."""
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="quickstart", help="where everything goes")
     parser.add_argument("--seeds", type=int, default=1, help="SAC seeds per reward")
     parser.add_argument(
@@ -229,20 +233,29 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=1, help="TVFS worker processes")
     parser.add_argument("--jobs", type=int, default=2, help="SAC runs at a time (one core each)")
     args = parser.parse_args()
+    try:
+        return _run(args)
+    except (ValueError, OSError, MissingExtraError, FolderInUseError) as err:
+        print(f"{parser.prog}: error: {one_line(err)}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
     out = Path(args.out).resolve()
     start = time.perf_counter()
     for flag, value in (("--seeds", args.seeds), ("--jobs", args.jobs), ("--workers", args.workers)):
         if value < 1:
-            raise SystemExit(f"{flag} {value}: pass a whole number >= 1, e.g. {flag} 1")
+            raise ValueError(f"{flag} {value}: pass a whole number >= 1, e.g. {flag} 1")
     if args.sac_frames < 5000 or args.sac_frames % 1000:
-        raise SystemExit(
+        raise ValueError(
             f"--sac-frames {args.sac_frames}: pass a multiple of 1000 (the cpu preset's batch) of at least 5000 "
             "(its random steps before SAC), e.g. 15000"
         )
+    check_out(out)
     sac_model = {"committed": COMMITTED_MODEL, "trained": out / "model"}.get(args.sac_reward_model)
     sac_model = (sac_model or Path(args.sac_reward_model)).resolve()
     if args.sac_reward_model != "trained" and not (sac_model / "checkpoint.pt").exists():
-        raise SystemExit(
+        raise ValueError(
             f"--sac-reward-model {args.sac_reward_model}: {sac_model} holds no checkpoint.pt; "
             "pass committed, trained or a folder written by tvr-rl train"
         )

@@ -41,7 +41,7 @@ def test_an_older_quickstarts_demos_are_refused_and_kept(tmp_path):
     before = {p: p.read_bytes() for p in sorted(train.rglob("*")) if p.is_file()}
     assert json.loads((train / "summary.json").read_text())["settle_steps"] == 0
     result = _quickstart("--out", str(out))
-    assert result.returncode != 0
+    assert result.returncode == 2
     error = result.stderr.strip().splitlines()[-1]
     assert str(train) in error and "settle_steps" in error and "--out" in error, error
     assert {p: p.read_bytes() for p in sorted(train.rglob("*")) if p.is_file()} == before
@@ -52,8 +52,18 @@ def test_the_counts_are_checked_first(tmp_path):
     out = tmp_path / "qs"
     for flag, value in (("--seeds", "0"), ("--jobs", "0"), ("--workers", "-3")):
         result = _quickstart("--out", str(out), flag, value)
-        assert result.returncode != 0 and not out.exists()
-        assert result.stderr.strip().splitlines()[-1] == f"{flag} {value}: pass a whole number >= 1, e.g. {flag} 1"
+        lines = [line for line in result.stderr.splitlines() if line.strip() and "robosuite WARNING" not in line]
+        assert result.returncode == 2 and not out.exists()
+        assert lines == [f"quickstart.py: error: {flag} {value}: pass a whole number >= 1, e.g. {flag} 1"], lines
+    for argv, says in (  # argparse's own errors and a bad --out: one line too
+        (["--sac-frames", "abc"], "quickstart.py: error: argument --sac-frames: invalid int value: 'abc'; see "),
+        (["--out", str(tmp_path / "file" / "qs")], "quickstart.py: error: --out "),
+    ):
+        (tmp_path / "file").write_text("")
+        result = _quickstart("--out", str(out), *argv)
+        lines = [line for line in result.stderr.splitlines() if line.strip() and "robosuite WARNING" not in line]
+        assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith(says), lines
+        assert "is a file, not a folder" in lines[0] or "invalid int" in lines[0]
 
 
 def test_the_sac_children_end_with_the_quickstart(tmp_path):

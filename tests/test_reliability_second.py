@@ -251,3 +251,18 @@ def test_a_sample_into_a_folder_another_launch_writes_is_refused_and_the_lock_is
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert other.returncode == 2 and "already holds a complete TVFS dataset" in other.stderr, other.stderr
+
+
+@pytest.mark.parametrize(
+    ("flags", "says"),
+    [
+        (["--seed", "-1"], "seed must be an integer >= 0"),  # was numpy's "expected non-negative integer", --out made
+        (["--latent-dim", "100000000"], "latent_dim must be in [1, 4096]"),  # was a raw allocation error
+    ],
+)
+def test_train_checks_its_seed_and_embedding_size_first(
+    flags, says, lap_joint_pairs, lap_joint_demos, tmp_path, capsys
+):
+    out = tmp_path / "model"
+    assert main([*_train_argv(lap_joint_pairs, lap_joint_demos["expert"], out), *flags]) == 2
+    assert says in capsys.readouterr().err and not out.exists()

@@ -26,7 +26,7 @@ def _check_image_size(value: int | None, flag: str = "--image-size") -> None:
         raise ValueError(f"{flag} must be in [{lo}, {hi}] pixels, got {value}; pass e.g. {flag} 128")
 
 
-def _check_out(out: str | os.PathLike, *, folder: bool = True, flag: str = "--out") -> Path:
+def check_out(out: str | os.PathLike, *, folder: bool = True, flag: str = "--out") -> Path:
     """Check that ``out`` can be written (a folder, or a file with ``folder=False``) before any work starts."""
     out = Path(out)
     if folder and out.exists() and not out.is_dir():
@@ -100,7 +100,7 @@ def _demo(args: argparse.Namespace) -> int:
         raise ValueError(f"--horizon must be >= 1 control steps, got {args.horizon}; leave it out for the task's own")
     if not args.no_camera:
         _check_image_size(args.image_size)
-    _check_out(args.out)
+    check_out(args.out)
     options = {"horizon": args.horizon} if args.horizon is not None else {}
     options["camera"] = not args.no_camera
     if not args.no_camera:
@@ -295,7 +295,7 @@ def _points(text: str) -> list[tuple[float, float]]:
 def _sample(args: argparse.Namespace) -> int:
     from tvr_rl.sampling import sample
 
-    _check_out(args.out)
+    check_out(args.out)
     if args.points is not None and args.kernel not in ("piecewise", "quadratic"):  # quadratic: the default
         raise ValueError(f"--points is for --kernel piecewise, not --kernel {args.kernel}; drop one of them")
     summary = sample(
@@ -387,7 +387,7 @@ def _train(args: argparse.Namespace) -> int:
 
     if args.device is not None:
         resolve_device(args.device)
-    _check_out(args.out)
+    check_out(args.out)
     options = {
         key: getattr(args, key)
         for key in (
@@ -493,7 +493,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     resolve_device(args.device)
     spec = _reward_spec(args)
-    out = _check_out(args.out)
+    out = check_out(args.out)
     _refuse_existing(out, args.overwrite)
     metrics, _ = _write_staged(
         out,
@@ -628,7 +628,7 @@ def _import_robosuite(args: argparse.Namespace) -> int:
     if not Path(args.file).is_file():
         raise FileNotFoundError(f"{args.file} is not a file; pass the demo.hdf5 robosuite wrote")
     _check_image_size(args.image_size)
-    out = _check_out(args.out)
+    out = check_out(args.out)
     existing = sorted(p.name for p in out.glob("demo_*")) if out.is_dir() else []
     if existing and not args.overwrite:
         raise FileExistsError(
@@ -671,7 +671,7 @@ def _add_import_robosuite(sub) -> None:
 def _export_robosuite(args: argparse.Namespace) -> int:
     from tvr_rl.demos.robosuite_hdf5 import export_robosuite
 
-    _check_out(args.out, folder=False)
+    check_out(args.out, folder=False)
     print(json.dumps({"hdf5": str(export_robosuite(args.demos, args.out))}, indent=2))
     return 0
 
@@ -686,7 +686,7 @@ def _add_export_robosuite(sub) -> None:
 def _plot(args: argparse.Namespace) -> int:
     from tvr_rl.analysis import plot_runs
 
-    out = _check_out(args.out)
+    out = check_out(args.out)
     _refuse_existing(out, args.overwrite)
     result, staging = _write_staged(
         out,
@@ -737,7 +737,7 @@ def _add_plot(sub) -> None:
 def _collect(args: argparse.Namespace) -> int:
     from tvr_rl.analysis import collect_runs
 
-    out = _check_out(args.out)
+    out = check_out(args.out)
     _refuse_existing(out, args.overwrite)
     result, _ = _write_staged(
         out, lambda staging: collect_runs(args.runs, args.groups, staging, args.budget, task=args.task)
@@ -781,16 +781,17 @@ COMMANDS: list[Callable] = [
 ]
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """argparse's parser with a usage error on one line (``tvr-rl train: error: ...; see tvr-rl train --help``),
-    exit 2, instead of the usage block before it. The command's subparsers are of this class too."""
+    exit 2, instead of the usage block before it. The command's subparsers are of this class too, and the recipes'
+    parsers (``recipes/quickstart.py``)."""
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL.")
+    parser = OneLineParser(prog="tvr-rl", description="Dense rewards from demonstrations with TVFS, on TorchRL.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {tvr_rl.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:
@@ -811,11 +812,11 @@ def main(argv: list[str] | None = None) -> int:
         MissingExtraError,
         FolderInUseError,
     ) as err:
-        print(f"tvr-rl {args.command}: error: {_one_line(err)}", file=sys.stderr)
+        print(f"tvr-rl {args.command}: error: {one_line(err)}", file=sys.stderr)
         return 2
 
 
-def _one_line(err: BaseException) -> str:
+def one_line(err: BaseException) -> str:
     """The message of ``err`` on one line: a KeyError's text without its quotes (or, for a bare key, which key is
     missing where), an OS error with its path."""
     if isinstance(err, KeyError) and len(err.args) == 1 and isinstance(err.args[0], str) and " " in err.args[0]:

@@ -49,6 +49,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Named defaults for :func:`train`; an explicit argument always wins over the preset."""
 
+MAX_LATENT_DIM = 4096
+"""The largest embedding ``train`` accepts (the paper's is 64)."""
+
 _COMMON_DEFAULTS: dict[str, Any] = {
     "lr": 1e-3,
     "objective": "temporal",  # the representation objective: OBJECTIVES
@@ -155,6 +158,13 @@ def resolve_config(preset: str = "default", **overrides: Any) -> dict[str, Any]:
             raise ValueError(f"{key} must be >= 1, got {config[key]}")
     if config["lr"] <= 0:
         raise ValueError(f"lr must be > 0, got {config['lr']}")
+    if isinstance(config["seed"], bool) or not isinstance(config["seed"], int) or config["seed"] < 0:
+        raise ValueError(f"seed must be an integer >= 0 (numpy seeds are non-negative), got {config['seed']!r}")
+    if not 1 <= int(config["latent_dim"]) <= MAX_LATENT_DIM:
+        raise ValueError(
+            f"latent_dim must be in [1, {MAX_LATENT_DIM}] (the paper's is 64; the decoder's first layer grows with "
+            f"it), got {config['latent_dim']}"
+        )
     share = config["vip_tvfs_share"]
     if not 0.0 <= float(share) < 1.0 or (share and config["objective"] != "vip"):
         raise ValueError(
