@@ -18,6 +18,7 @@ docs/recipes.md.
 from __future__ import annotations
 
 import random
+import shutil
 import sys
 from functools import partial
 from pathlib import Path
@@ -146,6 +147,19 @@ def run(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.optim.num_threads)
     device = torch.device(cfg.device)
 
+    # ---- seeding, once: python, numpy, torch here; the training env's resets via the collector below
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+
+    # ---- envs (the training env is built by the collector, in this process or in workers), before the run folder:
+    # a reward model that does not fit the task or the camera is refused with nothing written
+    try:
+        train_env_fn, eval_env, batched_reward, learned_return = make_envs(cfg, reward, diagnostic)
+    except ValueError as err:
+        remove_job_folder(cfg)
+        refuse(str(err))
+
     # ---- run directory <runs_dir>/<experiment>/<task>/<reward.name>/seed_<k>/; rerunning the command continues it
     run_dir = run_directory(
         to_absolute_path(cfg.logger.runs_dir), cfg.logger.experiment, cfg.task, reward.name, cfg.seed
@@ -164,15 +178,11 @@ def run(cfg: DictConfig) -> None:
     except (ValueError, FileExistsError, RuntimeError) as err:  # another launch's run, or one of other values
         refuse(str(err))
     if start.complete:  # a finished run whose checkpoints are gone (a fresh clone of committed run metrics): keep it
+        eval_env.close()
         return
 
-    # ---- seeding, once: python, numpy, torch here; the training env's resets via the collector below
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    torch.manual_seed(cfg.seed)
+    # ---- agent, loss, optimizers
 
-    # ---- envs (the training env is built by the collector, in this process or in workers), agent, loss, optimizers
-    train_env_fn, eval_env, batched_reward, learned_return = make_envs(cfg, reward, diagnostic)
     actor, loss_module, target_updater, optimizers = make_agent(cfg, eval_env, device)
 
     # ---- replay buffer (observation-only transitions: images were dropped inside the env)
@@ -283,6 +293,21 @@ def refuse(message: str) -> None:
     """A bad value: one line on stderr, exit status 2, nothing written."""
     print(f"sac.py: error: {message}", file=sys.stderr)
     raise SystemExit(2)
+
+
+def remove_job_folder(cfg: DictConfig) -> None:
+    """Remove the job folder Hydra made for this launch (``<run>/hydra``) when its run folder holds nothing else, and
+    the folders above it this launch left empty, up to ``logger.runs_dir``: a refused launch leaves nothing."""
+    from hydra.core.hydra_config import HydraConfig
+
+    job = Path(HydraConfig.get().runtime.output_dir).resolve()
+    if job.name != "hydra" or [p.name for p in job.parent.iterdir()] != ["hydra"]:
+        return
+    shutil.rmtree(job, ignore_errors=True)
+    root, folder = Path(to_absolute_path(cfg.logger.runs_dir)).resolve(), job.parent
+    while folder != root and root in folder.parents and not any(folder.iterdir()):
+        folder.rmdir()
+        folder = folder.parent
 
 
 def check_overrides(argv: list[str]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 import yaml
@@ -197,6 +198,20 @@ def test_a_bad_value_is_one_line_and_exit_2(override, says, tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.strip() and not line.startswith("pybullet build")]
     assert result.returncode == 2 and len(lines) == 1 and says in lines[0], result.stderr[-2000:]
     assert lines[0].startswith("sac.py: error: ") and not list(tmp_path.iterdir())  # nothing written
+
+
+def test_a_model_of_another_task_is_refused_before_the_run_folder_exists(tmp_path):
+    """The reward is built before the run folder: a door model on the lap joint is one line, and Hydra's job folder
+    is removed, so nothing is left under runs_dir."""
+    door = Path(__file__).resolve().parents[2] / "docs" / "results" / "models" / "door"
+    result = run_recipe(
+        "preset=smoke", "reward=dense", f"reward.model={door}", f"logger.runs_dir={tmp_path}", cwd=tmp_path
+    )
+    lines = [line for line in result.stderr.splitlines() if line.strip() and "robosuite WARNING" not in line]
+    assert result.returncode == 2 and lines == [
+        f"sac.py: error: reward model {door} was trained on task 'door', not 'lap_joint'"
+    ], lines
+    assert not list(tmp_path.iterdir())
 
 
 def test_smoke_vip_in_its_own_reward_form(tmp_path):
