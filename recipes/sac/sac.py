@@ -286,7 +286,10 @@ def run(cfg: DictConfig) -> None:
 
     collector.shutdown()
     eval_env.close()
-    recorder.finish()  # closes the bar and the logger; metrics/timing.json; "done: ..."
+    compiled = (
+        {"reward_compile_s": batched_reward.transform.compile_seconds} if batched_reward and reward.compile else {}
+    )
+    recorder.finish(compiled)  # closes the bar and the logger; metrics/timing.json; "done: ..."
 
 
 def refuse(message: str) -> None:

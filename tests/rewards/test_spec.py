@@ -26,6 +26,7 @@ BAD = [  # (field, value, kind, what the error says)
     ("weights", [1.0, 2.0], "dense", "weights=[1.0, 2.0] weight a mean; set reduce=mean too"),
     ("distance", "manhattan", "dense", "distance='manhattan' is not one of ['l2', 'cosine']"),
     ("precision", "float16", "dense", "precision='float16' is not one of ['float32', 'bfloat16']"),
+    ("compile", "yes", "dense", "compile='yes' must be true or false"),
     ("mode", "potential", "dense", "mode='potential' is not one of ['progress', 'delta']"),
     ("scale", 0, "dense", "scale=0 must be a finite number > 0"),
     ("success_bonus", -1, "sparse", "success_bonus=-1 must be a finite number >= 0"),

@@ -121,6 +121,11 @@ class LearnedReward(Compose):
         keys = [key for t in self._split()[0] if isinstance(t, LatentEmbedding) for key in t.in_keys]
         return list(dict.fromkeys(keys))
 
+    @property
+    def compile_seconds(self) -> float:
+        """Seconds its views spent compiling the model (``compile=True``), one compilation per input shape."""
+        return sum(t.compile_seconds for t in self.transforms if isinstance(t, LatentEmbedding))
+
     def part(self, kind: type) -> Transform | None:
         """The first transform of type ``kind`` in the chain (e.g. ``reward.part(NoveltyDiscount)``), or None."""
         return next((t for t in self.transforms if isinstance(t, kind)), None)
@@ -213,6 +218,7 @@ def _view_chain(view: ViewSpec, loaded: RewardModel, spec: RewardSpec, *, camera
         camera=camera,
         suffix=tag,
         precision=spec.precision,
+        compile=spec.compile,
         task=loaded.task,
         latent_dim=model._config["latent_dim"],
     )

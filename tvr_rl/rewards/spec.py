@@ -122,6 +122,9 @@ class RewardSpec(ViewSpec):
         weights: with ``reduce="mean"``, one weight >= 0 per view, the main one first (``None``: equal).
         distance: d of Eq. (1), :data:`DISTANCES`.
         precision: :data:`PRECISIONS`.
+        compile: ``torch.compile`` the reward model (ours; a speed option, off by default): compiled on the first
+            batch and once more for a dynamic batch size (25-70 s each on a CPU; the SAC recipe's ``timing.json``
+            records it as ``reward_compile_s``); the rewards are the uncompiled ones within float32 round-off.
         mode: :data:`MODES` (any kind but ``env``).
         scale: multiplies the reward (any kind).
         success_bonus: b added on every transition into a successful state (ours; any kind; 0: off).
@@ -135,6 +138,7 @@ class RewardSpec(ViewSpec):
     weights: list[float] | None = None
     distance: str = "l2"
     precision: str = "float32"
+    compile: bool = False
     mode: str = "progress"
     scale: float = 1.0
     success_bonus: float = 0.0
@@ -154,8 +158,10 @@ class RewardSpec(ViewSpec):
                     raise ValueError(
                         f"{key}={value!r} is an option of the learned reward (kind=dense), not of kind={self.kind!r}"
                     )
-            if self.reduce != "min" or self.distance != "l2" or self.precision != "float32":
-                raise ValueError(f"reduce, distance and precision are options of kind=dense, not of {self.kind!r}")
+            if self.reduce != "min" or self.distance != "l2" or self.precision != "float32" or self.compile:
+                raise ValueError(
+                    f"reduce, distance, precision and compile are options of kind=dense, not of {self.kind!r}"
+                )
         elif not self.model:
             raise ValueError(
                 "kind=dense needs model=<checkpoint of `tvr-rl train`>, e.g. model=docs/results/models/lap_joint_seated"
@@ -179,6 +185,8 @@ class RewardSpec(ViewSpec):
             raise ValueError(f"reduce={self.reduce!r} combines several views; give views too")
         _choice("distance", self.distance, DISTANCES)
         _choice("precision", self.precision, PRECISIONS)
+        if not isinstance(self.compile, bool):
+            raise ValueError(f"compile={self.compile!r} must be true or false")
         _choice("mode", self.mode, MODES)
         if self.kind == "env" and self.mode != "progress":
             raise ValueError("mode=delta differences a state's value; kind=env is the env's own reward, use progress")

@@ -21,6 +21,7 @@ and ``success`` pass through untouched, so runs always compare on the same yards
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import torch
@@ -98,6 +99,10 @@ class LatentEmbedding(StateTransform):
         precision: ``"float32"`` or ``"bfloat16"`` (the model under ``torch.autocast``; outputs in float32).
         task: the task the model was trained on; attaching to an env of another task raises.
         latent_dim: Z, for the embedding's spec.
+        compile: run the module through ``torch.compile``: compiled on the first chunk, and once more, with a dynamic
+            batch size, when a chunk of another size comes (torch's automatic dynamic shapes), so a batched reward
+            compiles twice however its batches vary. The first call of each chunk size is timed into
+            :attr:`compile_seconds` (any later recompilation included).
 
     The model runs in eval mode under ``no_grad``; the outputs land on the input's device.
     """
@@ -112,6 +117,7 @@ class LatentEmbedding(StateTransform):
         precision: str = "float32",
         task: str | None = None,
         latent_dim: int | None = None,
+        compile: bool = False,
     ):
         if camera is not None and not (isinstance(camera, str) and camera.isidentifier()):
             raise ValueError(f"camera={camera!r} must be the name of an extra camera of the env (e.g. 'birdview')")
@@ -128,6 +134,36 @@ class LatentEmbedding(StateTransform):
         self.module.requires_grad_(False)
         self.camera, self.chunk_size, self.precision, self.task = camera, int(chunk_size), precision, task
         self.latent_dim = latent_dim
+        self.compile = bool(compile)
+        self.compile_seconds = 0.0  # time of the first call of each input shape, with compile
+        self._compiled_shapes: set[tuple] = set()
+
+    def __getstate__(self):  # a compiled function is not copied (clone, a worker's env): it is made again there
+        state = super().__getstate__()
+        state.pop("_compiled", None)
+        return state
+
+    def _forward(self, inputs: TensorDictBase) -> TensorDictBase:
+        """The module on one chunk, compiled with ``compile`` (the first call of a new shape timed)."""
+        if not self.compile:
+            return self.module(inputs)
+        compiled = self.__dict__.get("_compiled")
+        if compiled is None:  # kept out of the module tree: not a submodule, not in the state dict
+            compiled = self.__dict__["_compiled"] = torch.compile(self.module)
+        shape = tuple(inputs.batch_size)
+        if shape in self._compiled_shapes:
+            return compiled(inputs)
+        start = time.perf_counter()
+        try:
+            out = compiled(inputs)
+        except Exception as err:  # inductor's C++ toolchain missing or failing
+            raise RuntimeError(
+                f"torch.compile of the reward model failed ({type(err).__name__}: {str(err).splitlines()[0][:200]}); "
+                "set reward.compile=false, or install a C++ compiler for torch's inductor"
+            ) from err
+        self.compile_seconds += time.perf_counter() - start
+        self._compiled_shapes.add(shape)
+        return out
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -175,7 +211,7 @@ class LatentEmbedding(StateTransform):
 
     def _embed(self, inputs: TensorDictBase, device: torch.device) -> TensorDictBase:
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
-            out = self.module(inputs.to(device)).select(*self.module_keys)
+            out = self._forward(inputs.to(device)).select(*self.module_keys)
         if self.precision != "float32":
             out = out.apply(lambda x: x.float() if x.is_floating_point() else x)
         return out

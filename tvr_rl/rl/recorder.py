@@ -137,14 +137,15 @@ class RunRecorder:
         print(f"{self.run_dir} already reached collector.total_frames={total_frames}; nothing to do")
         self.logger.close()
 
-    def finish(self) -> None:
+    def finish(self, extra: dict[str, float] | None = None) -> None:
         """Close the bar and the logger, write ``metrics/timing.json`` (env steps, updates, the loop's time over all
-        launches, each phase's in this launch) and print the closing ``done:`` line."""
+        launches, each phase's in this launch, and ``extra``, e.g. ``reward_compile_s``) and print the closing
+        ``done:`` line."""
         self.progress.close()
         self.logger.close()
         counters, elapsed = self.counters, self.timers.elapsed()
         timing = {"env_steps": counters.env_steps, "updates": counters.updates, "loop_s": elapsed}
         (self.run_dir / "metrics" / "timing.json").write_text(
-            json.dumps({**timing, **self.timers.columns("{}_s")}, indent=2)
+            json.dumps({**timing, **self.timers.columns("{}_s"), **(extra or {})}, indent=2)
         )
         print(f"done: {self.run_dir} ({counters.env_steps} env steps, {counters.updates} updates, {elapsed:.1f} s)")
