@@ -9,8 +9,10 @@ Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random ac
   encoder pass);
 - ``batched``: ``reward_mode="batched"``, :class:`~tvr_rl.rl.BatchedReward` labels each collected batch of
   ``--batch`` steps (the recipe's default);
-- ``bf16``: the same with ``precision="bfloat16"`` (ours, the recipe's ``reward_precision=bfloat16``: the model
-  under ``torch.autocast``; fast on CPUs with AMX / AVX-512 BF16).
+- ``bf16``: the same with ``precision="bfloat16"`` (ours, the recipe's ``reward.precision=bfloat16``: the model
+  under ``torch.autocast``; fast on CPUs with AMX / AVX-512 BF16);
+- ``compiled`` (with ``--compile``): ``batched`` with ``compile=True`` (the recipe's ``reward.compile=true``), float32;
+  compiled once per task and size on an untimed batch first, its compile time printed beside the row.
 
 The reward model is an untrained ``TemporalVariantModel`` at the env's image size (speed does not depend on the
 weights), saved as a checkpoint so the env loads it the way the recipe does; ``--novelty-weight`` (default 2, the
@@ -20,10 +22,12 @@ which compares every image with them: ``--novelty-weight 0 --demo-weight 2`` is 
 targets (issue "The learned reward at the env's speed"): lap joint batched >= 0.85x of camera at 128 px, >= 0.80x
 at 64 px.
 
-    python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000 --repeats 3] [--device cuda]
+    python benchmarks/reward.py [--tasks lap_joint door --sizes 64 128 --frames 2000 --repeats 3] [--compile]
+        [--device cuda]
 
 The last lines are ``lap_joint 128px batched bfloat16 ratio=<x>`` and ``lap_joint 128px batched ratio=<x>`` (the
-default float32) when that row runs.
+default float32) when that row runs, and ``lap_joint <size>px batched compiled ratio=<x>`` per size with
+``--compile``.
 """
 
 from __future__ import annotations
@@ -36,11 +40,13 @@ from pathlib import Path
 import torch
 from torchrl.collectors import Collector
 
+from tvr_rl.cli import OneLineParser
 from tvr_rl.envs import make_env
 from tvr_rl.models import TemporalVariantModel, make_embedding_module, make_novelty_module
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.rl import make_batched_reward, make_environment
 from tvr_rl.training.checkpoint import FORMAT_VERSION, save_checkpoint
+from tvr_rl.training.trainer import resolve_device
 
 DEMO_FRAMES = 133  # lap_joint_seated's: two demos of the seated goal
 
@@ -111,7 +117,7 @@ def encoder_images_per_s(size: int, novelty: bool, batch: int, device: str) -> f
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=["lap_joint", "door"])
     parser.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     parser.add_argument("--frames", type=int, default=2000, help="timed env steps per row (lap joint)")
@@ -122,7 +128,12 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3, help="rounds of the four ways, alternated; best of each")
     parser.add_argument("--device", default="cpu", help="where the reward model runs (cpu, cuda)")
+    parser.add_argument("--compile", action="store_true", help="also the batched reward through torch.compile")
     args = parser.parse_args()
+    try:
+        resolve_device(args.device)
+    except ValueError as err:
+        parser.error(str(err))
     torch.set_num_threads(args.threads)
     print(
         f"reward model on {args.device}, {torch.get_num_threads()} torch thread(s), novelty_weight={args.novelty_weight:g}, "
@@ -131,8 +142,10 @@ def main() -> None:
     print(
         f"{'task':<10}{'px':>5}{'camera steps/s':>16}{'step steps/s':>14}{'batched steps/s':>17}{'bf16 steps/s':>14}"
         f"{'step ratio':>12}{'batched ratio':>15}{'bf16 ratio':>12}"
+        + (f"{'compiled ratio':>16}{'compile s':>11}" if args.compile else "")
     )
     last = last_bf16 = None
+    compiled_ratios = []
     with tempfile.TemporaryDirectory() as tmp:
         for task in args.tasks:
             frames = args.frames if task == "lap_joint" else args.door_frames
@@ -147,11 +160,17 @@ def main() -> None:
                 def env(mode, common=common, task=task, spec=spec):
                     return make_environment(task, RewardSpec(**spec), reward_mode=mode, **common)
 
-                def labeller(precision, spec=spec, task=task):
-                    return make_batched_reward(task, RewardSpec(**spec, precision=precision), device=args.device)
+                def labeller(precision, spec=spec, task=task, compile=False):
+                    spec = RewardSpec(**spec, precision=precision, compile=compile)
+                    return make_batched_reward(task, spec, device=args.device)
 
+                compiled = None
+                if args.compile:  # compiled once, on an untimed collection, then reused by every round
+                    compiled = labeller("float32", compile=True)
+                    collect_steps_per_s(lambda: env("batched"), batch, batch, compiled)
                 # Each way --repeats times, alternated (the machine's speed drifts between rounds); the best of each.
-                best = dict.fromkeys(("camera", "step", "batched", "bf16"), 0.0)
+                ways = ("camera", "step", "batched", "bf16") + (("compiled",) if compiled else ())
+                best = dict.fromkeys(ways, 0.0)
                 for _ in range(args.repeats):
                     rates = {
                         "camera": collect_steps_per_s(lambda: env("batched"), frames, batch),  # images, no reward
@@ -159,11 +178,20 @@ def main() -> None:
                         "batched": collect_steps_per_s(lambda: env("batched"), frames, batch, labeller("float32")),
                         "bf16": collect_steps_per_s(lambda: env("batched"), frames, batch, labeller("bfloat16")),
                     }
+                    if compiled:
+                        compiled.reset()
+                        rates["compiled"] = collect_steps_per_s(lambda: env("batched"), frames, batch, compiled)
                     best = {key: max(best[key], rates[key]) for key in best}
                 camera, step, batched, bf16 = best["camera"], best["step"], best["batched"], best["bf16"]
+                extra = ""
+                if compiled:
+                    ratio = best["compiled"] / camera
+                    extra = f"{ratio:>16.2f}{compiled.transform.compile_seconds:>11.1f}"
+                    if task == "lap_joint":
+                        compiled_ratios.append((size, ratio))
                 print(
                     f"{task:<10}{size:>5}{camera:>16.1f}{step:>14.1f}{batched:>17.1f}{bf16:>14.1f}{step / camera:>12.2f}"
-                    f"{batched / camera:>15.2f}{bf16 / camera:>12.2f}",
+                    f"{batched / camera:>15.2f}{bf16 / camera:>12.2f}{extra}",
                     flush=True,
                 )
                 if task == "lap_joint" and size == 128:
@@ -175,6 +203,8 @@ def main() -> None:
                 f"batch {b:>3}: {encoder_images_per_s(size, novelty, b, args.device):7.1f}" for b in (1, 64, 256)
             )
             print(f"  {size:>4} px {'+decoder' if novelty else 'encoder ':<8}  {row}")
+    for size, ratio in compiled_ratios:
+        print(f"lap_joint {size}px batched compiled ratio={ratio:.2f}")
     if last is not None:
         print(f"lap_joint 128px batched bfloat16 ratio={last_bf16:.2f}")
         print(f"lap_joint 128px batched ratio={last:.2f}")
