@@ -17,7 +17,7 @@ from pathlib import Path
 import tvr_rl
 from tvr_rl.envs import IMAGE_SIZE_RANGE
 from tvr_rl.extras import MissingExtraError
-from tvr_rl.io import FolderInUseError, staging_dir
+from tvr_rl.io import FolderInUseError, move_into, staging_dir
 
 
 def _check_image_size(value: int | None, flag: str = "--image-size") -> None:
@@ -54,20 +54,6 @@ def _refuse_existing(out: Path, overwrite: bool) -> None:
         raise FileExistsError(f"{out} already exists and is not empty; pass --overwrite to replace it")
 
 
-def _move_into(entries: list[Path], out: Path) -> None:
-    """Move each of ``entries`` into ``out`` under its name; an old file or folder of that name is replaced (a
-    folder is set aside first and removed after), everything else in ``out`` stays."""
-    for entry in entries:
-        target = out / entry.name
-        if target.is_dir() and not target.is_symlink():
-            old = out / f".{entry.name}.old-{os.getpid()}"
-            os.rename(target, old)
-            os.rename(entry, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(entry, target)
-
-
 def _write_staged(out: Path, write: Callable[[Path], object]):
     """``write(staging)`` into a fresh folder beside ``out``, then move what it wrote into ``out``: a failed run
     leaves ``out`` as it was, an old file or folder of the same name is replaced only once the new report is
@@ -79,7 +65,7 @@ def _write_staged(out: Path, write: Callable[[Path], object]):
         if not out.exists():
             os.rename(staging, out)
             return result, staging
-        _move_into(sorted(staging.iterdir()), out)
+        move_into(sorted(staging.iterdir()), out)
         staging.rmdir()
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
@@ -634,21 +620,9 @@ def _import_robosuite(args: argparse.Namespace) -> int:
         raise FileExistsError(
             f"{out} already holds {existing[0]}; pass --overwrite to replace its demos or choose another --out"
         )
-    # Imported into a hidden folder in --out, then moved in demo by demo: a failed import leaves the old demos.
-    created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    staging = staging_dir(out, out.name)
-    try:
-        try:
-            paths = import_robosuite(args.file, staging, image_size=args.image_size)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            if created and not any(out.iterdir()):
-                out.rmdir()
-            raise
-        _move_into(paths, out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    # import_robosuite writes into a hidden folder in --out and moves the demos in at the end: a failed import
+    # leaves the old demos
+    paths = import_robosuite(args.file, out, image_size=args.image_size, overwrite=True)
     print(json.dumps({"demos": len(paths), "out": str(args.out)}, indent=2))
     return 0
 

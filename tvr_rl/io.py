@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -183,3 +184,17 @@ def staging_dir(parent: str | os.PathLike, name: str) -> Path:
     prefix = f".{name}.tmp-"
     remove_stale(parent, prefix)
     return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-", dir=parent))
+
+
+def move_into(entries: list[Path], out: Path) -> None:
+    """Move each of ``entries`` into ``out`` under its name; an old file or folder of that name is replaced (a
+    folder is set aside first and removed after), everything else in ``out`` stays."""
+    for entry in entries:
+        target = out / entry.name
+        if target.is_dir() and not target.is_symlink():
+            old = out / f".{entry.name}.old-{os.getpid()}"
+            os.rename(target, old)
+            os.rename(entry, target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(entry, target)

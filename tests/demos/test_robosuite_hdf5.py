@@ -144,3 +144,29 @@ def test_bad_files_raise_clear_errors(robosuite_file, tmp_path):
     with pytest.raises(ValueError, match="no 'data' group"):
         import_robosuite(tmp_path / "empty.hdf5", tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_an_overwrite_that_fails_late_keeps_the_old_demos(robosuite_file, imported, tmp_path):
+    """``import_robosuite(..., overwrite=True)`` writes into a hidden folder and moves the demos in at the end: a file
+    that fails in the replay (states of another robot) leaves the old demos byte for byte and no hidden folder; a
+    fresh folder's failed import leaves no folder."""
+    from tvr_rl.demos.robosuite_hdf5 import import_robosuite
+
+    out = tmp_path / "demos"
+    shutil.copytree(imported[0].parent, out)
+    before = {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+    def second_of_other_robot(f):  # demo_1 replays (into demo_0000), demo_2 fails after it
+        f.copy("data/demo_1", "data/demo_2")
+        states = f["data/demo_2/states"][:]
+        del f["data/demo_2/states"]
+        f["data/demo_2/states"] = states[:, :-1]
+
+    bad = _copy(robosuite_file, tmp_path / "other_robot.hdf5", second_of_other_robot)
+    with pytest.raises(ValueError, match="was it recorded with another robot"):
+        import_robosuite(bad, out, image_size=32, overwrite=True)  # demo_0000 at 32 px would differ from the old
+    assert {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()} == before
+    assert sorted(p.name for p in out.iterdir()) == ["demo_0000"]
+    with pytest.raises(ValueError, match="was it recorded with another robot"):
+        import_robosuite(bad, tmp_path / "fresh", image_size=64)
+    assert not (tmp_path / "fresh").exists()

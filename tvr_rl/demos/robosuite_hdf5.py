@@ -35,6 +35,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from tvr_rl.demos.storage import load_demos_with_meta, save_demo
 from tvr_rl.extras import missing_extra
+from tvr_rl.io import move_into, staging_dir
 
 try:
     import h5py
@@ -166,7 +167,9 @@ def import_robosuite(
         hdf5_path: the file robosuite's ``gather_demonstrations_as_hdf5`` wrote.
         out_dir: directory to write ``demo_0000/``, ``demo_0001/``, ... into (one per robosuite demo, in order).
         image_size: camera resolution of the replay env.
-        overwrite: replace existing ``demo_XXXX`` directories instead of raising ``FileExistsError``.
+        overwrite: replace existing ``demo_XXXX`` directories instead of raising ``FileExistsError``. The demos are
+            written into a hidden folder in ``out_dir`` first and moved in once all are written: a failed or killed
+            import leaves the old demos as they were (the next import removes a killed one's folder).
 
     Returns:
         The demo directories written. Each demo's ``meta.json`` names the source file and demo and holds
@@ -187,9 +190,12 @@ def import_robosuite(
         raise FileExistsError(f"{existing[0]} already exists; pass overwrite=True or choose another out_dir")
     env = DoorEnv(image_size=image_size, camera=True, horizon=max(len(d["actions"]) for d in demos))
     nq_nv = 1 + env.sim.model.nq + env.sim.model.nv
+    created = not out_dir.exists()
+    staging = staging_dir(out_dir, out_dir.name)
     written = []
     try:
-        for demo, path in zip(demos, paths, strict=True):
+        for demo, final in zip(demos, paths, strict=True):
+            path = staging / final.name
             if demo["states"].shape[1] != nq_nv:
                 raise ValueError(
                     f"{demo['where']}: states have {demo['states'].shape[1]} columns, the Door model "
@@ -205,8 +211,6 @@ def import_robosuite(
             actions = np.clip(demo["actions"], -1.0, 1.0)
             replay = _ReplayActions(env.sim, actions, demo["states"])
             rollout = env.rollout(steps, replay, auto_reset=False, tensordict=td, break_when_any_done=False).clone()
-            if path.exists():
-                shutil.rmtree(path)
             meta = {
                 "task": "door",
                 "env_options": env.options,
@@ -217,9 +221,15 @@ def import_robosuite(
                 "replay_max_state_error": replay.max_state_error,
             }
             written.append(save_demo(rollout, path, metadata=meta))
+        move_into(written, out_dir)  # only once every demo is written
+    except BaseException:
+        if created:
+            shutil.rmtree(out_dir, ignore_errors=True)  # nothing of a fresh folder's failed import stays
+        raise
     finally:
         env.close()
-    return written
+        shutil.rmtree(staging, ignore_errors=True)
+    return paths
 
 
 def export_robosuite(demos_dir: str | os.PathLike, hdf5_path: str | os.PathLike) -> Path:
