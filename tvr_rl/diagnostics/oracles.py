@@ -22,7 +22,12 @@ LAP_JOINT_GAMMA = 10.0
 
 @dataclass
 class DiagnosticSpec:
-    """A diagnostic of a run: its ``name`` (:data:`DIAGNOSTICS`) and the weight of an ``oracle_*`` term."""
+    """A diagnostic of a run: its ``name`` and the weight of an ``oracle_*`` term.
+
+    Args:
+        name: which diagnostic: :data:`DIAGNOSTICS` (:mod:`tvr_rl.diagnostics` says what each adds).
+        weight: w of an ``oracle_*`` term: > 0 for oracle_lateral, oracle_rotation, oracle_pose_error.
+    """
 
     name: str
     weight: float = 0.0

@@ -26,11 +26,6 @@ REFERENCE_PAGE = "docs/reference/config.md"
 """Where :func:`config_reference` is committed (``python tools/config_reference.py`` writes it)."""
 GROUPS_PAGE = "docs/reference/config-groups.md"
 """Where :func:`config_groups_reference` is committed (the same script writes it)."""
-_DIAGNOSTIC_FIELDS = {
-    "name": "which diagnostic: :data:`DIAGNOSTICS` (:mod:`tvr_rl.diagnostics` says what each adds).",
-    "weight": "w of an ``oracle_*`` term: > 0 for oracle_lateral, oracle_rotation, oracle_pose_error.",
-}
-""":class:`~tvr_rl.diagnostics.DiagnosticSpec`'s fields: its docstring has no per-field section."""
 
 
 def _field_docs(cls: type) -> dict[str, str]:
@@ -252,7 +247,7 @@ def config_reference(recipes: str | os.PathLike | None = None) -> str:
         "",
         "Not a method: privileged simulator state of the lap joint. Added with `+diagnostic=<name>`.",
         "",
-        *_table(DiagnosticSpec, "diagnostic.", _DIAGNOSTIC_FIELDS),
+        *_table(DiagnosticSpec, "diagnostic."),
     ]
     for f in dataclasses.fields(SACConfig):
         if f.name in ("reward", "diagnostic") or not dataclasses.is_dataclass(f.default_factory):
