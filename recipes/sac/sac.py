@@ -72,7 +72,7 @@ RESUMABLE_CHANGES = set(
 register_config()
 
 
-def make_envs(cfg: DictConfig, reward: RewardSpec, diagnostic):
+def _make_envs(cfg: DictConfig, reward: RewardSpec, diagnostic):
     """The training env's factory, the evaluation env, the batched reward (``collector.reward_mode=batched``: the
     envs keep the model's images, the learned reward labels each collected batch; else None), and whether the
     evaluation scores the learned return."""
@@ -98,6 +98,16 @@ def make_envs(cfg: DictConfig, reward: RewardSpec, diagnostic):
     eval_env = make_environment(cfg.task, eval_reward, **eval_options)
     batched_reward = make_batched_reward(cfg.task, reward, device=cfg.device, hook=hook) if batched else None
     return train_env_fn, eval_env, batched_reward, learned_return
+
+
+def make_envs(cfg: DictConfig, reward: RewardSpec, diagnostic):
+    """:func:`_make_envs`, before the run folder exists: a reward model that does not fit the task or the camera is
+    one line, exit 2, with the job folder Hydra made for this launch removed."""
+    try:
+        return _make_envs(cfg, reward, diagnostic)
+    except ValueError as err:
+        remove_job_folder(cfg)
+        refuse(str(err))
 
 
 def make_agent(cfg: DictConfig, eval_env, device: torch.device):
@@ -154,11 +164,7 @@ def run(cfg: DictConfig) -> None:
 
     # ---- envs (the training env is built by the collector, in this process or in workers), before the run folder:
     # a reward model that does not fit the task or the camera is refused with nothing written
-    try:
-        train_env_fn, eval_env, batched_reward, learned_return = make_envs(cfg, reward, diagnostic)
-    except ValueError as err:
-        remove_job_folder(cfg)
-        refuse(str(err))
+    train_env_fn, eval_env, batched_reward, learned_return = make_envs(cfg, reward, diagnostic)
 
     # ---- run directory <runs_dir>/<experiment>/<task>/<reward.name>/seed_<k>/; rerunning the command continues it
     run_dir = run_directory(

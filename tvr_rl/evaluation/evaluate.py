@@ -328,13 +328,7 @@ def evaluate(
     # ---- the trajectories, checked against the model before anything is computed or written
     loaded = _load_checked(reward.net, demos, failures, allow_resize)
     task = _task(reward, loaded, ckpt_path)
-    if rollouts is not None:
-        offdemo.check_rollout_args(task, rollouts, horizon=rollout_horizon)  # before anything is written
-    elif rollout_horizon is not None:
-        raise ValueError(
-            f"a rollout horizon ({rollout_horizon!r}) is for off-demo rollouts, and none were asked for; pass "
-            "--rollouts N with it, or drop --rollout-horizon"
-        )
+    _check_rollouts(task, rollouts, rollout_horizon)  # before anything is written
 
     # ---- p of Eq. (1) along each trajectory, and the scores over them
     trajectories = _score_trajectories(reward, loaded, progress)
@@ -352,6 +346,17 @@ def evaluate(
     metrics = _json_safe(metrics)
     _write_atomic(out_dir / "metrics.json", (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode())
     return metrics
+
+
+def _check_rollouts(task: str | None, rollouts: int | None, horizon: int | None) -> None:
+    """The off-demo rollouts' arguments (:func:`offdemo.check_rollout_args`); a horizon without rollouts is refused."""
+    if rollouts is not None:
+        offdemo.check_rollout_args(task, rollouts, horizon=horizon)
+    elif horizon is not None:
+        raise ValueError(
+            f"a rollout horizon ({horizon!r}) is for off-demo rollouts, and none were asked for; pass --rollouts N "
+            "with it, or drop --rollout-horizon"
+        )
 
 
 def _task(reward: _LearnedReward, loaded, ckpt_path) -> str | None:

@@ -577,14 +577,7 @@ def train(
     )
     check_backend(logger)  # before a restart clears the folder
     run = _new_run(config, data_dir, demos, out_dir)
-    # one launch per folder: a second one would overwrite the first; released when this call ends
-    taken = lock_folder(run.out_dir, "or pass another --out")
-    try:
-        log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
-        _optimize_and_finish(run, log, progress, on_step)
-    finally:
-        if taken:
-            release_folder(run.out_dir)
+    _resume_and_optimize(run, resume, data_dir, demos, logger, wandb_options, progress, on_step)
     return TrainResult(checkpoint=run.checkpoint_path, step=run.step, metrics=run.metrics)
 
 
@@ -602,6 +595,18 @@ def _new_run(config: dict[str, Any], data_dir, demos, out_dir: str | os.PathLike
     run = _Run(config, dev, model, loss_fn, optimizer, pairs, demo_list, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)  # only once every input is checked
     return run
+
+
+def _resume_and_optimize(run: _Run, resume: bool, data_dir, demos, logger, wandb_options, progress, on_step) -> None:
+    """Resume or start over (:func:`_resume_and_open_log`), then optimize (:func:`_optimize_and_finish`), holding
+    ``out_dir``'s lock: one launch per folder (a second one would overwrite the first), given back at the end."""
+    taken = lock_folder(run.out_dir, "or pass another --out")
+    try:
+        log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
+        _optimize_and_finish(run, log, progress, on_step)
+    finally:
+        if taken:
+            release_folder(run.out_dir)
 
 
 def _resume_and_open_log(
