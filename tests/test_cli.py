@@ -144,7 +144,7 @@ def test_help_reads_the_registries_without_importing_torch():
     from tvr_rl import cli
 
     registries = [v for v in vars(cli).values() if isinstance(v, cli._Registry)]
-    assert len(registries) == 9 and all(r.literal() is not None for r in registries)
+    assert len(registries) == 10 and all(r.literal() is not None for r in registries)
     code = (
         "import sys; from tvr_rl.cli import build_parser\n"
         "for command in ('demo', 'sample', 'train', 'evaluate', 'plot'):\n"

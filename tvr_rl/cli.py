@@ -208,6 +208,7 @@ DISTANCES = _Registry("tvr_rl.models.latent", "DISTANCES")
 NOVELTIES = _Registry("tvr_rl.rewards.spec", "NOVELTIES")
 AGGREGATES = _Registry("tvr_rl.analysis.stats", "AGGREGATES")
 LOGGERS = _Registry("tvr_rl.logging", "LOGGERS")
+WANDB_MODES = _Registry("tvr_rl.logging", "WANDB_MODES")
 KERNELS = _Registry("tvr_rl.sampling.variance", "KERNELS")
 
 
@@ -226,8 +227,10 @@ def _add_logger_options(p) -> None:
     p.add_argument(
         "--wandb-mode",
         default="auto",
-        choices=["auto", "online", "offline", "disabled"],
-        help="wandb mode of --logger wandb: auto is online when WANDB_API_KEY is set, else offline (default: auto)",
+        choices=WANDB_MODES,
+        metavar="MODE",
+        help="wandb mode of --logger wandb (%(choices)s): auto is online when WANDB_API_KEY is set, else offline "
+        "(default: auto)",
     )
 
 

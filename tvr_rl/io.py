@@ -6,6 +6,8 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +88,18 @@ def lock_folder(folder: str | os.PathLike, hint: str) -> bool:
     handle.flush()
     _held[folder] = handle
     return True
+
+
+@contextmanager
+def holding_folder(folder: str | os.PathLike, hint: str) -> Iterator[None]:
+    """:func:`lock_folder` for a block: the lock is given back at its end, unless this process held it before (a
+    library call such as ``sample`` or ``train`` writes its folder and then lets another process resume it)."""
+    taken = lock_folder(folder, hint)
+    try:
+        yield
+    finally:
+        if taken:
+            release_folder(folder)
 
 
 def release_folder(folder: str | os.PathLike) -> None:

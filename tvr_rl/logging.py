@@ -45,6 +45,8 @@ from tvr_rl.extras import missing_extra
 from tvr_rl.io import atomic_write
 
 LOGGERS = ("csv", "wandb", "tensorboard")
+WANDB_MODES = ("auto", "online", "offline", "disabled")
+"""The wandb mirror's modes: ``auto`` is online when ``WANDB_API_KEY`` is set, else offline."""
 PACKAGES = (
     "tvr_rl",
     "torch",
@@ -301,7 +303,7 @@ class WandbSink:
 
         if mode == "auto":
             mode = os.environ.get("WANDB_MODE") or ("online" if os.environ.get("WANDB_API_KEY") else "offline")
-        if mode not in ("online", "offline", "disabled"):
+        if mode == "auto" or mode not in WANDB_MODES:  # auto resolved above; WANDB_MODE may say anything
             raise ValueError(f"logger.wandb_mode must be auto, online, offline or disabled, got {mode!r}")
         id_file = run_dir / "wandb_id.txt"
         run_id = id_file.read_text().strip() if id_file.is_file() else uuid.uuid4().hex[:12]

@@ -156,7 +156,7 @@ class LatentEmbedding(StateTransform):
         start = time.perf_counter()
         try:
             out = compiled(inputs)
-        except Exception as err:  # inductor's C++ toolchain missing or failing
+        except torch._dynamo.exc.BackendCompilerFailed as err:  # inductor's C++ toolchain missing or failing
             raise RuntimeError(
                 f"torch.compile of the reward model failed ({type(err).__name__}: {str(err).splitlines()[0][:200]}); "
                 "set reward.compile=false, or install a C++ compiler for torch's inductor"

@@ -9,17 +9,20 @@ that have their own validation (the reward, the diagnostic) into their specs, ea
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from tvr_rl.diagnostics import DiagnosticSpec
 from tvr_rl.envs import IMAGE_SIZE_RANGE
-from tvr_rl.logging import LOGGERS
+from tvr_rl.logging import LOGGERS, WANDB_MODES
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.rewards.spec import LEARNED_FIELDS
 from tvr_rl.rl.agent import ACTIVATIONS
 from tvr_rl.rl.collector import BACKENDS
+from tvr_rl.rl.env import REWARD_MODES
 
 
 @dataclass(frozen=True)
@@ -58,8 +61,6 @@ class Allowed:
         return ("null or " + text) if self.null else text
 
     def accepts(self, value: Any) -> bool:
-        import math
-
         if value is None:
             return self.null
         if self.choices:
@@ -115,7 +116,7 @@ class CollectorConfig:
     frames_per_batch: int = allowed(1000, low=1)
     total_frames: int = allowed(100000, low=1)
     init_random_frames: int = allowed(5000, low=0)
-    reward_mode: str = allowed("batched", choices=("batched", "step"))
+    reward_mode: str = allowed("batched", choices=REWARD_MODES)
 
 
 @dataclass
@@ -222,7 +223,7 @@ class WandbConfig:
     """
 
     project: str = "tvr_rl"
-    mode: str = allowed("auto", choices=("auto", "online", "offline", "disabled"))
+    mode: str = allowed("auto", choices=WANDB_MODES)
 
 
 @dataclass
@@ -375,49 +376,49 @@ def validate(cfg, resolve=None) -> tuple[RewardSpec, DiagnosticSpec | None]:
 
 def unknown_keys(cfg, schema: type = SACConfig, prefix: str = "") -> list[str]:
     """Keys of ``cfg`` that ``schema`` does not declare (a ``+key=value`` override adds them past Hydra's check)."""
-    import dataclasses
-    import typing
-
     hints = typing.get_type_hints(schema)
     out = []
     for key, value in cfg.items():
         if key not in hints:
             out.append(f"{prefix}{key}")
             continue
-        inner = [a for a in typing.get_args(hints[key]) if dataclasses.is_dataclass(a)] or [hints[key]]
-        if dataclasses.is_dataclass(inner[0]) and hasattr(value, "items"):
-            out += unknown_keys(value, inner[0], f"{prefix}{key}.")
+        section = _section(hints[key])
+        if section is not None and hasattr(value, "items"):
+            out += unknown_keys(value, section, f"{prefix}{key}.")
     return out
+
+
+def _section(hint: Any) -> type | None:
+    """The dataclass a field's type names (``X`` or ``X | None``), or None: a section of the config."""
+    return next((t for t in (hint, *typing.get_args(hint)) if dataclasses.is_dataclass(t)), None)
+
+
+def _is_list(value: Any) -> bool:
+    return isinstance(value, Sequence) and not isinstance(value, str)  # a list, tuple or OmegaConf ListConfig
 
 
 def check_values(cfg, schema: type = SACConfig, prefix: str = "") -> None:
     """Each key's value against what its field allows (:class:`Allowed`); the reward's and the diagnostic's specs
     check their own. A bad value is one ``ValueError`` naming the key, the value and what is allowed."""
+    hints = typing.get_type_hints(schema)
     for f in dataclasses.fields(schema):
         value = cfg[f.name]
         rule = f.metadata.get("allowed")
         if rule is not None:
-            values = list(value) if isinstance(value, (list, tuple)) or type(value).__name__ == "ListConfig" else None
-            if values is not None and not values:
+            if _is_list(value) and not value:
                 raise ValueError(f"{prefix}{f.name}=[] must not be empty: a list of values {rule.describe()}")
-            for item in values if values is not None else [value]:
+            for item in value if _is_list(value) else [value]:
                 if not rule.accepts(item):
                     raise ValueError(f"{prefix}{f.name}={_show(value)} must be {rule.describe()}")
-        section = next((t for t in typing.get_args(_hints(schema)[f.name]) if dataclasses.is_dataclass(t)), None) or (
-            _hints(schema)[f.name] if dataclasses.is_dataclass(_hints(schema)[f.name]) else None
-        )
+        section = _section(hints[f.name])
         if section is not None and value is not None and section not in (RewardSpec, DiagnosticSpec):
             check_values(value, section, f"{prefix}{f.name}.")
-
-
-def _hints(schema: type) -> dict[str, Any]:
-    return typing.get_type_hints(schema)
 
 
 def _show(value: Any) -> str:
     if value is None or isinstance(value, bool):
         return {None: "null", True: "true", False: "false"}[value]
-    if type(value).__name__ == "ListConfig":
+    if _is_list(value):
         value = list(value)
     return repr(value) if isinstance(value, str) else str(value)
 

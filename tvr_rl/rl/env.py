@@ -27,7 +27,7 @@ from tvr_rl.rewards.builder import as_spec
 # What survives into the collector's output (and so the replay buffer) besides the step flags:
 # the policy input, the ground truth used by evaluation, and the rewards.
 KEEP_KEYS = ("observation", "progress_gt", "success", ENV_REWARD_KEY, "progress")
-REWARD_MODES = ("step", "batched")
+REWARD_MODES = ("batched", "step")
 
 
 def check_reward_mode(reward_mode: str) -> str:

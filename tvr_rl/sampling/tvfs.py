@@ -46,7 +46,7 @@ from tensordict import TensorDictBase
 
 import tvr_rl.sampling.dataset as ds
 from tvr_rl.envs import IMAGE_SIZE_RANGE, TASKS, recorded_render_options
-from tvr_rl.io import lock_folder, release_folder
+from tvr_rl.io import holding_folder
 from tvr_rl.sampling.branches import NEXT_EXTRA_KEYS, demo_pairs
 from tvr_rl.sampling.collect import (
     DemoInfo,
@@ -427,9 +427,7 @@ def _write_dataset(
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"{out_dir} is a file; pass a folder (or a new path) for the dataset")
     out_dir.mkdir(parents=True, exist_ok=True)
-    # one launch per folder: two would write the same parts; released when this call ends
-    taken = lock_folder(out_dir, "or pass another --out")
-    try:
+    with holding_folder(out_dir, "or pass another --out"):  # one launch per folder: two would write the same parts
         resumed, backup = _prepare_out_dir(out_dir, config, overwrite)
         try:
             summary = _run(out_dir, options, config, demos, resumed, progress, t0)
@@ -439,9 +437,6 @@ def _write_dataset(
         for stale in [backup, *out_dir.glob(".old-*")]:  # this run's, and any a killed --overwrite run left
             if stale is not None:
                 shutil.rmtree(stale, ignore_errors=True)
-    finally:
-        if taken:
-            release_folder(out_dir)
     return summary
 
 

@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDictBase
 
 from tvr_rl.analysis.training import LOSS_CURVE, plot_loss_curve
-from tvr_rl.io import lock_folder, release_folder
+from tvr_rl.io import holding_folder
 from tvr_rl.logging import MetricLogger, check_backend, progress_bar
 from tvr_rl.models.assembly import DYNAMIC_KEYS, TemporalVariantModel
 from tvr_rl.models.demo_distance import demo_anchors
@@ -600,13 +600,9 @@ def _new_run(config: dict[str, Any], data_dir, demos, out_dir: str | os.PathLike
 def _resume_and_optimize(run: _Run, resume: bool, data_dir, demos, logger, wandb_options, progress, on_step) -> None:
     """Resume or start over (:func:`_resume_and_open_log`), then optimize (:func:`_optimize_and_finish`), holding
     ``out_dir``'s lock: one launch per folder (a second one would overwrite the first), given back at the end."""
-    taken = lock_folder(run.out_dir, "or pass another --out")
-    try:
+    with holding_folder(run.out_dir, "or pass another --out"):
         log = _resume_and_open_log(run, resume, data_dir, demos, logger, wandb_options)
         _optimize_and_finish(run, log, progress, on_step)
-    finally:
-        if taken:
-            release_folder(run.out_dir)
 
 
 def _resume_and_open_log(
