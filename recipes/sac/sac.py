@@ -188,7 +188,6 @@ def run(cfg: DictConfig) -> None:
         return
 
     # ---- agent, loss, optimizers
-
     actor, loss_module, target_updater, optimizers = make_agent(cfg, eval_env, device)
 
     # ---- replay buffer (observation-only transitions: images were dropped inside the env)
