@@ -99,6 +99,15 @@ def test_bad_input_exits_2_with_a_message(tmp_path, capsys):
     assert not (tmp_path / "demos").exists()  # refused before anything is written
 
 
+def test_an_unknown_option_names_the_command_it_was_given_to(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["sample", "--demos", str(tmp_path), "--out", str(tmp_path / "d"), "--tolerance", "-1"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err == "tvr-rl sample: error: unrecognized arguments: --tolerance -1; see tvr-rl sample --help\n"
+    assert not (tmp_path / "d").exists()
+
+
 # ---- the command's surface: --version, help on every option, choices from the registries, one-line errors
 def _run_cli(*argv: str) -> subprocess.CompletedProcess:
     """``python -m tvr_rl.cli ARGV`` in a fresh process, as a user's shell runs ``tvr-rl``."""
