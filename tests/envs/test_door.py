@@ -524,3 +524,13 @@ def test_extra_cameras_render_what_their_own_camera_renders(env64):
             DoorEnv(camera=False, extra_cameras=bad)
     with pytest.raises(ValueError, match="extra_cameras=\\['birdview'\\] needs camera=True"):
         DoorEnv(camera=False, extra_cameras=["birdview"])
+
+
+def test_door_image_size_has_the_lap_joints_bounds():
+    from tvr_rl.envs import IMAGE_SIZE_RANGE
+    from tvr_rl.envs.door import DoorEnv
+
+    lo, hi = IMAGE_SIZE_RANGE
+    for bad in (lo - 1, hi + 1):
+        with pytest.raises(ValueError, match=rf"image_size must be in \[{lo}, {hi}\] pixels, got {bad}"):
+            DoorEnv(image_size=bad)

@@ -38,8 +38,8 @@ if TYPE_CHECKING:
 
 TASK_MODULES_VAR = "TVR_RL_TASK_MODULES"
 IMAGE_SIZE_RANGE = (16, 512)
-"""The camera sides in pixels the commands and the SAC recipe accept (the lap joint's bounds; the models read 64, 128
-or 256 and resize others)."""
+"""The camera sides in pixels both tasks' envs, the commands and the SAC recipe accept (the models read 64, 128 or
+256 and resize others)."""
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
 _MODULE = r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*"
 _MODULE_PATH = re.compile(_MODULE)

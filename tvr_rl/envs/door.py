@@ -35,6 +35,7 @@ try:
 except ModuleNotFoundError as err:  # the door's simulator stack is the [door] extra, not a core dependency
     raise missing_extra(err.name, "door", "the door task (tvr_rl.envs.door)") from None
 
+from tvr_rl.envs import IMAGE_SIZE_RANGE  # noqa: E402
 from tvr_rl.envs.base import KeySpec, SimEnv, StepResult, TaskSim  # noqa: E402
 from tvr_rl.envs.door_state import (  # noqa: E402
     INPUT_SPEC,
@@ -182,8 +183,9 @@ class DoorSim(DoorPrivilegedState, TaskSim):
                 )
         if extra_cameras and not camera:
             raise ValueError(f"extra_cameras={list(extra_cameras)} needs camera=True (they are rendered like pixels)")
-        if int(image_size) < 8:
-            raise ValueError(f"image_size must be >= 8 pixels, got {image_size}")
+        lo, hi = IMAGE_SIZE_RANGE
+        if camera and not lo <= int(image_size) <= hi:
+            raise ValueError(f"image_size must be in [{lo}, {hi}] pixels, got {image_size}")
         if int(horizon) < 1:
             raise ValueError(f"horizon must be >= 1 step, got {horizon}")
         self.image_size = int(image_size)
