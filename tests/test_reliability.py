@@ -416,6 +416,68 @@ def test_corrupted_sac_state_falls_back_to_the_older_checkpoint(tmp_path, capsys
     assert f"{state} is unreadable" in capsys.readouterr().out
 
 
+def _buffered_state(tmp_path):
+    """Two checkpoints (100 and 200 env steps) with a real replay buffer of 10 and 20 transitions."""
+    from tensordict import TensorDict
+
+    from tvr_rl.rl.checkpoint import save_training_state
+    from tvr_rl.rl.replay import make_replay_buffer
+
+    net = torch.nn.Linear(3, 2)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    buffer = make_replay_buffer(buffer_size=64, batch_size=4)
+    for steps in (100, 200):
+        buffer.extend(TensorDict({"observation": torch.full((10, 3), float(steps))}, [10]))
+        save_training_state(
+            tmp_path, counters={"env_steps": steps}, modules={"net": net}, optimizers={"opt": opt}, replay_buffer=buffer
+        )
+    return net, opt
+
+
+@pytest.mark.parametrize("damage", ["cut", "changed", "missing", "metadata"])
+def test_a_damaged_replay_buffer_falls_back_to_the_older_checkpoint(tmp_path, capsys, damage):
+    """A dump cut short or changed loads without an error in TorchRL (the storage reads zeros or other values); the
+    file list written beside it catches it, and the older checkpoint is resumed, its buffer whole."""
+    from tvr_rl.rl.checkpoint import load_training_state
+    from tvr_rl.rl.replay import make_replay_buffer
+
+    net, opt = _buffered_state(tmp_path)
+    newest = tmp_path / "frames_000000000200"
+    storage = newest / "replay_buffer" / "storage" / "observation.memmap"
+    if damage == "cut":
+        os.truncate(storage, storage.stat().st_size // 2)
+    elif damage == "changed":
+        data = bytearray(storage.read_bytes())
+        data[0] ^= 0xFF
+        storage.write_bytes(bytes(data))
+    elif damage == "missing":
+        storage.unlink()
+    else:  # no file list to check against (a checkpoint of older code): TorchRL's own error is the signal
+        (newest / "replay_buffer.json").unlink()
+        (newest / "replay_buffer" / "writer" / "metadata.json").write_text("{")
+    buffer = make_replay_buffer(buffer_size=64, batch_size=4)
+    payload = load_training_state(newest, modules={"net": net}, optimizers={"opt": opt}, replay_buffer=buffer)
+    assert payload["counters"]["env_steps"] == 100 and payload["path"].endswith("frames_000000000100")
+    assert len(buffer) == 10 and bool((buffer[:]["observation"] == 100.0).all())
+    out = capsys.readouterr().out
+    assert f"{newest / 'replay_buffer'} is damaged (" in out and "resuming from the older kept checkpoint" in out
+
+
+def test_a_whole_replay_buffer_loads_and_a_damaged_one_without_an_older_is_one_line(tmp_path):
+    from tvr_rl.rl.checkpoint import load_training_state
+    from tvr_rl.rl.replay import make_replay_buffer
+
+    net, opt = _buffered_state(tmp_path)
+    newest = tmp_path / "frames_000000000200"
+    buffer = make_replay_buffer(buffer_size=64, batch_size=4)
+    payload = load_training_state(newest, modules={"net": net}, optimizers={"opt": opt}, replay_buffer=buffer)
+    assert payload["counters"]["env_steps"] == 200 and len(buffer) == 20
+    shutil.rmtree(tmp_path / "frames_000000000100")
+    os.truncate(newest / "replay_buffer" / "storage" / "observation.memmap", 8)
+    with pytest.raises(ValueError, match=r"observation.memmap has 8 bytes, \d+ were written\), and .* holds no older"):
+        load_training_state(newest, modules={"net": net}, optimizers={"opt": opt}, replay_buffer=buffer)
+
+
 def test_corrupted_latest_json_falls_back(tmp_path, capsys):
     from tvr_rl.rl.checkpoint import latest_checkpoint
 

@@ -4,15 +4,20 @@ Layout under ``<run_dir>/checkpoints/``::
 
     frames_<N>/state.pt        # torch.save dict, FORMAT_VERSION below; torch.load(..., weights_only=True) reads it
     frames_<N>/replay_buffer/  # TensorDictReplayBuffer.dumps (storage, writer cursor, sampler)
+    frames_<N>/replay_buffer.json  # {"files": {path: [bytes, sha256]}}: what the dump held when it was written
     latest.json                # {"name": "frames_<N>", "counters": {...}}: the one to resume from
 
 A checkpoint is written into a hidden temporary folder, renamed into place, and only then named
 in ``latest.json`` (itself replaced atomically), so a kill at any moment leaves the previous
 checkpoint whole. Older checkpoints beyond ``keep`` are deleted after the new one is named.
+
+A checkpoint whose ``state.pt`` does not load, or whose ``replay_buffer/`` differs from its
+``replay_buffer.json`` or does not load, is passed over for the newest older one, with a printed line.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -27,6 +32,8 @@ from tvr_rl.training.checkpoint import load_weights_only, rng_state, set_rng_sta
 
 FORMAT_VERSION = 1
 LATEST = "latest.json"
+BUFFER = "replay_buffer"
+BUFFER_FILES = "replay_buffer.json"
 
 
 def checkpoint_name(env_steps: int) -> str:
@@ -79,7 +86,8 @@ def save_training_state(
             f.flush()
             os.fsync(f.fileno())
         if replay_buffer is not None:
-            replay_buffer.dumps(tmp / "replay_buffer")
+            replay_buffer.dumps(tmp / BUFFER)
+            write_json_atomic(tmp / BUFFER_FILES, {"files": _buffer_files(tmp / BUFFER, sync=True)})
     except BaseException as err:
         shutil.rmtree(tmp, ignore_errors=True)
         if is_disk_full(err):
@@ -119,6 +127,63 @@ def _buffer_bytes(replay_buffer: ReplayBuffer | None) -> int:
     return _tensor_bytes(storage)
 
 
+def _buffer_files(folder: Path, *, sync: bool = False) -> dict[str, list]:
+    """``{path: [bytes, sha256]}`` of every file under ``folder`` (paths relative to it, ``/``-separated); ``sync``:
+    each file is also flushed to disk, as ``state.pt`` is."""
+    files = {}
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        digest = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+            if sync:
+                os.fsync(f.fileno())
+        files[path.relative_to(folder).as_posix()] = [path.stat().st_size, digest.hexdigest()]
+    return files
+
+
+def _load_buffer(path: Path, replay_buffer: ReplayBuffer) -> str:
+    """Load the checkpoint folder ``path``'s replay buffer into ``replay_buffer`` (emptied when it saved none);
+    ``""``, or why not (a file differs from ``replay_buffer.json``, or TorchRL's ``loads`` fails)."""
+    folder = path / BUFFER
+    if not folder.exists():
+        if len(replay_buffer):  # left by a damaged newer checkpoint
+            replay_buffer.empty()
+        return ""
+    if (path / BUFFER_FILES).is_file():  # checkpoints written before the file list have none: loads checks alone
+        try:
+            written = json.loads((path / BUFFER_FILES).read_text())["files"]
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            return f"{BUFFER_FILES} is unreadable ({type(err).__name__})"
+        found = _buffer_files(folder)
+        for name, (size, digest) in sorted(written.items()):
+            if name not in found:
+                return f"{name} is missing"
+            if found[name][0] != size:
+                return f"{name} has {found[name][0]} bytes, {size} were written"
+            if found[name][1] != digest:
+                return f"{name} differs from what was written (sha256)"
+    try:
+        replay_buffer.loads(folder)
+    except Exception as err:  # noqa: BLE001 - json, pickle, key or OS errors of a damaged dump
+        text = str(err).strip().splitlines()
+        return f"{type(err).__name__}: {text[0][:160] if text else 'no message'}"
+    return ""
+
+
+def _read(path: Path, replay_buffer: ReplayBuffer | None = None) -> tuple[dict[str, Any] | None, str]:
+    """``(payload, "")`` of the checkpoint folder ``path``, its buffer loaded into ``replay_buffer`` (if given), or
+    ``(None, what is damaged)``."""
+    payload, why = _read_state(path)
+    if payload is None:
+        return None, f"{path / 'state.pt'} is unreadable ({why})"
+    if replay_buffer is not None:
+        why = _load_buffer(path, replay_buffer)
+        if why:
+            return None, f"{path / BUFFER} is damaged ({why})"
+    return payload, ""
+
+
 def _read_state(path: Path) -> tuple[dict[str, Any] | None, str]:
     """``(payload, "")`` of ``path/state.pt``, or ``(None, why)`` when it cannot be read (truncated, garbled)."""
     try:
@@ -140,10 +205,13 @@ def _older_checkpoints(root: Path, than: str | None) -> list[Path]:
     return [p for p in kept if than is None or p.name < than]
 
 
-def _fall_back(root: Path, than: str | None, problem: str) -> tuple[Path, dict[str, Any]]:
-    """The newest readable checkpoint older than ``than``, announced with a printed line; else a one-line error."""
+def _fall_back(
+    root: Path, than: str | None, problem: str, replay_buffer: ReplayBuffer | None = None
+) -> tuple[Path, dict[str, Any]]:
+    """The newest readable checkpoint older than ``than`` (its buffer loaded into ``replay_buffer``, if given),
+    announced with a printed line; else a one-line error."""
     for older in _older_checkpoints(root, than):
-        payload, _ = _read_state(older)
+        payload, _ = _read(older, replay_buffer)
         if payload is not None:
             print(f"checkpoint: {problem}; resuming from the older kept checkpoint {older}", flush=True)
             return older, payload
@@ -172,9 +240,9 @@ def latest_checkpoint(checkpoint_dir: str | os.PathLike) -> Path | None:
     path = root / name
     if not (path / "state.pt").is_file():
         return _fall_back(root, name, f"{pointer} names {name}, which is missing")[0]
-    payload, why = _read_state(path)
+    payload, why = _read(path)
     if payload is None:
-        return _fall_back(root, name, f"{path / 'state.pt'} is unreadable ({why})")[0]
+        return _fall_back(root, name, why)[0]
     return path
 
 
@@ -188,13 +256,14 @@ def load_training_state(
 ) -> dict[str, Any]:
     """Load a checkpoint folder into ``modules``, ``optimizers`` and ``replay_buffer``; return its payload.
 
-    If ``path/state.pt`` cannot be read (truncated, garbled), the newest older checkpoint beside it is
+    If ``path/state.pt`` cannot be read (truncated, garbled), or its ``replay_buffer/`` is damaged (a file missing,
+    cut or changed since it was written, or a dump TorchRL cannot load), the newest older checkpoint beside it is
     loaded instead, with a printed line saying so; ``payload["path"]`` is the folder actually loaded.
     """
     path = Path(path)
-    payload, why = _read_state(path)
+    payload, why = _read(path, replay_buffer)
     if payload is None:
-        path, payload = _fall_back(path.parent, path.name, f"{path / 'state.pt'} is unreadable ({why})")
+        path, payload = _fall_back(path.parent, path.name, why, replay_buffer)
     if payload.get("format_version") != FORMAT_VERSION:
         raise ValueError(
             f"checkpoint {path} has format {payload.get('format_version')}, this code reads {FORMAT_VERSION}"
@@ -203,8 +272,6 @@ def load_training_state(
         module.load_state_dict(payload["modules"][key])
     for key, opt in optimizers.items():
         opt.load_state_dict(payload["optimizers"][key])
-    if replay_buffer is not None and (path / "replay_buffer").exists():
-        replay_buffer.loads(path / "replay_buffer")
     if restore_rng:
         set_rng_state(payload["rng"])
     payload["path"] = str(path)
