@@ -33,6 +33,7 @@ CASES = {
         ["--backends", "single", "multisync", "--frames", "400", "--frames-per-batch", "200"],
         r"multisync\s+2\s+[\d.]+",
     ),
+    "sac_rewards.py": (["--frames", "1000", "--rows", "dense"], r"lap_joint sac dense / distance wall time=[\d.]+x"),
     "train.py": (["--image-size", "64", "--batch-size", "4", "--iterations", "2"], r"iterations/s\s+: [\d.]+"),
 }
 
