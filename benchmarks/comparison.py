@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from tvr_rl.analysis.comparison import (
+    GOALS,
     Plan,
     Run,
     RunResult,
@@ -29,6 +30,7 @@ from tvr_rl.analysis.comparison import (
     block_runs,
     check_provenance,
     compare_rows,
+    goal_check,
     is_complete,
     launches,
     load_plan,
@@ -236,6 +238,12 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
             "",
             markdown_table(plan, summarize(plan, [r for r in results if r.cpu == kind], n_boot=n_boot)),
         ]
+    goal = GOALS.get(plan.name)
+    checks = goal_check(plan, table, goal) if goal else []
+    if checks:
+        verdict = {True: "met", False: "missed", None: "not measured"}
+        parts += ["", "## The goal (fixed with the plan; reported against, not tuned toward)", ""]
+        parts += [f"- {c['criterion']}: {c['value']} — **{verdict[c['met']]}**" for c in checks]
     parts += ["", "CPUs: " + "; ".join(kinds)]
     if missing:
         parts += ["", f"Not complete ({len(missing)}): " + ", ".join(f"{r.row}/{r.seed}" for r in missing)]
@@ -247,7 +255,13 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
     (out / "summary.md").write_text(text)
     (out / "summary.json").write_text(
         json.dumps(
-            {"plan": rel, "table": table, "missing": [f"{r.row}/{r.seed}" for r in missing], "problems": problems},
+            {
+                "plan": rel,
+                "table": table,
+                "goal": checks,
+                "missing": [f"{r.row}/{r.seed}" for r in missing],
+                "problems": problems,
+            },
             indent=1,
             default=list,
         )

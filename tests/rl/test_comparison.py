@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -80,7 +81,7 @@ def test_the_report_computes_the_plan_metrics_from_committed_runs_and_flags_thei
     """A plan over the committed cpu_rep2 runs: the AUC means are the hand-computed ones; those runs were made on
     another commit and the plan is not committed, so the report says so and exits 1."""
     raw = {
-        "name": "rep2",
+        "name": "lap_joint",  # the name the lap joint's goal is registered under (GOALS)
         "task": "lap_joint",
         "commit": "774e1d316c97e6ab17fab681a3c9e7aa0038e808",
         "preset": "cpu",
@@ -117,6 +118,56 @@ def test_the_report_computes_the_plan_metrics_from_committed_runs_and_flags_thei
     assert any("ran on" in p and "not 774e1d316c97" in p for p in summary["problems"])
     assert any("not a committed plan" in p for p in summary["problems"])
     assert (out / "curves.png").stat().st_size > 0 and (out / "profiles.png").stat().st_size > 0
+    ratio, p = summary["goal"][0], summary["goal"][1]  # the reference is the documented row itself: no criterion
+    assert len(summary["goal"]) == 2 and ratio["criterion"] == "AUC IQM of dense >= 1.5x distance's"
+    expected = table["dense"]["auc_iqm"] / table["distance"]["auc_iqm"]
+    assert ratio["value"].startswith(f"{expected:.2f}x") and ratio["met"] == (expected >= 1.5)
+    p_auc, low, _ = table["dense"]["p_auc_over_distance"]
+    assert p["met"] == (p_auc >= 0.75 and low > 0.5)
+    assert "## The goal" in (out / "summary.md").read_text()
+
+
+def _row(name, auc, p=None):
+    row = {"row": name, "runs": 5, "auc_iqm": auc}
+    return row | ({"p_auc_over_distance": p} if p else {})
+
+
+@pytest.mark.parametrize(
+    ("table", "met"),
+    [
+        (
+            [_row("dense", 0.45, (0.8, 0.6, 0.95)), _row("distance", 0.3), _row("paper", 0.4), _row("env", 0.4)],
+            [True, True, True, True],
+        ),
+        (
+            [_row("dense", 0.44, (0.8, 0.6, 0.95)), _row("distance", 0.3), _row("paper", 0.5), _row("env", 0.4)],
+            [False, False, True, True],
+        ),
+        (
+            [_row("dense", 0.45, (0.8, 0.45, 0.95)), _row("distance", 0.3), _row("paper", 0.4), _row("env", 0.4)],
+            [True, True, True, False],
+        ),
+        ([_row("dense", 0.1, (0.6, 0.55, 0.7)), _row("distance", 0.0), _row("paper", 0.0)], [True, True, None, False]),
+        (
+            [_row("dense", 0.5), {"row": "distance", "runs": 0}, _row("paper", 0.4), _row("env", 0.6)],
+            [None, True, False, None],
+        ),
+    ],
+)
+def test_the_goal_criteria_read_the_table(tmp_path, table, met):
+    """The documented row's AUC IQM against 1.5x the baseline's, the reference's and each floor row's, and
+    P(AUC > baseline) with its CI's lower bound; a row without runs is 'not measured' (None), never met."""
+    from tvr_rl.analysis.comparison import Goal, goal_check
+
+    plan = SimpleNamespace(baseline="distance", reference="paper")
+    checks = goal_check(plan, table, Goal(documented="dense", at_least=("env",)))
+    assert [c["met"] for c in checks] == met
+    assert [c["criterion"] for c in checks] == [
+        "AUC IQM of dense >= 1.5x distance's",
+        "AUC IQM of dense >= paper's",
+        "AUC IQM of dense >= env's",
+        "P(AUC of dense > distance) >= 0.75, its 95% CI above 0.5",
+    ]
 
 
 def test_the_guard_compares_rows_value_for_value_without_the_clock():

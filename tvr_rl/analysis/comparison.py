@@ -292,6 +292,67 @@ def summarize(plan: Plan, results: list[RunResult], *, n_boot: int = 2000, seed:
     return table
 
 
+@dataclass(frozen=True)
+class Goal:
+    """What a comparison's documented row aims at, reported against and never tuned toward: its AUC (IQM over seeds)
+    at least ``auc_ratio`` times the baseline's and at least the reference's and each of ``at_least``'s, and
+    P(documented AUC > baseline AUC) at least ``p_auc`` with its 95% CI's lower bound above ``p_low``."""
+
+    documented: str
+    at_least: tuple[str, ...] = ()
+    auc_ratio: float = 1.5
+    p_auc: float = 0.75
+    p_low: float = 0.5
+
+
+GOALS = {  # by plan name: issue 40's targets, fixed with the plans
+    "lap_joint": Goal(documented="dense"),
+    "door": Goal(documented="dense_door", at_least=("env",)),
+}
+
+
+def goal_check(plan: Plan, table: list[dict], goal: Goal) -> list[dict]:
+    """Each criterion of ``goal`` on ``summarize``'s ``table``: ``{"criterion", "value", "met"}``, ``met`` None (and
+    ``value`` a reason) where a row it needs has no complete run."""
+    rows = {row["row"]: row for row in table if row.get("runs")}
+    mine, b = rows.get(goal.documented), plan.baseline
+    checks = []
+
+    def add(criterion: str, value, met) -> None:
+        checks.append({"criterion": criterion, "value": value, "met": met})
+
+    if mine is None:
+        return [{"criterion": f"the documented row {goal.documented}", "value": "no complete run", "met": None}]
+    theirs = rows.get(b)
+    name = f"AUC IQM of {goal.documented} >= {goal.auc_ratio:g}x {b}'s"
+    if theirs is None:
+        add(name, f"no complete {b} run", None)
+    elif theirs["auc_iqm"] > 0:
+        ratio = mine["auc_iqm"] / theirs["auc_iqm"]
+        add(name, f"{ratio:.2f}x ({mine['auc_iqm']:.3f} vs {theirs['auc_iqm']:.3f})", ratio >= goal.auc_ratio)
+    else:
+        add(name, f"{mine['auc_iqm']:.3f} vs {b}'s 0", mine["auc_iqm"] > 0)
+    for other in (plan.reference, *goal.at_least):
+        name = f"AUC IQM of {goal.documented} >= {other}'s"
+        if other == goal.documented:
+            continue
+        if other not in rows:
+            add(name, f"no complete {other} run", None)
+        else:
+            add(
+                name,
+                f"{mine['auc_iqm']:.3f} vs {rows[other]['auc_iqm']:.3f}",
+                mine["auc_iqm"] >= rows[other]["auc_iqm"],
+            )
+    p = mine.get(f"p_auc_over_{b}")
+    name = f"P(AUC of {goal.documented} > {b}) >= {goal.p_auc:g}, its 95% CI above {goal.p_low:g}"
+    if p is None:
+        add(name, f"no complete {b} run", None)
+    else:
+        add(name, f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}]", p[0] >= goal.p_auc and p[1] > goal.p_low)
+    return checks
+
+
 TIMING_COLUMNS = ("time_s", "fps", "updates_per_s")  # wall-clock: never the same twice
 
 
