@@ -37,6 +37,7 @@ from tvr_rl.analysis.comparison import (
     load_results,
     reached,
     run_metrics,
+    simpler_row,
     summarize,
 )
 
@@ -244,6 +245,12 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
         verdict = {True: "met", False: "missed", None: "not measured"}
         parts += ["", "## The goal (fixed with the plan; reported against, not tuned toward)", ""]
         parts += [f"- {c['criterion']}: {c['value']} — **{verdict[c['met']]}**" for c in checks]
+        simpler = simpler_row(table, goal)
+        parts += [
+            f"- a simpler row that does as well (AUC and final IQM >= {goal.documented}'s; of "
+            f"{', '.join(goal.simpler)}): "
+            + (f"**{simpler}**, which becomes the documented method" if simpler else "none")
+        ]
     parts += ["", "CPUs: " + "; ".join(kinds)]
     if missing:
         parts += ["", f"Not complete ({len(missing)}): " + ", ".join(f"{r.row}/{r.seed}" for r in missing)]
@@ -259,6 +266,7 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
                 "plan": rel,
                 "table": table,
                 "goal": checks,
+                "simpler_row": simpler_row(table, goal) if goal else None,
                 "missing": [f"{r.row}/{r.seed}" for r in missing],
                 "problems": problems,
             },

@@ -125,11 +125,25 @@ def test_the_report_computes_the_plan_metrics_from_committed_runs_and_flags_thei
     p_auc, low, _ = table["dense"]["p_auc_over_distance"]
     assert p["met"] == (p_auc >= 0.75 and low > 0.5)
     assert "## The goal" in (out / "summary.md").read_text()
+    assert summary["simpler_row"] is None  # the stand-in plan has no rows of the lap joint's ladder
 
 
-def _row(name, auc, p=None):
-    row = {"row": name, "runs": 5, "auc_iqm": auc}
+def _row(name, auc, p=None, final=0.5):
+    row = {"row": name, "runs": 5, "auc_iqm": auc, "final_iqm": final}
     return row | ({"p_auc_over_distance": p} if p else {})
+
+
+def test_a_simpler_row_that_does_as_well_on_both_metrics_becomes_the_documented_method():
+    from tvr_rl.analysis.comparison import Goal, simpler_row
+
+    goal = Goal(documented="dense", simpler=("paper", "paper_novelty"))
+    mine = _row("dense", 0.4, final=0.6)
+    assert simpler_row([mine, _row("paper", 0.4, final=0.5), _row("paper_novelty", 0.5, final=0.5)], goal) is None
+    assert simpler_row([mine, _row("paper", 0.39, final=0.9), _row("paper_novelty", 0.4, final=0.6)], goal) == (
+        "paper_novelty"
+    )
+    assert simpler_row([mine, _row("paper", 0.5, final=0.7), _row("paper_novelty", 0.6, final=0.8)], goal) == "paper"
+    assert simpler_row([{"row": "dense", "runs": 0}, _row("paper", 0.5)], goal) is None
 
 
 @pytest.mark.parametrize(

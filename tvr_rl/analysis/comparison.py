@@ -296,19 +296,42 @@ def summarize(plan: Plan, results: list[RunResult], *, n_boot: int = 2000, seed:
 class Goal:
     """What a comparison's documented row aims at, reported against and never tuned toward: its AUC (IQM over seeds)
     at least ``auc_ratio`` times the baseline's and at least the reference's and each of ``at_least``'s, and
-    P(documented AUC > baseline AUC) at least ``p_auc`` with its 95% CI's lower bound above ``p_low``."""
+    P(documented AUC > baseline AUC) at least ``p_auc`` with its 95% CI's lower bound above ``p_low``.
+
+    ``simpler``: the rows that are the documented method with parts left out, fewest parts first: the first of them
+    whose AUC IQM and final IQM are both at least the documented row's becomes the documented method
+    (:func:`simpler_row`)."""
 
     documented: str
     at_least: tuple[str, ...] = ()
+    simpler: tuple[str, ...] = ()
     auc_ratio: float = 1.5
     p_auc: float = 0.75
     p_low: float = 0.5
 
 
 GOALS = {  # by plan name: issue 40's targets, fixed with the plans
-    "lap_joint": Goal(documented="dense"),
-    "door": Goal(documented="dense_door", at_least=("env",)),
+    "lap_joint": Goal(
+        documented="dense",
+        simpler=("dense_paper", "paper_novelty", "paper_novelty_seated", "paper_novelty_neargoal"),
+    ),
+    "door": Goal(documented="dense_door", at_least=("env",), simpler=("door_paper",)),
 }
+
+
+def simpler_row(table: list[dict], goal: Goal) -> str | None:
+    """The first of ``goal.simpler`` with complete runs whose AUC IQM and final IQM both reach the documented row's
+    (it does as well with less, so it becomes the documented method); None if none does, or the documented row has
+    no complete run."""
+    rows = {row["row"]: row for row in table if row.get("runs")}
+    mine = rows.get(goal.documented)
+    if mine is None:
+        return None
+    for name in goal.simpler:
+        other = rows.get(name)
+        if other is not None and other["auc_iqm"] >= mine["auc_iqm"] and other["final_iqm"] >= mine["final_iqm"]:
+            return name
+    return None
 
 
 def goal_check(plan: Plan, table: list[dict], goal: Goal) -> list[dict]:
