@@ -155,6 +155,20 @@ def markdown_table(plan: Plan, table: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def runs_table(plan: Plan, results: list[RunResult]) -> str:
+    """Every run: one line per row, one column per seed, each cell ``AUC / final``; a run not complete is blank."""
+    cells = {(r.row, r.seed): run_metrics(plan, r) for r in results}
+    lines = ["| row | " + " | ".join(f"seed {s}" for s in plan.seeds) + " |", "|" + " --- |" * (len(plan.seeds) + 1)]
+    for row in plan.rows:
+        found = (cells.get((row.name, s)) for s in plan.seeds)
+        lines.append(
+            f"| {row.name} | "
+            + " | ".join("" if m is None else f"{m['auc']:.2f} / {m['final']:.2f}" for m in found)
+            + " |"
+        )
+    return "\n".join(lines)
+
+
 def figures(plan: Plan, results: list[RunResult], out: Path, n_boot: int) -> list[Path]:
     """The mean-of-seeds IQM success curves with CI bands, the performance profiles of AUC and final success, and
     P(row > baseline) with its CI."""
@@ -251,6 +265,7 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
             f"{', '.join(goal.simpler)}): "
             + (f"**{simpler}**, which becomes the documented method" if simpler else "none")
         ]
+    parts += ["", "## Every run: AUC / final success", "", runs_table(plan, results)]
     parts += ["", "CPUs: " + "; ".join(kinds)]
     if missing:
         parts += ["", f"Not complete ({len(missing)}): " + ", ".join(f"{r.row}/{r.seed}" for r in missing)]

@@ -126,6 +126,9 @@ def test_the_report_computes_the_plan_metrics_from_committed_runs_and_flags_thei
     assert p["met"] == (p_auc >= 0.75 and low > 0.5)
     assert "## The goal" in (out / "summary.md").read_text()
     assert summary["simpler_row"] is None  # the stand-in plan has no rows of the lap joint's ladder
+    every = (out / "summary.md").read_text().split("## Every run: AUC / final success")[1]
+    dense_line = next(line for line in every.splitlines() if line.startswith("| dense |"))
+    assert f"{_auc(REP2 / 'dense' / 'seed_1'):.2f} / " in dense_line and dense_line.count(" / ") == 3
 
 
 def _row(name, auc, p=None, final=0.5):
