@@ -2,6 +2,7 @@
 
     python benchmarks/comparison.py run benchmarks/comparison/lap_joint.yaml --block 0   # resumable; 2 runs at a time
     python benchmarks/comparison.py status benchmarks/comparison/lap_joint.yaml
+    git add $(python benchmarks/comparison.py files benchmarks/comparison/lap_joint.yaml)  # complete runs' metrics
     python benchmarks/comparison.py report benchmarks/comparison/lap_joint.yaml          # from the committed eval.csv
     python benchmarks/comparison.py guard --ref <commit>                                  # a short dense run, here vs there
 
@@ -342,6 +343,18 @@ def guard(ref: str, frames: int) -> int:
     return 0 if same else 1
 
 
+def uncommitted(plan: Plan) -> int:
+    """The files to commit of each complete run git does not track yet: ``config.yaml``, ``meta.json`` and
+    ``metrics/`` (never checkpoints or Hydra's folder), one path a line, for ``git add $(... files PLAN)``."""
+    tracked = set(git("ls-files", "--", plan.runs_dir).splitlines())
+    for run in all_runs(plan):
+        folder = Path(os.path.relpath(ROOT / run.run_dir, ROOT))
+        if is_complete(plan, run, ROOT) and (folder / "metrics" / "eval.csv").as_posix() not in tracked:
+            paths = [folder / "config.yaml", folder / "meta.json", *sorted((folder / "metrics").iterdir())]
+            print("\n".join(p.as_posix() for p in paths if (ROOT / p).is_file()))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="verb", required=True)
@@ -351,6 +364,8 @@ def main(argv: list[str] | None = None) -> int:
     p_run.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     p_status = sub.add_parser("status", help="which runs of a plan are complete")
     p_status.add_argument("plan")
+    p_files = sub.add_parser("files", help="the files to commit of complete runs git does not track yet")
+    p_files.add_argument("plan")
     p_report = sub.add_parser("report", help="every number and figure of a plan from its committed eval.csv files")
     p_report.add_argument("plan")
     p_report.add_argument("--out", type=Path, default=None, help="default: docs/results/<task>_sac/comparison")
@@ -366,6 +381,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_block(plan, args.block, args.jobs)
     if args.verb == "report":
         return report(plan, args.out, args.n_boot)
+    if args.verb == "files":
+        return uncommitted(plan)
     return status(plan)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -193,3 +195,51 @@ def test_the_guard_compares_rows_value_for_value_without_the_clock():
     differences, rows = compare_rows(str(run).format(0), str(run).format(1))
     assert rows == 11 and differences and differences[0].startswith("env_steps=0 ")
     assert not any("time_s" in d for d in differences)
+
+
+def test_files_lists_what_to_commit_of_complete_runs_git_does_not_track(tmp_path):
+    """A complete run copied under a new experiment name is untracked: ``files`` prints its config, meta and metrics
+    (never its checkpoints); the committed cpu_rep2 run of the same seed prints nothing."""
+    experiment = f"zz_files_test_{os.getpid()}"
+    copy = ROOT / "docs/results/lap_joint_sac/runs" / experiment / "lap_joint" / "dense" / "seed_0"
+    shutil.copytree(REP2 / "dense" / "seed_0", copy)
+    (copy / "checkpoints").mkdir()
+    (copy / "checkpoints" / "latest.json").write_text("{}")
+    raw = {
+        "name": "zz",
+        "task": "lap_joint",
+        "commit": "774e1d316c97e6ab17fab681a3c9e7aa0038e808",
+        "preset": "cpu",
+        "total_frames": 50000,
+        "eval": {"every": 5000, "episodes": 10, "seed_offset": 10000},
+        "seeds": [0],
+        "block_size": 1,
+        "runs_dir": "docs/results/lap_joint_sac/runs",
+        "baseline": "dense",
+        "reference": "dense",
+        "auc_from": 5000,
+        "thresholds": [0.5],
+        "rows": [{"name": "dense", "overrides": ["reward=dense"]}],
+    }
+    try:
+        printed = {}
+        for name in (experiment, "cpu_rep2"):
+            plan = tmp_path / f"{name}.yaml"
+            plan.write_text(json.dumps(raw | {"experiment": name}))
+            done = subprocess.run(
+                [sys.executable, "benchmarks/comparison.py", "files", str(plan)],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+            assert done.returncode == 0, done.stderr
+            printed[name] = done.stdout.split()
+    finally:
+        shutil.rmtree(ROOT / "docs/results/lap_joint_sac/runs" / experiment)
+    folder = f"docs/results/lap_joint_sac/runs/{experiment}/lap_joint/dense/seed_0"
+    assert printed[experiment] == [
+        f"{folder}/{name}"
+        for name in ("config.yaml", "meta.json", "metrics/eval.csv", "metrics/timing.json", "metrics/train.csv")
+    ]
+    assert printed["cpu_rep2"] == []
