@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -34,7 +33,7 @@ from tvr_rl.cli import OneLineParser, check_out, one_line
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.evaluation.evaluate import evaluate
 from tvr_rl.extras import MissingExtraError
-from tvr_rl.io import FolderInUseError
+from tvr_rl.io import FolderInUseError, shown_path
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.sampling import load_pairs_meta, sample
 from tvr_rl.training import train
@@ -287,25 +286,18 @@ def _run(args: argparse.Namespace) -> int:
         plot_runs(runs / "quickstart", reports / "sac_progress_max", metric="progress_gt_max")
 
     write_report(reports, time.perf_counter() - start, sac_model, model, args.sac_frames, args.seeds)
-    print(f"\nreport: {shown(reports / 'index.md')}  ({(time.perf_counter() - start) / 60:.1f} min)")
+    print(f"\nreport: {shown_path(reports / 'index.md')}  ({(time.perf_counter() - start) / 60:.1f} min)")
     return 0
-
-
-def shown(path: Path) -> str:
-    """A path as the report prints it: relative to where the quickstart ran (the report reads the same on any
-    machine); a path outside it stays absolute."""
-    rel = os.path.relpath(path)
-    return str(path) if rel.startswith("..") else rel
 
 
 def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, sac_frames: int, seeds: int) -> None:
     metrics = json.loads((reports / "reward" / "metrics.json").read_text())
     own = reports / "reward_trained" / "metrics.json"
     if sac_model == trained.resolve():
-        which = f"the model this quickstart trained (`{shown(trained)}`)"
+        which = f"the model this quickstart trained (`{shown_path(trained)}`)"
         trained_lines = []
     else:
-        which = f"`{shown(sac_model)}`" + (
+        which = f"`{shown_path(sac_model)}`" + (
             " (committed: the SAC comparison's model, trained on the same two seated demos at the `default` preset)"
             if sac_model == COMMITTED_MODEL.resolve()
             else ""
@@ -314,7 +306,7 @@ def write_report(reports: Path, seconds: float, sac_model: Path, trained: Path, 
         trained_lines = [
             "## The model this quickstart trained",
             "",
-            f"`{shown(trained)}` (held-out experts vs failing demos): VOC {m['voc']:.3f}, AUROC {m['auroc']}, final progress "
+            f"`{shown_path(trained)}` (held-out experts vs failing demos): VOC {m['voc']:.3f}, AUROC {m['auroc']}, final progress "
             f"of the experts {min(m['final_p_success']):.2f}–{max(m['final_p_success']):.2f} and of the failures "
             f"{min(m['final_p_failure']):.2f}–{max(m['final_p_failure']):.2f}. The `smoke` preset (200 "
             "iterations) shows the pipeline; the SAC runs below use the comparison's model, trained on the same demos "

@@ -106,8 +106,8 @@ def test_the_report_prints_paths_where_it_ran_and_what_one_seed_can_show(tmp_pat
     quickstart = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(quickstart)
     monkeypatch.chdir(tmp_path)
-    assert quickstart.shown(tmp_path / "quickstart" / "model") == "quickstart/model"
-    assert quickstart.shown(Path("/")) == "/"  # outside where it ran: absolute
+    assert quickstart.shown_path(tmp_path / "quickstart" / "model") == "quickstart/model"
+    assert quickstart.shown_path(Path("/")) == "/"  # outside where it ran: absolute
     one = "\n".join(quickstart._sac_section(tmp_path, 15000, 1))
     assert "not which reward is better" in one and "0, 1/2 or 1" in one
     assert "a ranking needs ten or more" in "\n".join(quickstart._sac_section(tmp_path, 15000, 3))

@@ -14,6 +14,13 @@ from typing import Any
 FILE_MODE = 0o644  # what a plain open() gives under the usual umask: outputs are meant to be read
 
 
+def shown_path(path: str | os.PathLike) -> str:
+    """``path`` as a written record names it: relative to the working directory when inside it (the record reads the
+    same on any machine and checkout), else absolute as given."""
+    rel = os.path.relpath(path)
+    return str(path) if rel.startswith("..") else rel
+
+
 def atomic_write(path: str | os.PathLike, data: bytes | str, *, fsync: bool = True) -> Path:
     """Write ``data`` to a temporary file beside ``path``, then ``os.replace`` it over ``path``.
 

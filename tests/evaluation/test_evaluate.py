@@ -53,7 +53,7 @@ def test_evaluate_writes_metrics_figures_and_csv(trained, lap_joint_demos, tmp_p
     assert on_disk == metrics
     assert KEYS <= set(on_disk)
     assert on_disk["n_demos"] == 1 and on_disk["n_failures"] == 1
-    assert on_disk["step"] == 4 and on_disk["model"] == str(trained.checkpoint)
+    assert on_disk["step"] == 4 and on_disk["model"] == str(trained.checkpoint)  # outside the working directory
     assert -1.0 <= on_disk["voc"] <= 1.0 and len(on_disk["voc_per_demo"]) == 1
     assert -1.0 <= on_disk["corr_progress_gt"] <= 1.0
     assert 0.0 <= on_disk["monotonicity"] <= 1.0
@@ -149,3 +149,15 @@ def test_the_near_goal_demo_discount_is_the_transforms(smoke_checkpoint, lap_joi
     assert metrics["demo_weight"] == 2.0 and metrics["demo_tolerance"] == 0.5 and metrics["demo_mode"] == "subtract"
     assert metrics["discounts"] == "2 * novelty - 2 * clip(p) * demo novelty"
     assert metrics["demo_modality"] == "pose"
+
+
+def test_metrics_name_the_model_and_demos_relative_to_where_evaluate_ran(
+    trained, lap_joint_demos, tmp_path, monkeypatch
+):
+    """A report made from a checkout names its inputs as that checkout's paths, so a committed metrics.json reads the
+    same on any machine."""
+    monkeypatch.chdir(trained.checkpoint.parent.parent)
+    spec = RewardSpec(kind="dense", model=str(trained.checkpoint.parent), novelty_weight=0)
+    metrics = evaluate(spec, lap_joint_demos["expert"], tmp_path / "report", progress=False)
+    assert metrics["model"] == f"{trained.checkpoint.parent.name}/{trained.checkpoint.name}"
+    assert metrics["demos"] == str(lap_joint_demos["expert"])  # outside the working directory: as given

@@ -40,7 +40,7 @@ from tvr_rl.evaluation.metrics import (
     progress_along_demo,
     value_order_correlation,
 )
-from tvr_rl.io import atomic_write
+from tvr_rl.io import atomic_write, shown_path
 from tvr_rl.logging import progress_bar
 from tvr_rl.models.latent import latent_distance
 from tvr_rl.rewards import (
@@ -398,14 +398,14 @@ def _score_trajectories(reward: _LearnedReward, loaded, progress: bool) -> list[
 def _what_was_evaluated(reward: _LearnedReward, ckpt_path, demos, failures, tolerance, figures) -> dict[str, Any]:
     """The keys of ``metrics.json`` that say what was evaluated, how, and which files the report holds."""
     return {
-        "model": str(ckpt_path),
+        "model": shown_path(ckpt_path),
         "step": reward.loaded.step,
         "model_config": reward.net.config,
         "tolerance": tolerance,
         **reward.options(),
         "discounts": reward.discounts(),  # what the reward subtracts from Eq. (1), with the weights; None: none
-        "demos": str(demos),
-        "failures": None if failures is None else str(failures),
+        "demos": shown_path(demos),
+        "failures": None if failures is None else shown_path(failures),
         "figures": figures,
         "csv": "progress.csv",
     }
