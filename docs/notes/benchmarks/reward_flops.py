@@ -9,16 +9,15 @@ from torch.utils.flop_counter import FlopCounterMode
 from tvr_rl.models import TemporalVariantModel
 
 
-def mflop(fn) -> float:
-    with FlopCounterMode(display=False) as counter:
-        fn()
+def mflop(module, *args, **kwargs) -> float:
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        module(*args, **kwargs)
     return counter.get_total_flops() / 1e6
 
 
 for size in (64, 128):
     model = TemporalVariantModel("rgbd", image_size=size).eval()
     pixels, depth = torch.rand(1, size, size, 3), torch.rand(1, size, size, 1)
-    with torch.no_grad():
-        encoder = mflop(lambda: model.static_encoder(pixels=pixels, depth=depth))
-        decoder = mflop(lambda: model.static_decoder(torch.rand(1, 64)))
+    encoder = mflop(model.static_encoder, pixels=pixels, depth=depth)
+    decoder = mflop(model.static_decoder, torch.rand(1, 64))
     print(f"{size} px: static encoder {encoder:.1f} MFLOP/image, decoder {decoder:.1f} MFLOP/image")
