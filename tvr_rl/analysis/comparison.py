@@ -345,7 +345,8 @@ def goal_check(plan: Plan, table: list[dict], goal: Goal) -> list[dict]:
         checks.append({"criterion": criterion, "value": value, "met": met})
 
     if mine is None:
-        return [{"criterion": f"the documented row {goal.documented}", "value": "no complete run", "met": None}]
+        add(f"the documented row {goal.documented}", "no complete run", None)
+        return checks
     theirs = rows.get(b)
     name = f"AUC IQM of {goal.documented} >= {goal.auc_ratio:g}x {b}'s"
     if theirs is None:
@@ -355,10 +356,8 @@ def goal_check(plan: Plan, table: list[dict], goal: Goal) -> list[dict]:
         add(name, f"{ratio:.2f}x ({mine['auc_iqm']:.3f} vs {theirs['auc_iqm']:.3f})", ratio >= goal.auc_ratio)
     else:
         add(name, f"{mine['auc_iqm']:.3f} vs {b}'s 0", mine["auc_iqm"] > 0)
-    for other in (plan.reference, *goal.at_least):
+    for other in (o for o in (plan.reference, *goal.at_least) if o != goal.documented):
         name = f"AUC IQM of {goal.documented} >= {other}'s"
-        if other == goal.documented:
-            continue
         if other not in rows:
             add(name, f"no complete {other} run", None)
         else:
