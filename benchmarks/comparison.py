@@ -256,11 +256,11 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
         ]
     goal = GOALS.get(plan.name)
     checks = goal_check(plan, table, goal) if goal else []
+    simpler = simpler_row(table, goal) if goal else None
     if checks:
         verdict = {True: "met", False: "missed", None: "not measured"}
         parts += ["", "## The goal (fixed with the plan; reported against, not tuned toward)", ""]
         parts += [f"- {c['criterion']}: {c['value']} — **{verdict[c['met']]}**" for c in checks]
-        simpler = simpler_row(table, goal)
         parts += [
             f"- a simpler row that does as well (AUC and final IQM >= {goal.documented}'s; of "
             f"{', '.join(goal.simpler)}): "
@@ -282,7 +282,7 @@ def report(plan: Plan, out: Path | None, n_boot: int) -> int:
                 "plan": rel,
                 "table": table,
                 "goal": checks,
-                "simpler_row": simpler_row(table, goal) if goal else None,
+                "simpler_row": simpler,
                 "missing": [f"{r.row}/{r.seed}" for r in missing],
                 "problems": problems,
             },
@@ -348,9 +348,10 @@ def uncommitted(plan: Plan) -> int:
     ``metrics/`` (never checkpoints or Hydra's folder), one path a line, for ``git add $(... files PLAN)``."""
     tracked = set(git("ls-files", "--", plan.runs_dir).splitlines())
     for run in all_runs(plan):
-        folder = Path(os.path.relpath(ROOT / run.run_dir, ROOT))
+        folder = run.run_dir  # relative to the checkout, as git names it
         if is_complete(plan, run, ROOT) and (folder / "metrics" / "eval.csv").as_posix() not in tracked:
-            paths = [folder / "config.yaml", folder / "meta.json", *sorted((folder / "metrics").iterdir())]
+            metrics = sorted(p.relative_to(ROOT) for p in (ROOT / folder / "metrics").iterdir())
+            paths = [folder / "config.yaml", folder / "meta.json", *metrics]
             print("\n".join(p.as_posix() for p in paths if (ROOT / p).is_file()))
     return 0
 
