@@ -1,6 +1,7 @@
-"""The pre-registered reward comparison: run a block of its runs, see what is complete, compute its table and figures.
+"""The pre-registered reward comparison: run blocks of its runs, see what is complete, compute its table and figures.
 
     python benchmarks/comparison.py run benchmarks/comparison/lap_joint.yaml --block 0   # resumable; 2 runs at a time
+    python benchmarks/comparison.py run benchmarks/comparison/lap_joint.yaml --block 5 6 7  # blocks back to back
     python benchmarks/comparison.py status benchmarks/comparison/lap_joint.yaml
     git add $(python benchmarks/comparison.py files benchmarks/comparison/lap_joint.yaml)  # complete runs' metrics
     python benchmarks/comparison.py report benchmarks/comparison/lap_joint.yaml          # from the committed eval.csv
@@ -77,11 +78,24 @@ def launch(plan: Plan, run: Run, code: Path, log_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(command, cwd=code, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=False)
 
 
-def run_block(plan: Plan, block: int, jobs: int) -> int:
+def run_blocks(plan: Plan, blocks: list[int], jobs: int) -> int:
+    """Every run of ``blocks`` not complete yet, ``jobs`` at a time, block after block: the next block's first run
+    starts as soon as a core is free, so no core waits for the last run of a block."""
+    for block in blocks:
+        if not 0 <= block < len(plan.blocks):
+            print(
+                f"error: --block {block} is not a block of {plan.path}; the blocks are 0..{len(plan.blocks) - 1}",
+                file=sys.stderr,
+            )
+            return 2
     check_committed(plan)
     code = worktree(plan.commit)
-    todo = [run for run in block_runs(plan, block) if not is_complete(plan, run, ROOT)]
-    print(f"{plan.name} block {block} (seeds {plan.blocks[block]}): {len(todo)} runs to go, code at {code}", flush=True)
+    todo = []
+    for block in blocks:
+        runs = [run for run in block_runs(plan, block) if not is_complete(plan, run, ROOT)]
+        print(f"{plan.name} block {block} (seeds {plan.blocks[block]}): {len(runs)} runs to go", flush=True)
+        todo += runs
+    print(f"code at {code}", flush=True)
     log_dir = ROOT / "logs" / "comparison"
     log_dir.mkdir(parents=True, exist_ok=True)
     running: list[tuple[Run, subprocess.Popen]] = []
@@ -359,9 +373,9 @@ def uncommitted(plan: Plan) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="verb", required=True)
-    p_run = sub.add_parser("run", help="run one block of a plan (resumable)")
+    p_run = sub.add_parser("run", help="run blocks of a plan (resumable)")
     p_run.add_argument("plan")
-    p_run.add_argument("--block", type=int, required=True)
+    p_run.add_argument("--block", type=int, nargs="+", required=True, help="one or more blocks, run in this order")
     p_run.add_argument("--jobs", type=int, default=2, help="runs at a time (one core each)")
     p_status = sub.add_parser("status", help="which runs of a plan are complete")
     p_status.add_argument("plan")
@@ -379,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         return guard(args.ref, args.frames)
     plan = load_plan(args.plan)
     if args.verb == "run":
-        return run_block(plan, args.block, args.jobs)
+        return run_blocks(plan, args.block, args.jobs)
     if args.verb == "report":
         return report(plan, args.out, args.n_boot)
     if args.verb == "files":

@@ -243,3 +243,18 @@ def test_files_lists_what_to_commit_of_complete_runs_git_does_not_track(tmp_path
         for name in ("config.yaml", "meta.json", "metrics/eval.csv", "metrics/timing.json", "metrics/train.csv")
     ]
     assert printed["cpu_rep2"] == []
+
+
+def test_run_takes_several_blocks_and_skips_their_complete_runs():
+    """Blocks 0 and 1 of the lap-joint plan are committed whole: ``run`` over both launches nothing and says so
+    block by block; a block the plan does not have is one line, exit 2, before any checkout."""
+    command = [sys.executable, "benchmarks/comparison.py", "run", str(PLAN), "--block"]
+    done = subprocess.run([*command, "0", "1"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "lap_joint block 0 (seeds (100,)): 0 runs to go" in done.stdout
+    assert "lap_joint block 1 (seeds (101,)): 0 runs to go" in done.stdout
+    assert "start " not in done.stdout
+    bad = subprocess.run([*command, "1", "10"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [f"error: --block 10 is not a block of {PLAN}; the blocks are 0..9"]
+    assert bad.stdout == ""
