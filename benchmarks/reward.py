@@ -2,7 +2,7 @@
 against the same collection with the camera on and no reward, in one run.
 
 Each row collects ``--frames`` env steps with TorchRL's ``Collector`` (random actions) from the recipe's own env
-(``tvr_rl.rl.make_environment``) three ways:
+(``tvr_rl.rl.make_environment``) four ways (five with ``--compile``):
 
 - ``camera``: the env of ``reward=dense`` with its images and no reward at all (the baseline: rendering included);
 - ``step``: ``reward_mode="step"``, :func:`~tvr_rl.rewards.make_reward_transform`'s transform inside the env (one image per
@@ -126,7 +126,7 @@ def main() -> None:
     parser.add_argument("--novelty-weight", type=float, default=2.0, help="0: Eq. (1) alone, no decoder")
     parser.add_argument("--demo-weight", type=float, default=0.0, help="v of the near-goal demo discount (ours)")
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--repeats", type=int, default=3, help="rounds of the four ways, alternated; best of each")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds of the ways, alternated; best of each")
     parser.add_argument("--device", default="cpu", help="where the reward model runs (cpu, cuda)")
     parser.add_argument("--compile", action="store_true", help="also the batched reward through torch.compile")
     args = parser.parse_args()

@@ -220,7 +220,10 @@ def main() -> int:
     parser.add_argument("--out", default="quickstart", help="where everything goes")
     parser.add_argument("--seeds", type=int, default=1, help="SAC seeds per reward")
     parser.add_argument(
-        "--sac-frames", type=int, default=15000, help="env steps per SAC run (a multiple of 1000, the preset's batch)"
+        "--sac-frames",
+        type=int,
+        default=15000,
+        help="env steps per SAC run (>= 5000, the random steps; a multiple of 1000, the preset's batch)",
     )
     parser.add_argument("--train-preset", default="smoke", choices=["smoke", "default"], help="representation budget")
     parser.add_argument(

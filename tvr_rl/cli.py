@@ -229,8 +229,8 @@ def _add_logger_options(p) -> None:
         default="auto",
         choices=WANDB_MODES,
         metavar="MODE",
-        help="wandb mode of --logger wandb (%(choices)s): auto is online when WANDB_API_KEY is set, else offline "
-        "(default: auto)",
+        help="wandb mode of --logger wandb (%(choices)s): auto is WANDB_MODE when set, else online when "
+        "WANDB_API_KEY is set, else offline (default: auto)",
     )
 
 
@@ -586,7 +586,7 @@ def _add_evaluate(sub) -> None:
         "--demo-weight",
         type=float,
         default=None,
-        help="v of the near-goal demo discount p - v*clip(p,0,1)*max(0, ln(e_demo/e_ref)) (ours; the SAC recipe's "
+        help="v of the near-goal demo discount p - v*clip(p_eq1,0,1)*max(0, ln(e_demo/(kappa*demo_ref))) (ours; the SAC recipe's "
         "reward.demo_weight; default 0: off)",
     )
     p.add_argument("--demo-tolerance", type=float, default=None, help="kappa of that discount (ours; default 1)")

@@ -46,7 +46,8 @@ from tvr_rl.io import atomic_write
 
 LOGGERS = ("csv", "wandb", "tensorboard")
 WANDB_MODES = ("auto", "online", "offline", "disabled")
-"""The wandb mirror's modes: ``auto`` is online when ``WANDB_API_KEY`` is set, else offline."""
+"""The wandb mirror's modes: ``auto`` is ``WANDB_MODE`` when set, else online when ``WANDB_API_KEY`` is set, else
+offline."""
 PACKAGES = (
     "tvr_rl",
     "torch",
@@ -108,6 +109,7 @@ def to_scalar(value: Any) -> float | int | str | None:
 
     Raises:
         ValueError: for a tensor or array of more than one element (log its mean or each element).
+        TypeError: for any other type.
     """
     if value is None or isinstance(value, (str, bool, int, float)):
         return value
@@ -291,7 +293,8 @@ class CSVSink:
 
 
 class WandbSink:
-    """Mirror of the CSV rows to wandb; ``mode="auto"`` is online only when ``WANDB_API_KEY`` is set, else offline."""
+    """Mirror of the CSV rows to wandb; ``mode="auto"`` is ``WANDB_MODE`` when set, else online when ``WANDB_API_KEY``
+    is set, else offline."""
 
     def __init__(
         self, run_dir: Path, *, project: str, name: str, config: dict, mode: str = "auto", group: str | None = None

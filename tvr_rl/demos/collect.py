@@ -56,7 +56,7 @@ def record_demos(
 
     Returns:
         the summary also written to ``out/summary.json``:
-        ``task, policy, episodes, seed, success_rate, mean_length, env_options, seconds``.
+        ``task, policy, settle_steps, episodes, seed, success_rate, mean_length, env_options, seconds``.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")

@@ -141,8 +141,8 @@ class DoorSim(DoorPrivilegedState, TaskSim):
     """The Door simulation core (numpy in, numpy out).
 
     Args:
-        image_size: side of the square ``pixels``/``depth`` images of the ``sideview`` camera.
-        camera: render ``pixels`` and ``depth`` (off: ~10x faster on a CPU, no GL needed).
+        image_size: side of the square ``pixels``/``depth`` images of ``camera_name``'s camera.
+        camera: render ``pixels`` and ``depth`` (off: no GL needed; on a CPU ~1.6x the steps/s of ``"fast"``, ~6x of ``"full"``).
         horizon: steps before an episode is ``truncated``.
         terminate_on_success: end the episode as ``terminated`` when the door opens.
         reflections: keep the floor's reflection (off: ``mat_reflectance = 0``, cheaper software rendering).
@@ -152,7 +152,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
         camera_name: which camera renders ``pixels``/``depth`` (:data:`CAMERAS`; default ``"sideview"``).
         extra_cameras: more of :data:`CAMERAS` to render besides ``camera_name`` (ours; default none), each as
             ``pixels_<name>``/``depth_<name>`` (e.g. ``pixels_birdview``): the views of a learned reward that
-            needs several cameras to agree (:class:`~tvr_rl.rewards.MinProgressRewardTransform`).
+            needs several cameras to agree (:class:`~tvr_rl.rewards.MultiViewProgress`).
     """
 
     task = "door"
@@ -649,7 +649,7 @@ class DoorSim(DoorPrivilegedState, TaskSim):
 class DoorEnv(SimEnv):
     """robosuite Door (Panda, OSC_POSE, 20 Hz) as a TorchRL env with the tvr_rl key contract.
 
-    Keys: ``pixels``/``depth`` (``sideview`` camera, absent with ``camera=False``), ``force_torque`` [32, 6],
+    Keys: ``pixels``/``depth`` (``camera_name``'s camera, ``sideview`` by default; absent with ``camera=False``), ``force_torque`` [32, 6],
     ``velocity`` [6], ``observation`` [36] (:data:`OBSERVATION_LAYOUT`), ``position`` (gripper),
     ``goal_position`` (handle), ``handle_angle``, ``progress_gt``, ``success``, ``sim_state``.
     The reward is robosuite's shaped Door reward.

@@ -449,7 +449,7 @@ class LapJointEnv(SimEnv):
         horizon: control steps before the episode is ``truncated``.
         terminate_on_success: end the episode (``terminated``) at the first seated step.
         sim_state: emit ``sim_state`` (needed to record demos and branch from them; RL can turn it
-            off: restoring the world after every step costs several ms a step, and the trajectory differs).
+            off: saving and restoring the world after every step costs ~0.7 ms a step, and the trajectory differs).
         seed: seed of the reset distribution (also settable with ``env.set_seed``).
         device: where the tensordicts live.
 

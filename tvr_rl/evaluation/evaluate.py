@@ -318,7 +318,7 @@ def evaluate(
         ``offdemo_seeds``, ``offdemo_task``.
 
     Raises:
-        FileNotFoundError: no checkpoint at ``model`` or no demos in a folder.
+        FileNotFoundError: no checkpoint at ``reward`` (or at its spec's ``model``) or no demos in a folder.
         ValueError: a bad ``distance``, ``rollouts`` < 1, a task without a reset distribution, or demos without the
             model's modalities / at another image size.
     """

@@ -26,7 +26,7 @@ The policies (``OFFDEMO_POLICIES``), the same for every task:
 
 Rollout ``i`` of policy ``k`` resets with seed ``OFFDEMO_SEED_OFFSET + 1000 * k + i`` (the ``eval`` block; a
 ``tune`` block 100,000 higher is for choosing settings): fixed, and disjoint from every other seed of the project
-(demos use small seeds, SAC training seeds and their resumes stay below 2**30, SAC evaluation starts at 10,000).
+(demos use small seeds, SAC training seeds and their resumes stay below 2**31, SAC evaluation starts at 10,000).
 """
 
 from __future__ import annotations

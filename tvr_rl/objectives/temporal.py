@@ -36,7 +36,7 @@ class TemporalVariantLoss(LossModule):
 
     Input TensorDict (batch ``[B]`` or any batch shape): the static keys of the model's ``modalities``,
     ``force_torque``, ``velocity`` for :math:`s_t`, and ``("next", <static key>)`` for :math:`s_{t+1}`. Key
-    names can be changed with :meth:`set_keys` (``pixels``, ``depth``, ``force_torque``, ``velocity``).
+    names can be changed with :meth:`set_keys` (``pixels``, ``depth``, ``pose``, ``force_torque``, ``velocity``).
 
     Returns:
         A TensorDict of scalars, in TorchRL's convention: every ``loss_*`` entry is a weighted term with gradients

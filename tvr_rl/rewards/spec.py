@@ -71,7 +71,8 @@ class ViewSpec:
     Args:
         model: checkpoint (file or ``tvr-rl train`` folder) of the model.
         novelty_weight: w of the reconstruction-novelty discount ``p - w * max(0, ln(e / e_ref))`` (ours).
-            ``None``: 2 where the checkpoint carries ``recon_ref``, else 0. 0: Eq. (1) alone, the paper's reward.
+            ``None``: the measure's default where the checkpoint carries its reference (2 for ``recon``, 1 for
+            ``demo``); else 0 for ``recon`` and an error for ``demo``. 0: Eq. (1) alone, the paper's reward.
         novelty: the novelty measure, :data:`NOVELTIES`.
         demo_weight: v of the near-goal demo discount (ours); 0: off.
         demo_tolerance: kappa: the demo distance is free up to ``kappa * anchors["demo_ref"]``.

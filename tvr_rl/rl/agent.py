@@ -37,10 +37,12 @@ def make_sac_agent(
         action_spec: the env's bounded action spec ``[A]``.
         hidden_sizes: hidden layer widths of both networks.
         activation: ``relu``, ``tanh``, ``elu`` or ``silu``.
+        observation_key: the key both networks read.
+        device: where the networks' parameters live.
 
     Returns:
         ``(actor, qvalue)``: the actor reads ``[D]`` and writes ``action [A]`` (``loc``/``scale``
-        too); the Q network reads ``action`` and ``observation`` and writes ``state_action_value [1]``.
+        too); the Q network reads ``action`` and ``observation_key`` and writes ``state_action_value [1]``.
 
     Examples:
         >>> from torchrl.data import Bounded

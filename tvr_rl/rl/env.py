@@ -1,10 +1,10 @@
-"""The SAC training and evaluation env: a task, one of the three rewards, and the bookkeeping transforms.
+"""The SAC training and evaluation env: a task, one of the four rewards, and the bookkeeping transforms.
 
 Images are rendered only when the reward needs them (``dense``); every key the policy and the
 replay buffer do not need is dropped right after the reward is computed, so a transition in the
 buffer is a few hundred bytes instead of the images' tens of kilobytes.
 
-The learned reward runs in one of two places (``reward_mode``): ``"step"``, a
+The learned reward runs in one of two places (``reward_mode``): ``"step"``,
 the whole :class:`~tvr_rl.rewards.LearnedReward` chain inside the env (one image per encoder pass, the
 reward there at every step), or ``"batched"``, the env keeps the images and :class:`BatchedReward` computes the
 reward of a whole collected batch at once and drops them (SAC needs the reward only when it samples).

@@ -4,7 +4,7 @@ A run directory (:func:`tvr_rl.logging.run_directory`) holds the resolved ``conf
 Rerunning the same command continues the run from its latest checkpoint; a rerun whose config differs from it in
 a key that changes what the run computes is refused, naming the keys. The recipe calls, in order::
 
-    start = open_run(run_dir, config, resume=True, resumable=RESUMABLE, total_frames=100_000)
+    start = open_run(run_dir, config, resume=True, resumable=RESUMABLE_CHANGES, total_frames=100_000)
     ...  # build env, agent, optimizers, replay buffer, logger
     counters = restore_run(start.checkpoint, logger, modules=..., optimizers=..., replay_buffer=...)
     seed = training_env_seed(seed, counters.env_steps, eval_seed_offset) if start.checkpoint else seed

@@ -300,7 +300,7 @@ def sample(
         found written and parts computed), ``checksum``, ``out``.
 
     Raises:
-        ValueError: for bad options or demos (before any sampling starts).
+        ValueError: for bad options or demos (before any sampling starts); FileNotFoundError: no ``demos_dir``.
         MissingExtraError: ``backend="ray"`` without Ray installed (before anything is written).
         ConnectionError: ``backend="ray"`` and nothing listening at ``address`` (before anything is written),
             or a Ray cluster that refuses this process (an ``--overwrite``'s dataset is given back; parts this

@@ -541,7 +541,7 @@ def train(
         objective: :data:`OBJECTIVES` (``vip``: VIP's on the demos; the pairs then set the demo discount's reference).
         vip_tvfs_share: ``objective="vip"``: the share of each batch from the TVFS pairs (``vip_pair_batch``).
         latent_dim: embedding size (64 in the paper).
-        modalities: ``"rgb"``, ``"depth"`` or ``"rgbd"``.
+        modalities: ``"rgb"``, ``"depth"``, ``"rgbd"`` or ``"rgbd+pose"`` (:data:`~tvr_rl.models.encoders.MODALITIES`).
         image_size: working resolution 64, 128 or 256 (other sizes are resized inside the model).
         depth_scale: metres mapped to 1.0 in the depth normalisation.
         device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``, ...
