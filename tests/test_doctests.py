@@ -17,6 +17,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "tvr_rl"
 DOOR_MODULES = ("tvr_rl.envs.door", "tvr_rl.demos.door_policies", "tvr_rl.demos.robosuite_hdf5")
+# modules whose examples all need a long run or a reader's files (each carries ``# doctest: +SKIP``)
+ALL_SKIPPED = (
+    "tvr_rl.evaluation.evaluate",
+    "tvr_rl.rl.reevaluate",
+    "tvr_rl.sampling",
+    "tvr_rl.sampling.dataset",
+    "tvr_rl.sampling.tvfs",
+)
 
 
 def _modules_with_examples() -> list[str]:
@@ -50,3 +58,6 @@ def test_docstring_examples_run(name, monkeypatch, task_registry):
             runner.run(test, out=report.append)
     result = runner.summarize(verbose=False)
     assert result.failed == 0, "".join(report)
+    # a module whose every example is +SKIP runs nothing: it must say so here, not pass silently
+    assert result.attempted > 0 or name in ALL_SKIPPED, f"{name}: every example is skipped; add it to ALL_SKIPPED"
+    assert not (result.attempted and name in ALL_SKIPPED), f"{name} runs examples now; take it out of ALL_SKIPPED"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import subprocess
 import sys
 from pathlib import Path
 
@@ -57,13 +58,23 @@ def test_the_door_task_without_robosuite_is_a_one_line_cli_error(monkeypatch, tm
     assert "\n" not in err
 
 
-def test_the_lap_joint_imports_nothing_of_the_door(monkeypatch):
-    _uninstall(monkeypatch, "robosuite", "mujoco", "h5py", "wandb")
-    from tvr_rl.envs import make_env
-
-    env = make_env("lap_joint", camera=False)
-    assert env.rollout(2)["observation"].shape[0] == 2
-    env.close()
+def test_the_lap_joint_imports_nothing_of_the_door():
+    """In a fresh process (this one may have imported the door already): a lap-joint rollout, with the door's
+    packages made unimportable, loads none of them nor tvr_rl's door modules."""
+    code = """
+import sys
+for name in ("robosuite", "mujoco", "h5py", "wandb"):
+    sys.modules[name] = None  # an import of any of them fails
+from tvr_rl.envs import make_env
+env = make_env("lap_joint", camera=False)
+assert env.rollout(2)["observation"].shape[0] == 2
+env.close()
+loaded = sorted(m for m in sys.modules if m.startswith(("tvr_rl.envs.door", "tvr_rl.demos.door", "tvr_rl.demos.robosuite")))
+print("door modules:", loaded)
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "door modules: []" in done.stdout, done.stdout
 
 
 def test_the_readme_test_command_is_what_ci_runs():

@@ -93,4 +93,7 @@ def test_record_save_load(env_until_success, tmp_path):
     )
     ((loaded, meta),) = load_demos_with_meta(tmp_path)
     assert meta["success"] and meta["env_options"]["camera"] is False
-    assert torch.equal(loaded["sim_state"], demo["sim_state"])
+    keys = set(demo.keys(include_nested=True, leaves_only=True))
+    assert keys == set(loaded.keys(include_nested=True, leaves_only=True)) and ("next", "handle_angle") in keys
+    for key in keys:
+        assert torch.equal(loaded[key], demo[key]), key

@@ -6,8 +6,10 @@ import csv
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
+from scipy.stats import spearmanr
 
 from tvr_rl.demos.storage import load_demos
 from tvr_rl.evaluation.evaluate import FIGURES, check_demo_matches_model, evaluate
@@ -75,6 +77,24 @@ def test_evaluate_writes_metrics_figures_and_csv(trained, lap_joint_demos, tmp_p
         assert sum(r["trajectory"] == name for r in rows) == length
     assert rows[0]["t"] == "0" and rows[0]["env_reward"] == "" and rows[1]["env_reward"] != ""
     assert not any(p.name.startswith(".") for p in out.iterdir())  # no temporaries left behind
+
+    # the scores, recomputed from progress.csv with scipy (p is written to 6 significant digits)
+    by = {name: [r for r in rows if r["trajectory"] == name] for name in lengths}
+    p = {name: np.array([float(r["p"]) for r in traj]) for name, traj in by.items()}
+    gt = {name: np.array([float(r["progress_gt"]) for r in traj]) for name, traj in by.items()}
+    (expert,) = [name for name, traj in by.items() if traj[0]["source"] == "demos"]
+    (failed,) = [name for name, traj in by.items() if traj[0]["source"] == "failures"]
+    assert on_disk["voc"] == pytest.approx(spearmanr(p[expert], np.arange(len(p[expert]))).statistic, abs=1e-3)
+    drops = np.diff(p[expert]) < 0
+    assert on_disk["monotonicity"] == pytest.approx(1 - drops.mean(), abs=1.5 / len(drops))
+    scores = {t["name"]: t for t in on_disk["trajectories"]}
+    corr = spearmanr(p[expert], gt[expert]).statistic  # the failure's p is near flat: rounding makes ties there
+    assert scores[expert]["corr_progress_gt"] == pytest.approx(corr, abs=1e-3)
+    assert on_disk["corr_progress_gt"] == pytest.approx(np.mean([t["corr_progress_gt"] for t in scores.values()]))
+    assert on_disk["final_p_success"][0] == pytest.approx(p[expert][-1], rel=1e-5)
+    assert on_disk["final_p_failure"][0] == pytest.approx(p[failed][-1], rel=1e-5, abs=1e-6)
+    s_final, f_final = on_disk["final_p_success"][0], on_disk["final_p_failure"][0]
+    assert on_disk["auroc"] == (s_final > f_final) + 0.5 * (s_final == f_final)
 
 
 def test_auroc_is_null_with_a_reason_without_failures(trained, lap_joint_demos, tmp_path):

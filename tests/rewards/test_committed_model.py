@@ -6,6 +6,7 @@ from pathlib import Path
 
 from tvr_rl.demos.collect import record_demos
 from tvr_rl.evaluation.evaluate import evaluate
+from tvr_rl.evaluation.offdemo import DEFAULT_HORIZON, OFFDEMO_POLICIES
 from tvr_rl.rewards import RewardSpec
 
 MODEL = Path(__file__).parents[2] / "docs" / "results" / "models" / "lap_joint"
@@ -42,7 +43,10 @@ def test_committed_model_ranks_off_demo_states_like_the_distance_reward(tmp_path
         progress=False,
     )
     used = evaluate(MODEL, tmp_path / "expert", tmp_path / "used", rollouts=2)
-    assert used["novelty_weight"] == 2.0 and used["offdemo_n_states"] == 808
+    states = (
+        len(OFFDEMO_POLICIES) * 2 * (DEFAULT_HORIZON["lap_joint"] + 1)
+    )  # every step of every rollout, reset included
+    assert used["novelty_weight"] == 2.0 and used["offdemo_n_states"] == states
     assert used["offdemo_spearman"] >= 0.8 and used["offdemo_far_high"] <= 0.05
     paper = evaluate(
         RewardSpec(kind="dense", model=str(MODEL), novelty_weight=0),

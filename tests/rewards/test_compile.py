@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
+from torch._dynamo.utils import counters
 
 from tvr_rl.rewards import RewardSpec
 from tvr_rl.rewards.builder import make_learned_reward
@@ -40,13 +41,15 @@ def test_the_compiled_reward_is_the_eager_one_within_round_off():
     states = _states(16)
     embedding.chunk_size = eager.part(LatentEmbedding).chunk_size = 16  # one shape: one compilation
     want = eager.label_states(states.clone())
+    counters.clear()
     got = compiled.label_states(states.clone())
-    first = embedding.compile_seconds
-    assert first > 0.5  # a compilation happened (tens of seconds on a CPU)
+    first, graphs = embedding.compile_seconds, counters["stats"]["unique_graphs"]
+    assert graphs >= 1 and first > 0  # dynamo traced the model (the eager reward traced nothing)
     for key in ("embedding", "recon_error", "demo_error", "progress_eq1", "progress"):
         torch.testing.assert_close(got[key], want[key], rtol=1e-4, atol=1e-5)
     again = compiled.label_states(_states(16))
-    assert embedding.compile_seconds == first and again["progress"].shape == want["progress"].shape
+    assert embedding.compile_seconds == first and counters["stats"]["unique_graphs"] == graphs  # no recompilation
+    assert again["progress"].shape == want["progress"].shape
     # the state dict is the eager module's (the compiled function is no submodule); a copy compiles again
     assert set(compiled.state_dict()) == set(eager.state_dict())
     clone = copy.deepcopy(embedding)

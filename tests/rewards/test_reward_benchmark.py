@@ -6,6 +6,7 @@ once when ``load_checkpoint`` began to require a ``step``.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -48,6 +49,6 @@ def test_the_reward_benchmark_runs_and_prints_its_ratio_lines(reward):
     assert result.returncode == 0, result.stderr[-3000:]
     row = next(line for line in result.stdout.splitlines() if line.startswith("lap_joint    64"))
     ratios = [float(x) for x in row.split()[-3:]]
-    assert all(0 < r < 5 for r in ratios), row
+    assert all(math.isfinite(r) and r > 0 for r in ratios), row  # ratios of rates: no speed is asserted
     assert re.search(r"64 px \+decoder\s+batch   1:\s+\d", result.stdout)
     assert f"demo_weight={reward[-1] if reward else 0}" in result.stdout

@@ -184,8 +184,9 @@ def test_device_moves_the_anchors_and_encoder(smoke_checkpoint):
     eq1 = next(t for t in transform.transforms if isinstance(t, ProgressRewardTransform))
     assert {"h_0", "h_g"} <= {name for name, _ in eq1.named_buffers()}
     transform.to(torch.float64)
-    assert eq1.h_0.dtype == torch.float64
+    assert eq1.h_0.dtype == eq1.h_g.dtype == torch.float64
     embedding = next(t for t in transform.transforms if isinstance(t, LatentEmbedding))
+    assert all(p.dtype == torch.float64 for p in embedding.module.parameters())
     transform.train()
     assert not embedding.module.training and not any(p.requires_grad for p in embedding.module.parameters())
 

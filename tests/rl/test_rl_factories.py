@@ -85,7 +85,12 @@ def test_checkpoint_round_trip(tmp_path):
         assert torch.equal(a, b), k
     assert len(buffer2) == len(buffer) == 20
     assert torch.equal(buffer2[:]["observation"], buffer[:]["observation"])
-    assert optimizers2["critic"].state_dict()["state"].keys() == optimizers["critic"].state_dict()["state"].keys()
+    for name, optimizer in optimizers.items():  # Adam's moments and step counts, value for value
+        want, got = optimizer.state_dict()["state"], optimizers2[name].state_dict()["state"]
+        assert want.keys() == got.keys() and want, name
+        for index, entry in want.items():
+            for key, value in entry.items():
+                assert torch.equal(torch.as_tensor(got[index][key]), torch.as_tensor(value)), (name, index, key)
 
 
 def test_collector_backends():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,8 @@ def _check_run(run_dir, total=400, every=200):
         assert float(r["episode_length"]) == 50.0  # whole episodes of the smoke horizon
     train = read_rows(run_dir / "metrics" / "train.csv")
     assert [int(r["env_steps"]) for r in train] == [100, 200, 300, 400]
-    assert all(float(r["loss_qvalue"]) == float(r["loss_qvalue"]) for r in train[1:])  # numbers, not tensors
+    updated = [r for r in train if int(r["updates"]) > 0]
+    assert updated and all(math.isfinite(float(r["loss_qvalue"])) for r in updated)  # finite numbers, not tensors
     latest = json.loads((run_dir / "checkpoints" / "latest.json").read_text())
     assert latest["counters"]["env_steps"] == total
 

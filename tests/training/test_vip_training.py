@@ -45,7 +45,9 @@ def test_the_reward_of_a_vip_checkpoint(vip_model, lap_joint_demos):
     from tvr_rl.evaluation.metrics import progress_along_demo
 
     p = progress_along_demo(eq1, load_demos(lap_joint_demos["expert"])[0])
-    assert torch.isfinite(p).all() and p[-1] > p[0]
+    assert torch.isfinite(p).all()
+    # the anchors are this (training) demo's first and last frames: Eq. (1) is 0 at its start and 1 at its end
+    assert p[0].item() == pytest.approx(0.0, abs=1e-3) and p[-1].item() == pytest.approx(1.0, abs=1e-3)
 
 
 def test_the_objective_is_checked_and_fixed_for_a_resume(vip_model, lap_joint_pairs, lap_joint_demos, tmp_path):
