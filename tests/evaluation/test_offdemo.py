@@ -171,7 +171,12 @@ def test_evaluate_with_rollouts_writes_offdemo_metrics_and_landscape(smoke_check
     # The scores are those of the model on the same rollouts.
     runs = offdemo_rollouts("lap_joint", 1, image_size=64, horizon=8, env_options={"clearance": 0.002})
     scores = score_rollouts(make_reward_transform(RewardSpec(kind="dense", model=str(smoke_checkpoint))), runs)
-    assert metrics["offdemo_spearman"] == pytest.approx(offdemo_metrics(scores)["offdemo_spearman"], nan_ok=True)
+    want = offdemo_metrics(scores)
+    numbers = [key for key, value in want.items() if isinstance(value, (int, float)) or value is None]
+    assert {"offdemo_spearman", "offdemo_far_high", "offdemo_away_rewarded", "offdemo_spearman_raw"} <= set(numbers)
+    for key in numbers:  # every number of the report, as the same rollouts score (NaN is written as null)
+        expected = None if isinstance(want[key], float) and math.isnan(want[key]) else want[key]
+        assert metrics[key] == (expected if expected is None else pytest.approx(expected)), key
 
 
 def test_bad_rollout_inputs_give_one_line_errors(smoke_checkpoint, lap_joint_demos, tmp_path, capsys):
