@@ -58,7 +58,7 @@ def test_the_objective_is_checked_and_fixed_for_a_resume(vip_model, lap_joint_pa
     assert main([*argv, "--preset", "smoke", "--iterations", "30", "--objective", "temporal", "--quiet"]) == 2
 
 
-def test_the_tvfs_pairs_as_extra_trajectories(lap_joint_pairs, lap_joint_demos, tmp_path):
+def test_the_tvfs_pairs_as_extra_trajectories(lap_joint_pairs, lap_joint_demos, tmp_path, capsys):
     """--vip-tvfs-share: a share of each batch is the TVFS pairs, each a 2-observation trajectory (s, s, s', s')
     with reward -1; the run trains, records the share, and a resume with another share is refused."""
     from tvr_rl.objectives.vip import vip_pair_batch
@@ -94,7 +94,14 @@ def test_the_tvfs_pairs_as_extra_trajectories(lap_joint_pairs, lap_joint_demos, 
         == 0
     )
     assert load_checkpoint(out)["config"]["vip_tvfs_share"] == 0.5
+    capsys.readouterr()
     assert main([*argv, "--preset", "smoke", "--iterations", "12", "--objective", "vip", "--quiet"]) == 2  # share 0 now
+    assert "vip_tvfs_share" in capsys.readouterr().err
+    # the same run without the pairs ends elsewhere: the share reaches the loss, not only the config
+    plain = [*argv[:-1], str(tmp_path / "plain"), "--preset", "smoke", "--iterations", "10", "--objective", "vip"]
+    assert main([*plain, "--quiet"]) == 0
+    with_pairs, without = load_checkpoint(out)["model"], load_checkpoint(tmp_path / "plain")["model"]
+    assert with_pairs.keys() == without.keys() and any(not torch.equal(with_pairs[k], without[k]) for k in without)
     with pytest.raises(
         ValueError, match=r"vip_tvfs_share=0.5 must be in \[0, 1\) and is an option of objective=vip only"
     ):
