@@ -78,6 +78,11 @@ def test_relabelling_in_a_replay_buffer_keeps_the_envs_own_reward(smoke_checkpoi
     sample = rb.sample()
     assert torch.equal(sample["next", "env_reward"].sort(0).values, data["next", "env_reward"].sort(0).values)
     torch.testing.assert_close(sample["next", "reward"], sample["next", "progress"])  # relabelled: the learned reward
+    # the whole buffer was sampled: its rewards are the learned reward of the stored states, not the distance one
+    direct = make_reward_transform(dense(smoke_checkpoint), task="lap_joint")(data.clone())
+    got, stored = sample["next", "reward"].sort(0).values, data["next", "reward"].sort(0).values
+    torch.testing.assert_close(got, direct["next", "reward"].sort(0).values)
+    assert (got - stored).abs().max() > 1e-3
 
 
 def test_evaluation_of_a_batched_env_scores_the_learned_reward(smoke_checkpoint):
