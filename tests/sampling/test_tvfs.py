@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import signal
+import subprocess
 import sys
 
 import pytest
@@ -135,23 +137,34 @@ def test_same_dataset_whatever_the_worker_count(camera_demos, tmp_path):
     assert other["checksum"] != one["checksum"]
 
 
-def test_resume_after_a_kill(demos, dataset, tmp_path, monkeypatch):
+KILLED_MID_WRITE = """
+import ast, os, signal, sys
+from tvr_rl.sampling import dataset as ds, sample
+
+real_write, calls = ds.write_part, {"n": 0}
+
+
+def dying_write(writer, name, td, offset):
+    if calls["n"] == 4:
+        writer.open(td)[offset : offset + 3] = td[:3]  # some rows of the fifth part written, no marker
+        (writer.markers_dir / f".{name}.json.torn").write_text("{")
+        os.kill(os.getpid(), signal.SIGKILL)  # the kernel's kill: no cleanup runs
+    calls["n"] += 1
+    return real_write(writer, name, td, offset)
+
+
+ds.write_part = dying_write
+sample(sys.argv[1], sys.argv[2], **ast.literal_eval(sys.argv[3]))
+"""
+
+
+def test_resume_after_a_kill(demos, dataset, tmp_path):
+    """A real SIGKILL in the middle of a part's write (in a process of its own); the rerun resumes the parts
+    written whole and ends at the uninterrupted dataset's checksum."""
     full = dataset[1]
-    real_write = ds.write_part
-    calls = {"n": 0}
-
-    def dying_write(writer, name, td, offset):
-        if calls["n"] == 4:
-            writer.open(td)[offset : offset + 3] = td[:3]  # a kill mid-write: some rows written, no marker
-            (writer.markers_dir / f".{name}.json.torn").write_text("{")
-            raise KeyboardInterrupt("simulated kill")
-        calls["n"] += 1
-        return real_write(writer, name, td, offset)
-
-    monkeypatch.setattr(ds, "write_part", dying_write)
-    with pytest.raises(KeyboardInterrupt):
-        sample(demos, tmp_path / "run", **OPTS)
-    monkeypatch.undo()
+    args = [str(demos), str(tmp_path / "run"), repr(OPTS)]
+    done = subprocess.run([sys.executable, "-c", KILLED_MID_WRITE, *args], capture_output=True, text=True, timeout=300)
+    assert done.returncode == -signal.SIGKILL, done.stderr[-3000:]
     assert len(ds.written_parts(tmp_path / "run" / "chunks")) == 4
     with pytest.raises(FileNotFoundError, match="sampling unfinished"):
         load_pairs(tmp_path / "run")

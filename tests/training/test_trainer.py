@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -35,22 +38,35 @@ def demos():
     return square_demos(num=2, length=8, image_size=64)
 
 
-class Killed(Exception):
-    pass
+KILL_AT_17 = """
+import ast, os, signal, sys
+import torch
+from tvr_rl.training import train
+from tvr_rl.training.synthetic import square_demos
+
+torch.set_num_threads(1)
+
+
+def kill_at_17(step, _metrics):
+    if step == 17:
+        os.kill(os.getpid(), signal.SIGKILL)  # no finally, no flush, no lock given back: the kernel's kill
+
+
+train(sys.argv[1], square_demos(num=2, length=8, image_size=64), sys.argv[2], iterations=20, on_step=kill_at_17,
+      **{**ast.literal_eval(sys.argv[3]), "checkpoint_every": 10})
+"""
 
 
 def test_resume_after_kill_is_bit_exact(tmp_path, data_dir, demos) -> None:
     straight = train(data_dir, demos, tmp_path / "straight", iterations=20, **FAST)
     assert straight.step == 20
 
-    def kill_at_17(step: int, _metrics: dict) -> None:
-        if step == 17:
-            raise Killed
-
-    # Checkpoints every 10 steps, a CSV row every 5: the kill loses steps 11-17, and the row of step 15.
+    # A real SIGKILL at step 17, in a process of its own. Checkpoints every 10 steps, a CSV row every 5: the kill
+    # loses steps 11-17, and the row of step 15.
     killed = {**FAST, "checkpoint_every": 10}
-    with pytest.raises(Killed):
-        train(data_dir, demos, tmp_path / "resumed", iterations=20, on_step=kill_at_17, **killed)
+    args = [str(data_dir), str(tmp_path / "resumed"), repr(FAST)]
+    done = subprocess.run([sys.executable, "-c", KILL_AT_17, *args], capture_output=True, text=True, timeout=300)
+    assert done.returncode == -signal.SIGKILL, done.stderr[-3000:]
     assert load_checkpoint(tmp_path / "resumed")["step"] == 10  # the last checkpoint before the kill
     resumed = train(data_dir, demos, tmp_path / "resumed", iterations=20, **killed)
     assert resumed.step == 20
