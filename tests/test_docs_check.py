@@ -914,12 +914,17 @@ def test_checker_flags_stale_paths_tests_names_and_logs() -> None:
         "`tests/test_cli.py::test_none`, `test_the_same_seed_gives_the_same_run`, `tvr_rl.sampling.sample`,\n"
         "`tvr_rl.sampling.no_such_name`.\n"
     )
-    assert len(_check(page, "paths")) == 3
-    assert len(_check(page, "tests")) == 1
+    assert [p.split(": ")[1] for p in _check(page, "paths")] == [
+        "`tvr_rl/none.py`",
+        "`tests/test_cli.py::test_none`",
+        "link (tvfs.md#no-such-heading)",
+    ]
+    assert [p.split("`")[1] for p in _check(page, "tests")] == ["test_the_same_seed_gives_the_same_run"]
     assert _check(page, "names") == [
         "5: `tvr_rl.sampling.no_such_name`: tvr_rl.sampling has no attribute 'no_such_name'"
     ]
-    assert len(_check(page, "log")) == 2  # the dated heading, and the word
+    log = _check(page, "log")  # the dated heading, and the word
+    assert len(log) == 2 and "a dated log entry" in log[0] and "the word 'session'" in log[1]
 
 
 def test_checker_reads_anchors_extras_gym_ids_and_lazy_names() -> None:

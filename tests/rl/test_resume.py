@@ -164,9 +164,13 @@ def test_phase_timers_sum_each_phase_and_the_loop():
     timers = PhaseTimers("collect", "train", elapsed_s=10.0)
     with timers.time("train"):
         sum(range(10_000))
+    once = timers.columns()["time_train_s"]
+    with timers.time("train"):  # a second time adds to the first
+        sum(range(10_000))
     timers.start("collect")
     timers.stop("collect")
     columns = timers.columns()
-    assert set(columns) == {"time_collect_s", "time_train_s"} and columns["time_train_s"] > 0
+    assert set(columns) == {"time_collect_s", "time_train_s"} and columns["time_train_s"] > once > 0
     assert set(timers.columns("{}_s")) == {"collect_s", "train_s"}
-    assert timers.elapsed() >= 10.0
+    # the loop's time is this launch's on top of the earlier launches' 10 s, and holds every phase's
+    assert timers.elapsed() - 10.0 >= columns["time_train_s"] + columns["time_collect_s"]
