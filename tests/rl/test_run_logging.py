@@ -94,8 +94,11 @@ def test_wandb_mirror_offline_without_a_key(tmp_path, monkeypatch):
     )
     assert logger.mirror.run.settings.mode == "offline"
     logger.log("eval", {"env_steps": 0, "success_rate": torch.tensor([0.5])})
+    logger.log("eval", {"env_steps": 5, "success_rate": 0.75})
+    summary = dict(logger.mirror.run.summary)  # wandb commits a step's row when the next step comes: step 0's
     logger.close()
-    assert (tmp_path / "metrics" / "eval.csv").read_text().splitlines()[1] == "0,0.5"
+    assert (tmp_path / "metrics" / "eval.csv").read_text().splitlines()[1:] == ["0,0.5", "5,0.75"]
+    assert summary["eval/success_rate"] == 0.5 and summary["eval/env_steps"] == 0
     assert list((tmp_path / "wandb").glob("offline-run-*"))
 
 
