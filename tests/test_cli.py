@@ -78,7 +78,12 @@ def test_pipeline_through_the_cli(tmp_path, lap_joint_demos, capsys):
         main(["evaluate", "--model", str(model), "--demos", demos, "--failures", failures, "--out", str(report)]) == 0
     )
     metrics = json.loads((report / "metrics.json").read_text())
-    assert -1.0 <= metrics["voc"] <= 1.0 and 0.0 <= metrics["auroc"] <= 1.0
+    # the command's numbers are the library's on the same model and demos (tested against scipy in test_evaluate)
+    from tvr_rl.evaluation.evaluate import evaluate
+
+    library = evaluate(model, demos, tmp_path / "library", failures=failures, progress=False)
+    for key in ("voc", "auroc", "monotonicity", "corr_progress_gt", "final_p_success", "final_p_failure"):
+        assert metrics[key] == library[key], key
     assert (report / "progress_success_vs_failure.png").stat().st_size > 1000
 
 

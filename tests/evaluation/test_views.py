@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.stats import spearmanr
 
 from tvr_rl.demos import load_demos_with_meta
 from tvr_rl.evaluation.views import paired_views_quality
@@ -22,9 +23,13 @@ def test_two_views_scored_on_the_same_episodes(smoke_checkpoint, lap_joint_demos
         np.testing.assert_allclose(mean, (a + b) / 2)
         np.testing.assert_allclose(weighted, 0.1 * a + 0.9 * b)
     assert set(metrics) == {"n_success", "n_failed", "main", "view", "min", "mean", "weighted"}
-    for name in ("main", "view", "min"):
-        assert -1 <= metrics[name]["voc"] <= 1 and 0 <= metrics[name]["auroc"] <= 1
-        assert metrics[name]["final_p_failure_max"] == pytest.approx(float(p[name][1][-1]))
+    for name in ("main", "view", "min", "mean", "weighted"):  # episode 0 is the expert, episode 1 the failure
+        success, failure = p[name]
+        voc = spearmanr(success, np.arange(len(success))).statistic
+        assert metrics[name]["voc"] == pytest.approx(voc), name
+        s_final, f_final = float(success[-1]), float(failure[-1])
+        assert metrics[name]["auroc"] == (s_final > f_final) + 0.5 * (s_final == f_final), name
+        assert metrics[name]["final_p_failure_max"] == pytest.approx(f_final)
     with pytest.raises(ValueError, match="the paired episodes differ"):
         paired_views_quality(main, view, episodes, episodes[::-1])
     with pytest.raises(ValueError, match="2 episodes from the main camera, 1 from the view's"):
