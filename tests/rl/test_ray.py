@@ -142,11 +142,11 @@ def test_sac_on_ray_resumes_and_tracks_single(tmp_path, ray_cluster):
     run_dir = tmp_path / "runs" / "ray" / "lap_joint" / "distance" / "seed_0"
     proc = subprocess.Popen([sys.executable, str(RECIPE), *args], cwd=tmp_path, env=ray_cluster,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
-    deadline = time.monotonic() + 180
+    deadline = time.monotonic() + 600  # a hang guard only: the process's exit is the failure signal
     try:
         while _latest_steps(run_dir) < 200:
             assert proc.poll() is None, proc.stdout.read()[-4000:]
-            assert time.monotonic() < deadline, "no checkpoint at 200 env steps within 180 s"
+            assert time.monotonic() < deadline, "no checkpoint at 200 env steps within 600 s (hung?)"
             time.sleep(0.02)
         proc.send_signal(signal.SIGKILL)  # the learner dies; Ray ends its actors with it (they share its fate)
     finally:

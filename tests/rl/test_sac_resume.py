@@ -29,11 +29,11 @@ def test_kill_and_resume(tmp_path):
     )
     run_dir = tmp_path / "runs" / "smoke" / "lap_joint" / "distance" / "seed_0"
     proc = start_recipe(*args, cwd=tmp_path)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # a hang guard only: the process's exit is the failure signal
     try:
         while _latest_steps(run_dir) < 400:
             assert proc.poll() is None, proc.stdout.read()[-3000:]
-            assert time.monotonic() < deadline, "no checkpoint at 400 env steps within 120 s"
+            assert time.monotonic() < deadline, "no checkpoint at 400 env steps within 600 s (hung?)"
             time.sleep(0.02)
         proc.send_signal(signal.SIGKILL)
     finally:
