@@ -128,6 +128,8 @@ def test_model_of_another_image_size_is_refused(lap_joint_demos, tmp_path):
         evaluate(tmp_path, lap_joint_demos["expert"], tmp_path / "r")
     metrics = evaluate(tmp_path, lap_joint_demos["expert"], tmp_path / "r", allow_resize=True)
     assert metrics["n_demos"] == 1
+    # the images are resized as the anchors' were: Eq. (1) along the anchors' own demo still ends at 1
+    assert metrics["final_p_success"][0] == pytest.approx(1.0, abs=1e-4)
 
 
 def test_model_of_other_modalities_is_refused(lap_joint_demos):
