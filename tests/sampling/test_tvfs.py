@@ -137,17 +137,19 @@ def test_same_dataset_whatever_the_worker_count(camera_demos, tmp_path):
     assert other["checksum"] != one["checksum"]
 
 
-KILLED_MID_WRITE = """
+KILLED_AT_PART = """
 import ast, os, signal, sys
 from tvr_rl.sampling import dataset as ds, sample
 
 real_write, calls = ds.write_part, {"n": 0}
+KILL_AT, TORN = int(sys.argv[4]), sys.argv[5] == "torn"  # the part at which to die, and whether mid-write
 
 
 def dying_write(writer, name, td, offset):
-    if calls["n"] == 4:
-        writer.open(td)[offset : offset + 3] = td[:3]  # some rows of the fifth part written, no marker
-        (writer.markers_dir / f".{name}.json.torn").write_text("{")
+    if calls["n"] == KILL_AT:
+        if TORN:
+            writer.open(td)[offset : offset + 3] = td[:3]  # some rows of the part written, no marker
+            (writer.markers_dir / f".{name}.json.torn").write_text("{")
         os.kill(os.getpid(), signal.SIGKILL)  # the kernel's kill: no cleanup runs
     calls["n"] += 1
     return real_write(writer, name, td, offset)
@@ -162,8 +164,8 @@ def test_resume_after_a_kill(demos, dataset, tmp_path):
     """A real SIGKILL in the middle of a part's write (in a process of its own); the rerun resumes the parts
     written whole and ends at the uninterrupted dataset's checksum."""
     full = dataset[1]
-    args = [str(demos), str(tmp_path / "run"), repr(OPTS)]
-    done = subprocess.run([sys.executable, "-c", KILLED_MID_WRITE, *args], capture_output=True, text=True, timeout=300)
+    args = [str(demos), str(tmp_path / "run"), repr(OPTS), "4", "torn"]
+    done = subprocess.run([sys.executable, "-c", KILLED_AT_PART, *args], capture_output=True, text=True, timeout=300)
     assert done.returncode == -signal.SIGKILL, done.stderr[-3000:]
     assert len(ds.written_parts(tmp_path / "run" / "chunks")) == 4
     with pytest.raises(FileNotFoundError, match="sampling unfinished"):
@@ -175,7 +177,7 @@ def test_resume_after_a_kill(demos, dataset, tmp_path):
     assert resumed["checksum"] == full["checksum"] and resumed["pairs"] == full["pairs"]
 
 
-def test_same_dataset_after_any_history_in_contact(tmp_path, monkeypatch):
+def test_same_dataset_after_any_history_in_contact(tmp_path):
     """The issue's reproduction: two full expert demos (seed 0), I = 5. Branches touch A, and PyBullet kept B's
     contact caches across a restore, so a branch depended on the branch its env ran before: 2 workers and a resume
     after the first seed state differed from 1 worker (10 rows, F/T off by up to 54 N). Restores now clear them."""
@@ -188,18 +190,10 @@ def test_same_dataset_after_any_history_in_contact(tmp_path, monkeypatch):
     one = sample(tmp_path / "demos", tmp_path / "w1", **opts, workers=1)
     two = sample(tmp_path / "demos", tmp_path / "w2", **opts, workers=2)
     assert one["checksum"] == two["checksum"]
-    real_write, calls = ds.write_part, {"n": 0}
-
-    def dying_write(writer, name, td, offset):  # killed right after the first seed state's part
-        if calls["n"] == 3:
-            raise KeyboardInterrupt("simulated kill")
-        calls["n"] += 1
-        return real_write(writer, name, td, offset)
-
-    monkeypatch.setattr(ds, "write_part", dying_write)
-    with pytest.raises(KeyboardInterrupt):
-        sample(tmp_path / "demos", tmp_path / "killed", **opts, workers=1)
-    monkeypatch.undo()
+    # SIGKILLed right after the first seed state's parts, in a process of its own
+    args = [str(tmp_path / "demos"), str(tmp_path / "killed"), repr({**opts, "workers": 1}), "3", "whole"]
+    done = subprocess.run([sys.executable, "-c", KILLED_AT_PART, *args], capture_output=True, text=True, timeout=300)
+    assert done.returncode == -signal.SIGKILL, done.stderr[-3000:]
     resumed = sample(tmp_path / "demos", tmp_path / "killed", **opts, workers=1)
     assert resumed["resumed_chunks"] == 3 and resumed["checksum"] == one["checksum"]
 
