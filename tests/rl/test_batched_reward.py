@@ -110,6 +110,7 @@ def test_evaluation_without_the_camera_scores_the_same_ground_truth(task, smoke_
     bare = make_environment(task, RewardSpec(kind="env"), horizon=steps)
     assert "pixels" in learned.observation_spec.keys() and "pixels" not in bare.observation_spec.keys()
     obs = learned.observation_spec["observation"].shape[-1]
+    torch.manual_seed(0)  # the actor's initial weights: whatever earlier tests drew, the same policy every run
     actor, _ = make_sac_agent(obs, learned.action_spec, hidden_sizes=(8, 8))
     labeller = make_batched_reward(task, dense(model))
     a = evaluate(learned, actor, seeds=seeds, max_steps=steps, relabel=labeller.transform)
