@@ -81,18 +81,16 @@ def launch(plan: Plan, run: Run, code: Path, log_dir: Path) -> subprocess.Popen:
 def run_blocks(plan: Plan, blocks: list[int], jobs: int) -> int:
     """Every run of ``blocks`` not complete yet, ``jobs`` at a time, block after block: the next block's first run
     starts as soon as a core is free, so no core waits for the last run of a block."""
-    for block in blocks:
-        if not 0 <= block < len(plan.blocks):
-            print(
-                f"error: --block {block} is not a block of {plan.path}; the blocks are 0..{len(plan.blocks) - 1}",
-                file=sys.stderr,
-            )
-            return 2
+    try:
+        planned = [(block, block_runs(plan, block)) for block in blocks]
+    except ValueError as err:  # a block the plan lacks, before any checkout
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     check_committed(plan)
     code = worktree(plan.commit)
     todo = []
-    for block in blocks:
-        runs = [run for run in block_runs(plan, block) if not is_complete(plan, run, ROOT)]
+    for block, runs in planned:
+        runs = [run for run in runs if not is_complete(plan, run, ROOT)]
         print(f"{plan.name} block {block} (seeds {plan.blocks[block]}): {len(runs)} runs to go", flush=True)
         todo += runs
     print(f"code at {code}", flush=True)

@@ -256,5 +256,5 @@ def test_run_takes_several_blocks_and_skips_their_complete_runs():
     assert "start " not in done.stdout
     bad = subprocess.run([*command, "1", "10"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2
-    assert bad.stderr.strip().splitlines() == [f"error: --block 10 is not a block of {PLAN}; the blocks are 0..9"]
+    assert bad.stderr.strip().splitlines() == [f"error: block=10 is not a block of {PLAN}; the blocks are 0..9"]
     assert bad.stdout == ""
